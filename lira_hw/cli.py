@@ -1,0 +1,108 @@
+"""The ``lira-hw`` command: one subcommand per job, each in its own module, imported only when run.
+
+A command module offers ``add_arguments(parser)`` and ``run(args, config) -> int``. ``--config`` and
+``--set`` work on every command; SIGTERM is turned into ``KeyboardInterrupt`` so that every ``with``
+block (zenoh sessions, devices) closes and the robot is left stopped.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+import signal
+import sys
+from types import FrameType
+
+from lira_hw import config as config_mod
+from lira_hw.errors import LiraError
+
+# name -> (module, one-line help). Modules are imported only for the command that runs.
+COMMANDS: dict[str, tuple[str, str]] = {
+    "up": ("lira_hw.nodes.driver", "run the driver node: devices of a backend (hw, sim, mock) onto the bus"),
+    "teach": ("lira_hw.nodes.teach", "run LIRA: decide and command the base at 5 Hz, ask the human"),
+    "sim": ("tools.session", "the simulated teaching session: experts, novice, log, summary and plot"),
+    "record": ("lira_hw.nodes.recorder", "record bus topics to MCAP"),
+    "replay": ("lira_hw.nodes.replayer", "republish an MCAP log onto the bus"),
+    "log": ("tools.log_info", "inspect an MCAP log"),
+    "relearn": ("tools.relearn", "rebuild policies offline from teaching logs"),
+    "experiment": ("tools.experiment", "reproduce the paper's experiments in simulation"),
+    "echo": ("lira_hw.nodes.inspect_echo", "print decoded messages of a topic"),
+    "pub": ("lira_hw.nodes.inspect_pub", "publish velocity commands"),
+    "topics": ("lira_hw.nodes.inspect_topics", "list live topics with rates and device presence"),
+    "probe": ("drivers.probe", "find and identify the robot's devices"),
+    "bench": ("tools.bench", "benchmarks: bus, sim, learn, drivers, record"),
+    "config": ("lira_hw.cli", "print the effective config"),
+}
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """``lira-hw config`` takes no arguments of its own."""
+
+
+def run(args: argparse.Namespace, config: config_mod.Config) -> int:
+    """Print the effective config as TOML."""
+    print(config.to_toml(), end="")
+    return 0
+
+
+def build_parser(argv: list[str]) -> argparse.ArgumentParser:
+    """The parser, with the arguments of the command named in ``argv`` (only that one is imported)."""
+    parser = argparse.ArgumentParser(prog="lira-hw", description=__doc__.splitlines()[0])
+    _add_common(parser, "global_")
+    common = argparse.ArgumentParser(add_help=False)
+    _add_common(common, "")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    chosen = next((a for a in argv if a in COMMANDS), None)
+    for name, (module, help_text) in COMMANDS.items():
+        p = sub.add_parser(name, help=help_text, description=help_text, parents=[common])
+        if name == chosen:
+            importlib.import_module(module).add_arguments(p)
+    return parser
+
+
+def _add_common(parser: argparse.ArgumentParser, prefix: str) -> None:
+    # Before and after the command: separate destinations, so the subparser's defaults never
+    # overwrite what was given before the command name.
+    parser.add_argument("--config", dest=f"{prefix}config", metavar="FILE", help="robot config (TOML)")
+    parser.add_argument(
+        "--set",
+        dest=f"{prefix}set",
+        metavar="SECTION.KEY=VALUE",
+        action="append",
+        default=[],
+        help="override a config key (repeatable)",
+    )
+    parser.add_argument(
+        "-v", "--verbose", dest=f"{prefix}verbose", action="count", default=0, help="more log output"
+    )
+
+
+def _terminate(signum: int, frame: FrameType | None) -> None:
+    raise KeyboardInterrupt(f"signal {signum}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the console script."""
+    argv = sys.argv[1:] if argv is None else argv
+    signal.signal(signal.SIGTERM, _terminate)
+    try:
+        args = build_parser(argv).parse_args(argv)
+        args.config = args.config or args.global_config
+        args.set = args.global_set + args.set
+        args.verbose += args.global_verbose
+        logging.basicConfig(
+            level=logging.WARNING - 10 * min(args.verbose, 2),
+            format="%(asctime)s %(levelname)s %(name)s: %(message)s",
+        )
+        config = config_mod.load(args.config, args.set)
+        return int(importlib.import_module(COMMANDS[args.command][0]).run(args, config) or 0)
+    except LiraError as exc:
+        print(f"lira-hw: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

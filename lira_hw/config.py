@@ -1,0 +1,248 @@
+"""One robot config (TOML) with a default for every key.
+
+Precedence: ``--set section.key=value`` > ``--config FILE`` > the defaults below. An unknown key or a
+value of the wrong type or out of range is refused at start with a ``ConfigError`` that names the key
+and the reason. ``lira-hw config`` prints the effective config as TOML.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from types import MappingProxyType
+from typing import Any
+
+from lira_hw.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class Key:
+    """A config key: its default, a one-line meaning, and an optional check returning a reason or None."""
+
+    default: Any
+    help: str
+    check: Callable[[Any], str | None] | None = None
+
+
+def positive(value: float) -> str | None:
+    return None if value > 0 else "must be > 0"
+
+
+def non_negative(value: float) -> str | None:
+    return None if value >= 0 else "must be >= 0"
+
+
+def unit_interval(value: float) -> str | None:
+    return None if 0 <= value <= 1 else "must be in [0, 1]"
+
+
+def one_of(*choices: str) -> Callable[[Any], str | None]:
+    def check(value: str) -> str | None:
+        return None if value in choices else f"must be one of {', '.join(choices)}"
+
+    return check
+
+
+SCHEMA: dict[str, dict[str, Key]] = {
+    "robot": {
+        "name": Key("rosbot", "robot name: the bus keys are lira/<name>/<topic>"),
+    },
+    "bus": {
+        "mode": Key("peer", "zenoh mode", one_of("peer", "client", "router")),
+        "port": Key(7447, "loopback rendezvous port that local lira-hw processes share", positive),
+        "listen": Key([], "extra endpoints to listen on, e.g. tcp/0.0.0.0:7447 to teach from a laptop"),
+        "connect": Key([], "endpoints to connect to (another robot, a laptop, a zenoh router)"),
+        "multicast_scouting": Key(
+            False, "find peers on the LAN by multicast (off: nothing outside reaches us)"
+        ),
+        "shared_memory": Key(False, "zenoh shared-memory transport for large local payloads"),
+    },
+    "base": {
+        "enabled": Key(True, "open the base"),
+        "port": Key("/dev/ttyROSBOT", "serial port of the ROSbot's CORE2 board"),
+        "baudrate": Key(525000, "serial baud rate of the rosserial firmware", positive),
+        "max_linear": Key(0.20, "linear velocity limit [m/s]", positive),
+        "max_angular": Key(math.radians(210.0), "angular velocity limit [rad/s]", positive),
+        "cmd_timeout": Key(0.5, "stop when no cmd_vel came for this long [s]", positive),
+        "rate": Key(20.0, "odometry and battery publish rate [Hz]", positive),
+    },
+    "lidar": {
+        "enabled": Key(True, "open the lidar"),
+        "port": Key("/dev/ttyRPLIDAR", "serial port of the RPLiDAR"),
+        "baudrate": Key(115200, "115200 for A1/A2M8, 256000 for A2M12/A3", positive),
+        "model": Key("auto", "auto, a1, a2 or a3", one_of("auto", "a1", "a2", "a3")),
+        "mode": Key("standard", "scan mode", one_of("standard", "express", "dense")),
+        "range_max": Key(12.0, "longest valid range [m]", positive),
+    },
+    "camera": {
+        "enabled": Key(True, "open the camera"),
+        "source": Key("0", "V4L2 index, device path, or any OpenCV source such as a video file"),
+        "width": Key(640, "capture width [px]", positive),
+        "height": Key(480, "capture height [px]", positive),
+        "rate": Key(30.0, "capture rate [Hz]", positive),
+        "jpeg_quality": Key(85, "JPEG quality of the published full-size frame", positive),
+    },
+    "gamepad": {
+        "enabled": Key(True, "open the gamepad"),
+        "profile": Key("f710-d", "button and axis layout: f710-d, f710-x or xbox"),
+        "index": Key(0, "joystick index", non_negative),
+        "deadzone": Key(0.05, "stick deadzone", unit_interval),
+        "timeout": Key(
+            0.5, "no event for this long while a button is held means no human input [s]", positive
+        ),
+        "rate": Key(20.0, "Joy publish rate [Hz]", positive),
+    },
+    "observation": {
+        "lidar_beams": Key(130, "beams in the policy's view of the scan", positive),
+        "lidar_fov_deg": Key(130.0, "field of view of the policy's scan, centred ahead [deg]", positive),
+        "lidar_range_max": Key(3.0, "ranges are clipped to this in the policy's view [m]", positive),
+        "image_size": Key(32, "side of the policy's square grayscale image [px]", positive),
+    },
+    "learning": {
+        "theta": Key(0.4, "a policy is confident where its normalised variance is below this", unit_interval),
+        "max_points": Key(2000, "cap on the novice's data size", positive),
+        "slowdown": Key(0.3, "command scale while the robot asks the human", unit_interval),
+        "agree_tol": Key(
+            0.25, "experts agree when their actions differ by less than this (normalised)", positive
+        ),
+        "dominance": Key(
+            0.5,
+            "one expert is 'far more confident' when its s is below this times the others'",
+            unit_interval,
+        ),
+        "lidar_latent": Key(8, "latent size of the LiDAR autoencoder", positive),
+        "camera_latent": Key(8, "latent size of the camera autoencoder", positive),
+        "seed": Key(0, "seed for encoder training and GP fitting", non_negative),
+    },
+    "teach": {
+        "rate": Key(5.0, "decision rate [Hz]", positive),
+        "strategy": Key("lira", "lira, no-expert or averaging", one_of("lira", "no-expert", "averaging")),
+        "stale_after": Key(0.5, "never drive on a sensor older than this [s]", positive),
+        "policies": Key("policies", "directory of the policy set"),
+    },
+    "sim": {
+        "world": Key("paper-course", "line, forest or paper-course"),
+        "seed": Key(0, "world layout seed", non_negative),
+        "lockstep": Key(True, "step only when the tick's cmd_vel came (else follow the wall clock)"),
+        "step_timeout": Key(1.0, "in lockstep, step anyway after this long without cmd_vel [s]", positive),
+        "gui": Key(False, "show the PyBullet window"),
+        "odom_noise": Key(0.0, "relative noise on wheel odometry", non_negative),
+    },
+    "record": {
+        "compression": Key("lz4", "chunk compression", one_of("lz4", "zstd", "none")),
+        "chunk_size": Key(1 << 20, "chunk size [bytes]", positive),
+        "dir": Key("logs", "directory for recordings"),
+    },
+}
+
+
+class Config(Mapping[str, Mapping[str, Any]]):
+    """The effective config: ``config["base"]["port"]`` or ``config.get("base.port")``; read-only."""
+
+    def __init__(self, sections: Mapping[str, Mapping[str, Any]]) -> None:
+        self._sections = {name: MappingProxyType(dict(values)) for name, values in sections.items()}
+
+    def __getitem__(self, section: str) -> Mapping[str, Any]:
+        return self._sections[section]
+
+    def __iter__(self):  # type: ignore[override]
+        return iter(self._sections)
+
+    def __len__(self) -> int:
+        return len(self._sections)
+
+    def get(self, dotted: str, default: Any = None) -> Any:  # type: ignore[override]
+        section, _, key = dotted.partition(".")
+        return self._sections.get(section, {}).get(key, default)
+
+    def with_overrides(self, overrides: Mapping[str, Any]) -> Config:
+        """A copy with ``{"section.key": value}`` applied and checked."""
+        sections = {name: dict(values) for name, values in self._sections.items()}
+        for dotted, value in overrides.items():
+            section, key = _split(dotted)
+            sections[section][key] = _checked(f"{section}.{key}", value)
+        return Config(sections)
+
+    def to_toml(self) -> str:
+        """The config as TOML, with each key's meaning as a comment."""
+        lines: list[str] = []
+        for section, values in self._sections.items():
+            lines.append(f"[{section}]")
+            for key, value in values.items():
+                lines.append(f"{key} = {_toml_value(value)}  # {SCHEMA[section][key].help}")
+            lines.append("")
+        return "\n".join(lines)
+
+
+def defaults() -> Config:
+    """The config with every key at its default."""
+    return Config({s: {k: key.default for k, key in keys.items()} for s, keys in SCHEMA.items()})
+
+
+def load(path: str | Path | None = None, overrides: Iterable[str] = ()) -> Config:
+    """Defaults, then the TOML file at ``path``, then ``section.key=value`` strings; all checked."""
+    config = defaults()
+    if path is not None:
+        try:
+            data = tomllib.loads(Path(path).read_text())
+        except OSError as exc:
+            raise ConfigError("--config", f"cannot read {path}: {exc.strerror}") from None
+        except tomllib.TOMLDecodeError as exc:
+            raise ConfigError("--config", f"{path} is not valid TOML: {exc}") from None
+        flat: dict[str, Any] = {}
+        for section, values in data.items():
+            if not isinstance(values, dict):
+                raise ConfigError(section, "must be a [section] table")
+            flat.update({f"{section}.{key}": value for key, value in values.items()})
+        config = config.with_overrides(flat)
+    return config.with_overrides(dict(parse_override(text) for text in overrides))
+
+
+def parse_override(text: str) -> tuple[str, Any]:
+    """``"base.cmd_timeout=0.3"`` -> ``("base.cmd_timeout", 0.3)``; a value that is not TOML is a string."""
+    dotted, sep, raw = text.partition("=")
+    if not sep:
+        raise ConfigError(text, "an override must look like section.key=value")
+    try:
+        value = tomllib.loads(f"v = {raw}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw
+    return dotted.strip(), value
+
+
+def _split(dotted: str) -> tuple[str, str]:
+    section, _, key = dotted.partition(".")
+    if section not in SCHEMA:
+        raise ConfigError(dotted, f"unknown section {section!r}; known: {', '.join(SCHEMA)}")
+    if key not in SCHEMA[section]:
+        raise ConfigError(dotted, f"unknown key; [{section}] has {', '.join(SCHEMA[section])}")
+    return section, key
+
+
+def _checked(dotted: str, value: Any) -> Any:
+    section, key = _split(dotted)
+    spec = SCHEMA[section][key]
+    expected = type(spec.default)
+    if expected is float and isinstance(value, int) and not isinstance(value, bool):
+        value = float(value)
+    if expected is str and isinstance(value, int) and not isinstance(value, bool):
+        value = str(value)  # a camera index written as a number
+    if not isinstance(value, expected) or (expected is int and isinstance(value, bool)):
+        raise ConfigError(dotted, f"must be {expected.__name__}, got {type(value).__name__} {value!r}")
+    reason = spec.check(value) if spec.check else None
+    if reason:
+        raise ConfigError(dotted, f"{reason}, got {value!r}")
+    return value
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(value, list):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    return repr(value)

@@ -1,0 +1,40 @@
+"""One exception root for the project; each subclass also inherits the builtin it resembles."""
+
+from __future__ import annotations
+
+
+class LiraError(Exception):
+    """Root of every error that lira-hw raises on purpose."""
+
+
+class ConfigError(LiraError, ValueError):
+    """A config key is unknown or its value is bad; the message names the key and the reason."""
+
+    def __init__(self, key: str, reason: str) -> None:
+        super().__init__(f"config key '{key}': {reason}")
+        self.key = key
+        self.reason = reason
+
+
+class DriverNotAvailable(LiraError, ImportError):
+    """A backend or device class cannot be imported; the message names the extra to install."""
+
+
+class DeviceError(LiraError, OSError):
+    """A device failed in a way the caller may recover from by reopening it."""
+
+
+class DeviceTimeout(DeviceError, TimeoutError):
+    """A device did not answer in time."""
+
+
+class DeviceClosed(LiraError, RuntimeError):
+    """A method was called on a device that was already closed."""
+
+
+class ProtocolError(LiraError, ValueError):
+    """Bytes or a message did not follow the expected protocol."""
+
+
+class PolicyError(LiraError, ValueError):
+    """A policy directory is missing, broken or was written by an incompatible version."""
