@@ -96,7 +96,7 @@ def type_hash(msgtype: str) -> str:
 def time_msg(t: float) -> Any:
     """``builtin_interfaces/Time`` for ``t`` seconds."""
     sec = math.floor(t)
-    return Time(sec=int(sec), nanosec=min(int(round((t - sec) * 1e9)), 999_999_999))
+    return Time(sec=int(sec), nanosec=min(round((t - sec) * 1e9), 999_999_999))
 
 
 def header(t: float, frame_id: str) -> Any:
