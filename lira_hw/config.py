@@ -135,6 +135,10 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "compression": Key("lz4", "chunk compression", one_of("lz4", "zstd", "none")),
         "chunk_size": Key(1 << 20, "chunk size [bytes]", positive),
         "dir": Key("logs", "directory for recordings"),
+        "chunk_time": Key(1.0, "close a chunk at least this often (bounds what a crash loses) [s]", positive),
+        "queue_size": Key(2000, "messages waiting for the writer before new ones are dropped", positive),
+        "split_size": Key(0.0, "start a new numbered file after this many MB (0: never)", non_negative),
+        "split_time": Key(0.0, "start a new numbered file after this many seconds (0: never)", non_negative),
     },
 }
 
