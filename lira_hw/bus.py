@@ -9,6 +9,7 @@ reach them. Always use a session as a context manager: an unclosed zenoh session
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import threading
@@ -160,6 +161,22 @@ class Publisher:
         return bool(self._pub.matching_status.matching)
 
 
+class Presence:
+    """A device's liveliness token; ``withdraw()`` (idempotent) says the device went away."""
+
+    def __init__(self, session: Session, token: Any) -> None:
+        self._session = session
+        self._token: Any | None = token
+
+    def withdraw(self) -> None:
+        """Undeclare the token: the device is no longer alive."""
+        token, self._token = self._token, None
+        if token is not None:
+            with contextlib.suppress(ValueError):
+                self._session._tokens.remove(self)
+            token.undeclare()
+
+
 class Session:
     """A zenoh session bound to one robot's keys. Use it with ``with``."""
 
@@ -230,9 +247,11 @@ class Session:
 
     # -- presence
 
-    def presence(self, device: str) -> None:
-        """Declare that ``device`` is alive; the token disappears when the session closes."""
-        self._tokens.append(self._z.liveliness().declare_token(self.key(f"alive/{device}")))
+    def presence(self, device: str) -> Presence:
+        """Declare that ``device`` is alive until ``withdraw()`` on the result or the session closes."""
+        token = Presence(self, self._z.liveliness().declare_token(self.key(f"alive/{device}")))
+        self._tokens.append(token)
+        return token
 
     def alive(self, timeout: float = 0.5) -> set[str]:
         """Devices of this robot that are alive now."""
@@ -247,9 +266,8 @@ class Session:
 
     def close(self) -> None:
         """Undeclare everything and close the session; idempotent."""
-        for token in self._tokens:
-            token.undeclare()
-        self._tokens.clear()
+        for token in list(self._tokens):
+            token.withdraw()
         self._subscribers.clear()
         self._z.close()
 

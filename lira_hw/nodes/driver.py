@@ -1,0 +1,379 @@
+"""``lira-hw up``: the driver node, the devices of one backend onto the bus and ``cmd_vel`` to the base.
+
+One thread per enabled device reads it and publishes at its rate (lidar -> ``scan``; camera ->
+``image/compressed`` and the small ``image`` policy view; gamepad -> ``joy``; base -> ``odom``,
+``battery``, ``range/*``, ``imu``). ``cmd_vel`` and ``leds`` go to the base, whose own watchdog stops
+it when commands stop. A failing device is closed, counted, logged and reopened with exponential
+backoff while the others go on; its presence token is withdrawn while it is down. On exit the base
+gets a zero twist and every device and the session are closed. ``--backend sim`` hands over to the
+simulator's node instead.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import importlib
+import logging
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterator
+from typing import Any
+
+from lira_hw import bus, msgs
+from lira_hw.backends import device_class, open_device
+from lira_hw.config import Config
+from lira_hw.errors import DeviceClosed, DeviceError, DriverNotAvailable
+from lira_hw.gamepad_profile import get_profile
+from lira_hw.imaging import policy_view
+from lira_hw.interfaces import DEVICE_KINDS, Base, Camera, Device, Frame, Gamepad, Lidar, Twist
+from lira_hw.nodes.rates import TopicRates
+
+LOG = logging.getLogger(__name__)
+
+BACKOFF_MIN = 0.5  # first wait before reopening a failed device [s]
+BACKOFF_MAX = 5.0  # longest wait between reopen attempts [s]
+SHUTDOWN_BUDGET = 0.6  # how long close() waits for device threads before closing under them [s]
+RANGE_TOPICS = ("range/fl", "range/fr", "range/rl", "range/rr")
+
+# What each device kind publishes.
+TOPICS_OF: dict[str, tuple[str, ...]] = {
+    "lidar": ("scan",),
+    "camera": ("image/compressed", "image"),
+    "gamepad": ("joy",),
+    "base": ("odom", "battery", "imu", *RANGE_TOPICS),
+}
+
+
+@dataclasses.dataclass
+class DeviceStatus:
+    """What a device thread is doing, for the status table and the tests."""
+
+    state: str = "opening"  # opening | up | down | closed
+    opens: int = 0
+    readings: int = 0
+    failures: int = 0
+    last_error: str = ""
+
+
+class DriverNode:
+    """The devices of ``backend`` on ``session``. Use it with ``with``; ``close()`` leaves the base stopped.
+
+    ``kinds`` limits the node to some device kinds (default: every kind whose ``<kind>.enabled`` is set).
+    """
+
+    def __init__(
+        self, config: Config, backend: str, session: bus.Session, *, kinds: tuple[str, ...] | None = None
+    ) -> None:
+        self.config = config
+        self.backend = backend
+        self.session = session
+        self.kinds = tuple(k for k in DEVICE_KINDS if config[k]["enabled"]) if kinds is None else kinds
+        for kind in self.kinds:
+            device_class(backend, kind)  # a missing driver or extra fails now, with its name
+        if "camera" in self.kinds:
+            _require_opencv()
+        self.published = TopicRates()
+        self.status = {kind: DeviceStatus() for kind in self.kinds}
+        self.devices: dict[str, Device] = {}
+        self._stop = threading.Event()
+        self._wake = threading.Event()  # a command for the base came, or the node stops
+        self._lock = threading.Lock()
+        self._pending_cmd: tuple[Twist, float] | None = None
+        self._pending_leds: bool | None = None
+        self._publishers = {
+            topic: session.publisher(topic) for kind in self.kinds for topic in TOPICS_OF[kind]
+        }
+        if "base" in self.kinds:
+            session.subscribe("cmd_vel", self._on_cmd_vel)
+            session.subscribe("leds", self._on_leds)
+        self._threads = [
+            threading.Thread(target=self._supervise, args=(kind,), name=f"driver-{kind}", daemon=True)
+            for kind in self.kinds
+        ]
+        for thread in self._threads:
+            thread.start()
+
+    # -- bus callbacks (zenoh threads: store and wake, nothing more)
+
+    def _on_cmd_vel(self, msg: Any) -> None:
+        with self._lock:
+            self._pending_cmd = (msgs.msg_to_twist(msg), time.monotonic())
+        self._wake.set()
+
+    def _on_leds(self, msg: Any) -> None:
+        with self._lock:
+            self._pending_leds = bool(msg.data)
+        self._wake.set()
+
+    # -- device threads
+
+    def _supervise(self, kind: str) -> None:
+        """Open, serve and reopen one device until the node stops."""
+        status = self.status[kind]
+        backoff = BACKOFF_MIN
+        while not self._stop.is_set():
+            readings = status.readings
+            try:
+                device = open_device(self.backend, kind, self.config)
+            except (DeviceError, OSError) as exc:
+                self._failed(kind, "open", exc, backoff)
+            else:
+                status.opens += 1
+                with self._lock:
+                    self.devices[kind] = device
+                presence = self.session.presence(kind)
+                status.state = "up"
+                try:
+                    self._serve(kind, device)
+                except DeviceClosed:
+                    if not self._stop.is_set():
+                        self._failed(kind, "read", DeviceError("closed under the node"), BACKOFF_MIN)
+                except (DeviceError, OSError) as exc:
+                    if status.readings > readings:  # it worked for a while: start the backoff over
+                        backoff = BACKOFF_MIN
+                    self._failed(kind, "read", exc, backoff)
+                finally:
+                    presence.withdraw()
+                    self._close_device(kind, device)
+            if self._stop.wait(backoff):
+                break
+            backoff = min(backoff * 2, BACKOFF_MAX)
+        status.state = "closed"
+
+    def _failed(self, kind: str, what: str, exc: BaseException, retry_in: float) -> None:
+        status = self.status[kind]
+        status.state = "down"
+        status.failures += 1
+        status.last_error = f"{type(exc).__name__}: {exc}"
+        LOG.warning(
+            "%s %s failed (%d so far): %s; reopening in %.1f s",
+            kind,
+            what,
+            status.failures,
+            status.last_error,
+            retry_in,
+        )
+
+    def _close_device(self, kind: str, device: Device) -> None:
+        with self._lock:
+            if self.devices.get(kind) is device:
+                del self.devices[kind]
+        try:
+            device.close()
+        except Exception as exc:
+            LOG.warning("closing the %s failed: %s", kind, exc)
+
+    def _serve(self, kind: str, device: Device) -> None:
+        """Read the device and publish until the node stops; a device error propagates."""
+        serve: Callable[[Any], Iterator[None]] = {
+            "lidar": self._serve_lidar,
+            "camera": self._serve_camera,
+            "gamepad": self._serve_gamepad,
+            "base": self._serve_base,
+        }[kind]
+        for _ in serve(device):
+            self.status[kind].readings += 1
+
+    def _put(self, topic: str, msg: Any) -> None:
+        self._publishers[topic].put(msg)
+        self.published.tick(topic)
+
+    def _read_timeout(self, rate: float) -> float:
+        return max(1.0, 3.0 / rate)
+
+    def _serve_lidar(self, lidar: Lidar) -> Iterator[None]:
+        while not self._stop.is_set():
+            scan = lidar.read(timeout=self._read_timeout(10.0))
+            self._put("scan", msgs.scan_to_msg(scan))
+            yield
+
+    def _serve_camera(self, camera: Camera) -> Iterator[None]:
+        cam = self.config["camera"]
+        size = self.config["observation"]["image_size"]
+        while not self._stop.is_set():
+            frame = camera.read(timeout=self._read_timeout(cam["rate"]))
+            self._put("image/compressed", msgs.frame_to_compressed(frame, cam["jpeg_quality"]))
+            view = Frame(frame.stamp, policy_view(frame.image, size), frame.frame_id)
+            self._put("image", msgs.frame_to_image(view))
+            yield
+
+    def _serve_gamepad(self, pad: Gamepad) -> Iterator[None]:
+        gp = self.config["gamepad"]
+        profile = dataclasses.replace(get_profile(gp["profile"]), deadzone=gp["deadzone"])
+        for _ in self._ticks(1.0 / gp["rate"]):
+            state = pad.read()
+            axes, buttons = state.axes, state.buttons
+            if state.connected and not (axes or buttons):
+                axes, buttons = profile.encode(state)  # a pad that only knows names (mock, teacher)
+            self._put("joy", msgs.joy_to_msg(state.stamp, axes, buttons))
+            yield
+
+    def _serve_base(self, base: Base) -> Iterator[None]:
+        with self._lock:  # a command that came while the base was down is stale now
+            self._pending_cmd = None
+        period = 1.0 / self.config["base"]["rate"]
+        due = time.monotonic()
+        while not self._stop.is_set():
+            self._apply_commands(base)
+            now = time.monotonic()
+            if now >= due:
+                self._publish_base(base)
+                due = max(due + period, now)
+                yield
+            self._wake.wait(max(0.0, due - time.monotonic()))  # a command or stop() wakes it early
+            self._wake.clear()
+        base.stop()
+        LOG.info("base stopped: last command %s", base.last_command)
+        self._publish_base(base)  # the final state: a zero twist where the base reports its command
+
+    def _apply_commands(self, base: Base) -> None:
+        with self._lock:
+            cmd, leds = self._pending_cmd, self._pending_leds
+            self._pending_cmd = self._pending_leds = None
+        if cmd is not None and time.monotonic() - cmd[1] < base.cmd_timeout:
+            base.drive(cmd[0].linear, cmd[0].angular)
+        if leds is not None:
+            base.indicate(leds)
+
+    def _publish_base(self, base: Base) -> None:
+        odom = base.odometry()
+        self._put("odom", msgs.odometry_to_msg(odom))
+        volts = base.battery()
+        if volts is not None:
+            self._put("battery", msgs.battery_to_msg(odom.stamp, volts))
+        imu = base.imu()
+        if imu is not None:
+            self._put("imu", msgs.imu_to_msg(imu))
+        for reading in base.ranges():  # frame "range_fl" or "fl" -> topic range/fl
+            topic = "range/" + reading.frame_id.rsplit("_", 1)[-1]
+            if topic in RANGE_TOPICS:
+                self._put(topic, msgs.range_to_msg(reading))
+
+    def _ticks(self, period: float) -> Iterator[None]:
+        """Yield every ``period`` s until the node stops."""
+        due = time.monotonic()
+        while not self._stop.is_set():
+            yield
+            due = max(due + period, time.monotonic())
+            self._stop.wait(due - time.monotonic())
+
+    # -- lifecycle
+
+    def stop(self) -> None:
+        """Ask every device thread to finish (non-blocking)."""
+        self._stop.set()
+        self._wake.set()
+
+    def close(self) -> None:
+        """Stop the base, close every device, within about ``SHUTDOWN_BUDGET`` s."""
+        self.stop()
+        deadline = time.monotonic() + SHUTDOWN_BUDGET
+        for thread in self._threads:
+            thread.join(max(0.0, deadline - time.monotonic()))
+        with self._lock:
+            leftover = list(self.devices.items())
+        for kind, device in leftover:  # a thread stuck in a read: close the device under it
+            LOG.warning("%s thread did not finish in time; closing the device under it", kind)
+            self._close_device(kind, device)
+
+    def __enter__(self) -> DriverNode:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def _require_opencv() -> None:
+    try:
+        importlib.import_module("cv2")
+    except ImportError:
+        raise DriverNotAvailable(
+            "the camera's JPEG stream needs OpenCV; install it with: pip install 'lira-hw[hw]'"
+        ) from None
+
+
+# ---------------------------------------------------------------------------------------------
+# Command line
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """``up --backend NAME`` with the simulator's flags and ``--record``."""
+    parser.add_argument("--backend", choices=("hw", "mock", "sim"), default="hw", help="device backend")
+    parser.add_argument("--world", help="sim: world name (sim.world)")
+    parser.add_argument("--seed", type=int, help="sim: world seed (sim.seed)")
+    step = parser.add_mutually_exclusive_group()
+    step.add_argument("--lockstep", dest="lockstep", action="store_true", default=None, help="sim: lockstep")
+    step.add_argument("--realtime", dest="lockstep", action="store_false", help="sim: follow the wall clock")
+    parser.add_argument("--gui", action="store_true", default=None, help="sim: show the PyBullet window")
+    parser.add_argument(
+        "--gamepad", choices=("teacher", "hw"), default="teacher", help="sim: scripted teacher or a real pad"
+    )
+
+
+def sim_overrides(args: argparse.Namespace) -> dict[str, Any]:
+    """The ``sim.*`` config keys the simulator flags given on the command line set."""
+    flags = {
+        "sim.world": args.world,
+        "sim.seed": args.seed,
+        "sim.lockstep": args.lockstep,
+        "sim.gui": args.gui,
+    }
+    return {key: value for key, value in flags.items() if value is not None}
+
+
+def run(args: argparse.Namespace, config: Config) -> int:
+    """Run the driver node until Ctrl-C or SIGTERM."""
+    if args.backend == "sim":
+        config = config.with_overrides(sim_overrides(args))
+        try:
+            sim_node = importlib.import_module("sim.node")
+        except ImportError as exc:
+            raise DriverNotAvailable(
+                f"the sim backend needs {exc.name or exc}; install it with: pip install 'lira-hw[sim]'"
+            ) from None
+        return int(sim_node.run_node(config, gamepad=args.gamepad) or 0)
+    with bus.open_session(config) as session, DriverNode(config, args.backend, session) as node:
+        try:
+            _show_status(node)
+        finally:
+            node.stop()
+    return 0
+
+
+def _show_status(node: DriverNode) -> None:
+    """Live table of topic rates and device states on a terminal, a log line every 10 s otherwise."""
+    if not sys.stdout.isatty():
+        while True:
+            time.sleep(10.0)
+            print(f"driver ({node.backend}): {node.published.summary()}", flush=True)
+    from rich.live import Live
+
+    with Live(_status_table(node), refresh_per_second=2, transient=True) as live:
+        while True:
+            time.sleep(0.5)
+            live.update(_status_table(node))
+
+
+def _status_table(node: DriverNode) -> Any:
+    from rich.table import Table
+
+    table = Table(title=f"lira-hw up --backend {node.backend}  (robot {node.session.robot})")
+    for column in ("device", "state", "opens", "failures", "topic", "rate [Hz]", "messages"):
+        table.add_column(column, justify="right" if column in ("opens", "failures", "rate [Hz]") else "left")
+    for kind, status in node.status.items():
+        topics = [t for t in TOPICS_OF[kind] if node.published.counts[t]] or ["-"]
+        state = status.state + (f" ({status.last_error})" if status.state == "down" else "")
+        for i, topic in enumerate(topics):
+            first = i == 0
+            table.add_row(
+                kind if first else "",
+                state if first else "",
+                str(status.opens) if first else "",
+                str(status.failures) if first else "",
+                topic,
+                f"{node.published.rate(topic):.1f}" if topic != "-" else "",
+                str(node.published.counts[topic]) if topic != "-" else "",
+            )
+    return table
