@@ -1,0 +1,93 @@
+"""``lira-hw topics``: which topics are live, at what rate, how many were malformed; which devices are up.
+
+Listens to every key of the robot for ``--duration`` seconds, decodes each sample with its topic's
+type (so a malformed payload is counted, not shown), then prints a table, or one JSON object with
+``--json``. Device presence comes from the drivers' liveliness tokens.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import threading
+import time
+from collections import Counter
+from typing import Any
+
+import zenoh
+
+from lira_hw import bus, msgs
+from lira_hw.config import Config
+from lira_hw.errors import ProtocolError
+from lira_hw.nodes.rates import TopicRates
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """``topics [--duration S] [--json]``."""
+    parser.add_argument("--duration", type=float, default=3.0, help="seconds to listen")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+
+
+class TopicCensus:
+    """Counts every sample under the robot's keys: per topic received, malformed, and the rate."""
+
+    def __init__(self, session: bus.Session, window: float) -> None:
+        self.rates = TopicRates(window=window)
+        self.malformed: Counter[str] = Counter()
+        self._session = session
+        self._lock = threading.Lock()
+        session.subscribe_raw("**", self._on_sample)
+
+    def _on_sample(self, sample: zenoh.Sample) -> None:
+        name = self._session.topic_of(sample.key_expr)
+        spec = bus.TOPICS.get(name)
+        try:
+            if spec is None:
+                raise ProtocolError(f"no topic {name!r}")
+            msgs.decode(sample.payload.to_bytes(), spec.msgtype)
+        except ProtocolError:
+            with self._lock:
+                self.malformed[name] += 1
+            return
+        self.rates.tick(name)
+
+    def report(self, alive: set[str]) -> dict[str, Any]:
+        """``{"topics": {name: {type, rate_hz, messages, malformed}}, "devices": [...]}``."""
+        with self._lock:
+            malformed = dict(self.malformed)
+        names = sorted(set(self.rates.topics()) | set(malformed))
+        topics = {
+            name: {
+                "type": bus.TOPICS[name].msgtype if name in bus.TOPICS else None,
+                "rate_hz": round(self.rates.rate(name), 2),
+                "messages": self.rates.counts[name],
+                "malformed": malformed.get(name, 0),
+            }
+            for name in names
+        }
+        return {"topics": topics, "devices": sorted(alive)}
+
+
+def run(args: argparse.Namespace, config: Config) -> int:
+    """Listen for ``--duration`` seconds and print what was seen."""
+    with bus.open_session(config) as session:
+        census = TopicCensus(session, window=args.duration)
+        time.sleep(args.duration)
+        report = census.report(session.alive())
+    if args.json:
+        print(json.dumps(report))
+        return 0
+    from rich.console import Console
+    from rich.table import Table
+
+    table = Table(title=f"lira/{config['robot']['name']}: {args.duration:g} s")
+    for column in ("topic", "type", "rate [Hz]", "messages", "malformed"):
+        table.add_column(column, justify="right" if column not in ("topic", "type") else "left")
+    for name, row in report["topics"].items():
+        table.add_row(
+            name, row["type"] or "?", f"{row['rate_hz']:.1f}", str(row["messages"]), str(row["malformed"])
+        )
+    console = Console()
+    console.print(table)
+    console.print("devices alive: " + (", ".join(report["devices"]) or "none"))
+    return 0
