@@ -1,0 +1,178 @@
+"""``lira-hw replay``: republish a recorded log's raw CDR onto the bus, at its own pace or faster.
+
+Messages go out in recorded order; with ``rate`` R the gaps between their receipt times are divided
+by R; ``as_fast_as_possible`` sends back to back with blocking congestion control, so the pace is
+what the subscribers take. Topics that are not bus topics, or whose type differs from the bus's, are
+skipped and counted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import threading
+import time
+from collections import Counter
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from lira_hw import bus
+from lira_hw.config import Config
+from lira_hw.errors import LiraError
+from lira_hw.logs import Log, LogMessage, ros_topic
+
+
+@dataclass
+class ReplayStats:
+    """What a replay sent, per bus topic; what it skipped (not a bus topic, wrong type); passes done."""
+
+    sent: Counter[str] = field(default_factory=Counter)
+    skipped: Counter[str] = field(default_factory=Counter)
+    passes: int = 0
+    elapsed: float = 0.0
+
+
+class Replayer:
+    """Republishes a log: ``Replayer(session, "run.mcap", rate=2).run()``; ``stop()`` from another thread."""
+
+    def __init__(
+        self,
+        session: bus.Session,
+        paths: str | Path | Iterable[str | Path],
+        *,
+        rate: float = 1.0,
+        loop: bool = False,
+        topics: Iterable[str] | None = None,
+        as_fast_as_possible: bool = False,
+        wait_subscribers: float = 1.0,
+    ) -> None:
+        if rate <= 0:
+            raise LiraError(f"replay rate must be > 0, got {rate}")
+        self.session = session
+        self.log = Log(paths)
+        self.rate = rate
+        self.loop = loop
+        self.topics = None if topics is None else [t.lstrip("/") for t in topics]
+        self.as_fast_as_possible = as_fast_as_possible
+        self.wait_subscribers = wait_subscribers
+        self.summary = self.log.summary()
+        self.stats = ReplayStats()
+        self._stop = threading.Event()
+        self._publishers: dict[str, bus.Publisher] = {}
+
+    @property
+    def total(self) -> int:
+        """Messages one pass sends."""
+        return sum(t.count for name, t in self.summary.topics.items() if self._replayable(name, t.msgtype))
+
+    def stop(self) -> None:
+        """Make ``run`` return after the message in flight."""
+        self._stop.set()
+
+    def run(self, progress: Callable[[LogMessage], None] | None = None) -> ReplayStats:
+        """Replay (every pass when looping) until done or stopped; ``progress(m)`` after each send."""
+        self._declare()
+        start = time.monotonic()
+        try:
+            while self._pass(progress):
+                self.stats.passes += 1
+                if not self.loop or not self.stats.sent:
+                    break
+        finally:
+            self.stats.elapsed = time.monotonic() - start
+        return self.stats
+
+    def _replayable(self, name: str, msgtype: str) -> bool:
+        spec = bus.TOPICS.get(name)
+        wanted = self.topics is None or name in self.topics
+        return wanted and spec is not None and spec.msgtype == msgtype
+
+    def _declare(self) -> None:
+        """Publishers for the log's topics, then a short wait so that subscribers see them."""
+        for name, t in self.summary.topics.items():
+            if not self._replayable(name, t.msgtype):
+                continue
+            spec = bus.topic(name)
+            if self.as_fast_as_possible:
+                spec = dataclasses.replace(spec, block=True)
+            self._publishers[name] = bus.Publisher(self.session.zenoh, self.session.key(name), spec)
+        deadline = time.monotonic() + self.wait_subscribers
+        while time.monotonic() < deadline and not all(p.matched for p in self._publishers.values()):
+            time.sleep(0.02)
+
+    def _pass(self, progress: Callable[[LogMessage], None] | None) -> bool:
+        """One pass over the log; False when stopped before its end."""
+        first: int | None = None
+        wall = time.monotonic()
+        for m in self.log.raw(self.topics):
+            pub = self._publishers.get(m.topic)
+            if pub is None or pub.spec.msgtype != m.msgtype:
+                self.stats.skipped[m.topic] += 1
+                continue
+            if first is None:
+                first = m.log_time
+            if not self.as_fast_as_possible:
+                delay = wall + (m.log_time - first) * 1e-9 / self.rate - time.monotonic()
+                if delay > 0 and self._stop.wait(delay):
+                    return False
+            if self._stop.is_set():
+                return False
+            pub.put_raw(m.data)
+            self.stats.sent[m.topic] += 1
+            if progress is not None:
+                progress(m)
+        return True
+
+
+# ---------------------------------------------------------------------------------------------
+# CLI
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """``replay FILE [--rate R] [--loop] [--topics ...] [--as-fast-as-possible]``."""
+    parser.add_argument("files", nargs="+", metavar="FILE", help="MCAP log (file, split files or directory)")
+    parser.add_argument("--rate", type=float, default=1.0, help="speed factor on the recorded timing")
+    parser.add_argument("--loop", action="store_true", help="start again at the end")
+    parser.add_argument("--topics", nargs="+", metavar="TOPIC", help="only these bus topics")
+    parser.add_argument(
+        "--as-fast-as-possible", action="store_true", help="no timing: as fast as the subscribers take it"
+    )
+
+
+def run(args: argparse.Namespace, config: Config) -> int:
+    """Replay with a progress bar; Ctrl-C stops."""
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    console = Console(stderr=True)
+    with bus.open_session(config) as session:
+        replayer = Replayer(
+            session,
+            args.files,
+            rate=args.rate,
+            loop=args.loop,
+            topics=args.topics,
+            as_fast_as_possible=args.as_fast_as_possible,
+        )
+        columns = (TextColumn("replay"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
+        with Progress(*columns, console=console) as bar:
+            task = bar.add_task("replay", total=replayer.total)
+
+            total = max(replayer.total, 1)
+
+            def advance(m: LogMessage) -> None:
+                bar.update(task, completed=(replayer.stats.sent.total() - 1) % total + 1)
+
+            try:
+                replayer.run(advance)
+            except KeyboardInterrupt:
+                replayer.stop()
+    stats = replayer.stats
+    console.print(
+        f"sent {stats.sent.total()} messages on {len(stats.sent)} topics in {stats.elapsed:.1f} s"
+        f" ({stats.passes} pass{'es' if stats.passes != 1 else ''})"
+    )
+    for name, n in sorted(stats.skipped.items()):
+        console.print(f"skipped {n} messages of {ros_topic(name)} (not a bus topic or another type)")
+    return 0
