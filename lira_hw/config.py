@@ -67,6 +67,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "max_linear": Key(0.20, "linear velocity limit [m/s]", positive),
         "max_angular": Key(math.radians(210.0), "angular velocity limit [rad/s]", positive),
         "cmd_timeout": Key(0.5, "stop when no cmd_vel came for this long [s]", positive),
+        "sync_timeout": Key(
+            5.0, "renegotiate rosserial topics when the firmware asked no time for this long [s]", positive
+        ),
         "rate": Key(20.0, "odometry and battery publish rate [Hz]", positive),
     },
     "lidar": {
@@ -76,6 +79,10 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "model": Key("auto", "auto, a1, a2 or a3", one_of("auto", "a1", "a2", "a3")),
         "mode": Key("standard", "scan mode", one_of("standard", "express", "dense")),
         "range_max": Key(12.0, "longest valid range [m]", positive),
+        "beams": Key(360, "evenly spaced angles per revolution (a bin with no sample is inf)", positive),
+        "pwm": Key(660, "motor PWM for A2/A3 (SET_MOTOR_PWM, 0-1023)", positive),
+        "mount_yaw_deg": Key(0.0, "yaw of the lidar's 0 degree mark relative to straight ahead [deg]"),
+        "timeout": Key(1.0, "restart the scan when no valid sample came for this long [s]", positive),
     },
     "camera": {
         "enabled": Key(True, "open the camera"),
@@ -130,6 +137,39 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "step_timeout": Key(1.0, "in lockstep, step anyway after this long without cmd_vel [s]", positive),
         "gui": Key(False, "show the PyBullet window"),
         "odom_noise": Key(0.0, "relative noise on wheel odometry", non_negative),
+        "length": Key(
+            0.0, "course length [m]; 0: the world's own (line 60, forest 40, paper-course 120)", non_negative
+        ),
+        "obstacles": Key(
+            -1,
+            "obstacle count; -1: the world's own density (paper-course 21 per 120 m)",
+            lambda v: None if v >= -1 else "must be >= -1",
+        ),
+        "obstacle_size": Key(0.3, "nominal obstacle width [m]; each varies by +-20% with the seed", positive),
+        "line_width": Key(0.08, "width of the painted line [m]", positive),
+        "substeps": Key(10, "physics substeps (collision checks) per control period", positive),
+        "lidar_beams": Key(130, "beams of the simulated LiDAR", positive),
+        "lidar_fov_deg": Key(130.0, "field of view of the simulated LiDAR, centred ahead [deg]", positive),
+        "lidar_range_min": Key(0.15, "shortest range of the simulated LiDAR [m]", positive),
+    },
+    "teacher": {
+        "speed": Key(0.2, "the scripted teacher's cruise speed [m/s]", positive),
+        "lookahead": Key(0.45, "pure-pursuit lookahead along the planned path [m]", positive),
+        "clearance": Key(0.2, "gap the teacher keeps between the robot's side and an obstacle [m]", positive),
+        "ramp": Key(1.3, "length of the swerve to and from an obstacle's passing offset [m]", positive),
+        "distance_tol": Key(0.25, "take over when this far off the planned path [m]", positive),
+        "heading_tol_deg": Key(40.0, "take over when the heading is this far off the path's [deg]", positive),
+        "min_clearance": Key(
+            0.1, "take over when the robot comes this close to an obstacle [m]", non_negative
+        ),
+        "command_tol": Key(0.5, "take over when the executed command is this far off (normalised)", positive),
+        "patience": Key(
+            0.6, "a wrong command must last this long before the teacher takes over [s]", non_negative
+        ),
+        "hold": Key(1.0, "once in control, keep it at least this long [s]", non_negative),
+        "agree_tol": Key(
+            0.15, "hold green while one expert's action is this close to mine (normalised)", positive
+        ),
     },
     "record": {
         "compression": Key("lz4", "chunk compression", one_of("lz4", "zstd", "none")),

@@ -1,0 +1,315 @@
+"""The scripted teacher: what a careful person would command, and when they would take the gamepad.
+
+``Teacher`` plans, once per world, a lateral offset from the centre line along the progress: zero on
+the open line, a smooth swerve to pass each obstacle at a safe gap and back. ``desired_action(truth)``
+follows that path by pure pursuit; it depends on the ground truth alone, so demonstrations can call it
+in-process. ``TeacherGamepad`` is a ``Gamepad`` that holds blue (deadman) and steers when the robot
+asks, or when the executed command or the pose goes wrong beyond ``[teacher]`` tolerances, and holds
+green (long-term) while exactly one expert's action agrees with its own.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from lira_hw.config import Config
+from lira_hw.interfaces import Clock, Gamepad, GamepadState, Twist
+from sim.physics import GroundTruth, RobotSpec
+from sim.world import Obstacle, WorldSpec
+
+DS = 0.05  # [m] resolution of the planned offset profile
+
+
+@dataclass(frozen=True)
+class TeacherParams:
+    """How the teacher drives and how patient it is; see ``[teacher]`` in the config."""
+
+    speed: float = 0.2
+    lookahead: float = 0.45
+    clearance: float = 0.2
+    ramp: float = 1.3
+    distance_tol: float = 0.25
+    heading_tol: float = math.radians(40.0)
+    min_clearance: float = 0.1
+    command_tol: float = 0.5
+    patience: float = 0.6
+    hold: float = 1.0
+    agree_tol: float = 0.15
+    max_linear: float = 0.2
+    max_angular: float = math.radians(210.0)
+
+    @classmethod
+    def from_config(cls, config: Config) -> TeacherParams:
+        """The parameters of ``[teacher]``, with the base's limits."""
+        t, base = config["teacher"], config["base"]
+        return cls(
+            speed=min(t["speed"], base["max_linear"]),
+            lookahead=t["lookahead"],
+            clearance=t["clearance"],
+            ramp=t["ramp"],
+            distance_tol=t["distance_tol"],
+            heading_tol=math.radians(t["heading_tol_deg"]),
+            min_clearance=t["min_clearance"],
+            command_tol=t["command_tol"],
+            patience=t["patience"],
+            hold=t["hold"],
+            agree_tol=t["agree_tol"],
+            max_linear=base["max_linear"],
+            max_angular=base["max_angular"],
+        )
+
+    def normalised(self, twist: Twist) -> tuple[float, float]:
+        """A twist as stick deflections: each component over its limit, clipped to [-1, 1]."""
+        return (
+            max(-1.0, min(1.0, twist.linear / self.max_linear)),
+            max(-1.0, min(1.0, twist.angular / self.max_angular)),
+        )
+
+    def difference(self, a: Twist, b: Twist) -> float:
+        """The larger of the two normalised component differences between two twists."""
+        (al, aa), (bl, ba) = self.normalised(a), self.normalised(b)
+        return max(abs(al - bl), abs(aa - ba))
+
+
+class Teacher:
+    """Plans the path a careful driver takes through a world and follows it by pure pursuit."""
+
+    def __init__(
+        self, spec: WorldSpec, params: TeacherParams = TeacherParams(), robot: RobotSpec | None = None
+    ):
+        self.spec, self.params, self.robot = spec, params, robot or RobotSpec()
+        self._s = np.arange(0.0, spec.length + DS, DS)
+        self._offset = plan_offsets(spec, self._s, params, self.robot)
+
+    def offset_at(self, progress: float) -> float:
+        """The planned lateral offset from the centre line at ``progress`` [m], left positive."""
+        return float(np.interp(progress, self._s, self._offset))
+
+    def path_point(self, progress: float) -> tuple[float, float, float]:
+        """The planned path's point and heading at ``progress`` (extended straight past the end)."""
+        line = self.spec.line
+        s = min(max(progress, 0.0), line.length)
+        (x, y), heading = line.points_at(s), float(line.heading_at(s))
+        extra = progress - s
+        off = self.offset_at(s)
+        return (
+            float(x) + extra * math.cos(heading) - off * math.sin(heading),
+            float(y) + extra * math.sin(heading) + off * math.cos(heading),
+            heading,
+        )
+
+    def tracking_error(self, truth: GroundTruth) -> tuple[float, float]:
+        """How far the robot is off the planned path [m] and off its heading [rad]."""
+        heading = float(self.spec.line.heading_at(truth.progress))
+        return truth.distance - self.offset_at(truth.progress), wrap(truth.yaw - heading)
+
+    def desired_action(self, truth: GroundTruth) -> Twist:
+        """The command a careful person gives in ``truth``: pure pursuit of the planned path."""
+        p = self.params
+        if truth.done:
+            return Twist()
+        tx, ty, _ = self.path_point(truth.progress + p.lookahead)
+        dx, dy = tx - truth.x, ty - truth.y
+        c, s = math.cos(truth.yaw), math.sin(truth.yaw)
+        fx, fy = c * dx + s * dy, -s * dx + c * dy
+        alpha = math.atan2(fy, fx)
+        if abs(alpha) > math.pi / 2:  # the path is behind: turn on the spot towards it
+            return Twist(0.0, math.copysign(p.max_angular / 2, alpha))
+        v = p.speed * max(0.3, 1.0 - abs(alpha) / (math.pi / 2))
+        w = v * 2.0 * math.sin(alpha) / max(math.hypot(fx, fy), 1e-3)
+        return Twist(v, max(-p.max_angular, min(p.max_angular, w)))
+
+
+def wrap(angle: float) -> float:
+    """An angle in (-pi, pi]."""
+    return math.atan2(math.sin(angle), math.cos(angle))
+
+
+def plan_offsets(spec: WorldSpec, s: np.ndarray, params: TeacherParams, robot: RobotSpec) -> np.ndarray:
+    """The lateral offset profile along ``s``: a smooth swerve around each obstacle near the line.
+
+    Each obstacle in the way gets a plateau at the passing offset (its side plus half the robot plus
+    the clearance) over its extent, with cosine ramps of ``params.ramp`` before and after. Of the two
+    sides the teacher takes the one that keeps the larger gap to every obstacle, then the nearer one.
+    """
+    offset = np.zeros_like(s)
+    placed = [_footprint(spec, o) for o in spec.obstacles]
+    for s_o, d_o, half_s, half_d in placed:
+        need = half_d + robot.width / 2 + params.clearance
+        if abs(d_o) >= need:
+            continue
+        plateau = half_s + robot.length / 2 + 0.1
+        options = []
+        for target in (d_o + need, d_o - need):
+            trial = _merge(offset, _bump(s, s_o, plateau, params.ramp, target))
+            gap = _min_gap(s, trial, placed, robot)
+            options.append((round(gap, 3), -abs(target), target, trial))
+        offset = max(options, key=lambda o: o[:3])[3]
+    return offset
+
+
+def _footprint(spec: WorldSpec, o: Obstacle) -> tuple[float, float, float, float]:
+    """An obstacle in line coordinates: progress, signed offset, half extents along and across."""
+    proj = spec.line.project(o.x, o.y)
+    if o.shape == "cylinder":
+        return proj.progress, proj.distance, o.width / 2, o.width / 2
+    rel = o.yaw - proj.heading
+    c, s = abs(math.cos(rel)), abs(math.sin(rel))
+    return (
+        proj.progress,
+        proj.distance,
+        o.length / 2 * c + o.width / 2 * s,
+        o.length / 2 * s + o.width / 2 * c,
+    )
+
+
+def _bump(s: np.ndarray, centre: float, plateau: float, ramp: float, height: float) -> np.ndarray:
+    u = np.clip((plateau + ramp - np.abs(s - centre)) / ramp, 0.0, 1.0)
+    return height * (0.5 - 0.5 * np.cos(math.pi * u))
+
+
+def _merge(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return np.where(np.abs(b) > np.abs(a), b, a)
+
+
+def _min_gap(s: np.ndarray, offset: np.ndarray, placed: Sequence, robot: RobotSpec) -> float:
+    """Smallest lateral gap between the robot's side on the path and an obstacle it passes."""
+    gap = math.inf
+    for s_o, d_o, half_s, half_d in placed:
+        near = np.abs(s - s_o) <= half_s + robot.length / 2
+        if near.any():
+            gap = min(gap, float(np.min(np.abs(offset[near] - d_o))) - half_d - robot.width / 2)
+    return gap
+
+
+@dataclass(frozen=True)
+class ExpertView:
+    """What the teach node last said: whether it asks, and each policy's action (from ``decision``)."""
+
+    stamp: float
+    queried: bool
+    names: tuple[str, ...]
+    actions: tuple[Twist, ...]
+
+
+class TeacherGamepad(Gamepad):
+    """A ``Gamepad`` played by the scripted teacher, reading the sim's ground truth.
+
+    Feed it what the teach node does with ``observe_decision`` (the ``decision`` topic) and
+    ``observe_command`` (``cmd_vel``); every ``read()`` decides anew. ``reason`` says why it holds
+    blue, ``takeovers`` counts how often it took control.
+    """
+
+    def __init__(
+        self,
+        teacher: Teacher,
+        truth: Callable[[], GroundTruth],
+        *,
+        period: float = 0.2,
+        clock: Clock | None = None,
+    ) -> None:
+        self.teacher = teacher
+        self.params = teacher.params
+        self._truth = truth
+        self._period = period
+        self._view: ExpertView | None = None
+        self._command: Twist | None = None
+        self._feed_lock = threading.Lock()
+        self._until = -math.inf
+        self._wrong_since: float | None = None
+        self._green: str | None = None
+        self.reason = ""
+        self.takeovers = 0
+        super().__init__(clock=clock or (lambda: truth().stamp))
+
+    def observe_decision(
+        self,
+        stamp: float,
+        queried: bool,
+        names: Sequence[str],
+        linear: Sequence[float],
+        angular: Sequence[float],
+    ) -> None:
+        """What the teach node decided at ``stamp``: its query flag and every policy's action."""
+        actions = tuple(Twist(float(v), float(w)) for v, w in zip(linear, angular, strict=False))
+        with self._feed_lock:
+            self._view = ExpertView(stamp, bool(queried), tuple(names), actions)
+
+    def observe_command(self, twist: Twist) -> None:
+        """The command the robot executes (``cmd_vel``)."""
+        with self._feed_lock:
+            self._command = twist
+
+    def _open(self) -> None:
+        pass
+
+    def _close(self) -> None:
+        pass
+
+    def _read(self) -> GamepadState:
+        truth = self._truth()
+        now, p = truth.stamp, self.params
+        desired = self.teacher.desired_action(truth)
+        with self._feed_lock:
+            view, command = self._view, self._command
+        if view is not None and view.stamp < now - 1.5 * self._period:
+            view = None  # the teach node went quiet: nothing it said still holds
+        reasons = self._reasons(truth, desired, view, command)
+        lateral, heading = self.teacher.tracking_error(truth)
+        holding = now < self._until
+        recovering = abs(lateral) > p.distance_tol / 2 or abs(heading) > p.heading_tol / 2
+        if reasons or (holding and recovering):
+            if not holding:
+                self.takeovers += 1
+            self._until = max(self._until, now + p.hold) if holding else now + p.hold
+            self.reason = ", ".join(reasons) or self.reason
+        deadman = now < self._until
+        if not deadman:
+            self.reason = ""
+        self._green = self._long_term(desired, view)
+        linear, angular = p.normalised(desired) if deadman and not truth.done else (0.0, 0.0)
+        return GamepadState(
+            stamp=now, linear=linear, angular=angular, deadman=deadman, long_term=self._green is not None
+        )
+
+    def _reasons(
+        self, truth: GroundTruth, desired: Twist, view: ExpertView | None, command: Twist | None
+    ) -> list[str]:
+        p = self.params
+        reasons = []
+        if view is not None and view.queried:
+            reasons.append("asked")
+        lateral, heading = self.teacher.tracking_error(truth)
+        if abs(lateral) > p.distance_tol:
+            reasons.append(f"{lateral:+.2f} m off the path")
+        if abs(heading) > p.heading_tol:
+            reasons.append(f"heading {math.degrees(heading):+.0f} deg off")
+        if truth.clearance < p.min_clearance:
+            reasons.append(f"{truth.clearance:.2f} m from an obstacle")
+        if command is not None and p.difference(command, desired) > p.command_tol:
+            if self._wrong_since is None:
+                self._wrong_since = truth.stamp
+            if truth.stamp - self._wrong_since >= p.patience - 1e-9:
+                reasons.append("wrong command")
+        else:
+            self._wrong_since = None
+        return reasons
+
+    def _long_term(self, desired: Twist, view: ExpertView | None) -> str | None:
+        """The expert to keep with green: the one that agrees with me, while it still does."""
+        if view is None:
+            return None
+        agreeing = [
+            name
+            for name, action in zip(view.names, view.actions, strict=False)
+            if "novice" not in name.lower()
+            and self.params.difference(action, desired) < self.params.agree_tol
+        ]
+        if self._green in agreeing:
+            return self._green
+        return agreeing[0] if len(agreeing) == 1 else None
