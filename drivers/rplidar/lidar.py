@@ -1,0 +1,275 @@
+"""The RPLiDAR A1/A2/A3 driver: a reader thread that keeps the device scanning and the latest turn.
+
+Start-up (and every restart): stop and flush, GET_INFO, GET_HEALTH (RESET on a protection stop),
+motor on (DTR low on A1, SET_MOTOR_PWM on A2/A3), then SCAN or EXPRESS_SCAN (legacy or dense
+capsules). It restarts when no valid sample came for ``timeout`` s (a reset mid-stream, a stalled
+motor) and reopens the port after an unplug. A port without modem control (a pty) is fine.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import struct
+import threading
+import time
+from typing import Any
+
+from drivers.rplidar.protocol import (
+    CMD_GET_HEALTH,
+    CMD_GET_INFO,
+    CMD_RESET,
+    CMD_SCAN,
+    CMD_STOP,
+    CONF_SCAN_MODE_ANS_TYPE,
+    CONF_SCAN_MODE_COUNT,
+    TYPE_CAPSULE,
+    TYPE_CONF,
+    TYPE_DENSE_CAPSULE,
+    TYPE_HEALTH,
+    TYPE_INFO,
+    TYPE_MEASUREMENT,
+    CapsuleDecoder,
+    DeviceInfo,
+    StandardDecoder,
+    conf_request,
+    express_request,
+    find_descriptor,
+    parse_health,
+    parse_info,
+    pwm_request,
+    request,
+)
+from drivers.rplidar.scan import ScanAssembler
+from drivers.serial_link import SerialLink
+from lira_hw.config import Config
+from lira_hw.errors import DeviceClosed, DeviceError, DeviceTimeout, ProtocolError
+from lira_hw.interfaces import Clock, Lidar, Scan, wall_clock
+
+log = logging.getLogger(__name__)
+
+
+class RPLidar(Lidar):
+    """A Slamtec RPLiDAR A1, A2 or A3 on a serial port (115200 baud for A1/A2M8, 256000 for A2M12/A3)."""
+
+    def __init__(
+        self,
+        port: str = "/dev/ttyRPLIDAR",
+        baudrate: int = 115200,
+        *,
+        model: str = "auto",
+        mode: str = "standard",
+        beams: int = 360,
+        range_max: float = 12.0,
+        pwm: int = 660,
+        mount_yaw_deg: float = 0.0,
+        timeout: float = 1.0,
+        answer_timeout: float = 1.0,
+        settle: float = 0.01,
+        backoff: tuple[float, float] = (0.2, 2.0),
+        clock: Clock = wall_clock,
+    ) -> None:
+        if mode not in ("standard", "express", "dense"):
+            raise ValueError(f"mode must be standard, express or dense, got {mode!r}")
+        self.link = SerialLink(port, baudrate, timeout=0.02, dtr=False, backoff=backoff)
+        self.model, self.mode, self.pwm = model, mode, pwm
+        self.timeout, self.answer_timeout, self.settle = timeout, answer_timeout, settle
+        self.assembler = ScanAssembler(
+            beams, range_max=range_max, mount_yaw=math.radians(mount_yaw_deg), clock=clock
+        )
+        self.info: DeviceInfo | None = None
+        self.health: tuple[str, int] | None = None
+        self.counts: dict[str, int] = dict.fromkeys(
+            ("scans", "restarts", "resets", "reopens", "no_answer"), 0
+        )
+        self._skipped = 0
+        self._decoder: StandardDecoder | CapsuleDecoder | None = None
+        self._family = ""
+        self._cond = threading.Condition()
+        self._latest: Scan | None = None
+        self._seq = 0
+        self._read_seq = 0
+        self._reader_stop = threading.Event()
+        self._reader: threading.Thread | None = None
+        super().__init__(clock=clock)
+
+    @classmethod
+    def from_config(cls, config: Config, **kwargs: Any) -> RPLidar:
+        """The lidar of the ``[lidar]`` section."""
+        c = config["lidar"]
+        keys = ("port", "baudrate", "model", "mode", "beams", "range_max", "pwm", "mount_yaw_deg", "timeout")
+        return cls(**{**{k: c[k] for k in keys}, **kwargs})
+
+    @property
+    def skipped_bytes(self) -> int:
+        """Bytes skipped while resynchronising, over the driver's life."""
+        d = self._decoder
+        return self._skipped + (d.skipped_bytes if d is not None else 0)
+
+    @property
+    def stats(self) -> dict[str, int]:
+        """Counters: scans, restarts, resets, reopens, skipped bytes, short revolutions."""
+        return {
+            **self.counts,
+            "skipped_bytes": self.skipped_bytes,
+            "short_revolutions": self.assembler.short_revolutions,
+            "port_failures": self.link.failures,
+        }
+
+    # --- Lidar --------------------------------------------------------------------------------
+
+    def _open(self) -> None:
+        if not self.link.open():
+            raise DeviceError(f"RPLiDAR: {self.link.last_error} (is it plugged in? try `lira-hw probe`)")
+        self._reader = threading.Thread(target=self._run, name="rplidar-reader", daemon=True)
+        self._reader.start()
+
+    def _read(self, timeout: float | None) -> Scan:
+        with self._cond:
+            if not self._cond.wait_for(lambda: self._seq > self._read_seq or self._closed, timeout):
+                raise DeviceTimeout(f"no scan from the RPLiDAR within {timeout} s")
+            if self._closed:
+                raise DeviceClosed("RPLidar is closed")
+            self._read_seq = self._seq
+            return self._latest  # type: ignore[return-value]
+
+    def _make_safe(self) -> None:
+        self._reader_stop.set()
+        if self._reader is not None:
+            self._reader.join(timeout=3.0)
+        self.link.write(request(CMD_STOP))
+        self._motor(False)
+        with self._cond:
+            self._cond.notify_all()
+
+    def _close(self) -> None:
+        self.link.close()
+
+    # --- reader thread --------------------------------------------------------------------------
+
+    def _run(self) -> None:
+        while not self._reader_stop.is_set():
+            if not self.link.is_open:
+                if not self.link.open():
+                    self._reader_stop.wait(0.05)
+                    continue
+                self.counts["reopens"] += 1
+            try:
+                leftover = self._start()
+            except (TimeoutError, ProtocolError, ValueError, struct.error) as exc:
+                if self.link.is_open:
+                    log.warning("RPLiDAR start failed: %s; retrying", exc)
+                    self._reader_stop.wait(0.1)
+                continue
+            try:
+                self._stream(leftover)
+            except Exception:  # a decoder bug must not end the reader: log it and start over
+                log.exception("RPLiDAR stream failed; restarting")
+            self.counts["restarts"] += 1
+
+    def _start(self) -> bytes:
+        self.info = parse_info(self._exchange(request(CMD_GET_INFO), TYPE_INFO))
+        self.health = parse_health(self._exchange(request(CMD_GET_HEALTH), TYPE_HEALTH))
+        if self.health[0] == "Error":
+            log.warning("RPLiDAR protection stop (error code %#06x): resetting", self.health[1])
+            self.counts["resets"] += 1
+            self._stop_and_flush()
+            self.link.write(request(CMD_RESET))
+            self._reader_stop.wait(0.05)  # the boot banner is drained by the next exchange
+            self.health = parse_health(self._exchange(request(CMD_GET_HEALTH), TYPE_HEALTH))
+            if self.health[0] == "Error":
+                raise ProtocolError(
+                    f"RPLiDAR still in protection stop after reset (code {self.health[1]:#06x})"
+                )
+        self._family = self.model if self.model != "auto" else ("a1" if self.info.model >> 4 == 1 else "a2")
+        self._motor(True)
+        if self.mode == "standard":
+            self._decoder, req, dtype = StandardDecoder(), request(CMD_SCAN), TYPE_MEASUREMENT
+        else:
+            working_mode = self._dense_mode() if self.mode == "dense" else None
+            dense = working_mode is not None
+            self._decoder = CapsuleDecoder(dense=dense)
+            req = express_request(working_mode or 0)
+            dtype = TYPE_DENSE_CAPSULE if dense else TYPE_CAPSULE
+        return self._exchange(req, dtype, payload=False)
+
+    def _dense_mode(self) -> int | None:
+        """The scan-mode id whose answer type is the dense capsule (firmware >= 1.24), or None."""
+        try:
+            count = struct.unpack_from(
+                "<H", self._exchange(conf_request(CONF_SCAN_MODE_COUNT), TYPE_CONF), 4
+            )[0]
+            for mode in range(count):
+                if (
+                    self._exchange(conf_request(CONF_SCAN_MODE_ANS_TYPE, mode), TYPE_CONF)[4]
+                    == TYPE_DENSE_CAPSULE
+                ):
+                    return mode
+        except (TimeoutError, IndexError, struct.error):
+            pass
+        log.warning("RPLiDAR has no dense scan mode; using legacy express capsules")
+        return None
+
+    def _motor(self, on: bool) -> None:
+        if self._family == "a1":
+            self.link.set_dtr(not on)  # DTR low spins the A1 motor; no-op without modem control
+        elif self._family:
+            self.link.write(pwm_request(self.pwm if on else 0))
+
+    def _stop_and_flush(self) -> None:
+        self.link.write(request(CMD_STOP))
+        self._reader_stop.wait(self.settle)
+        self.link.flush_input()
+        deadline = time.monotonic() + 0.25
+        while self.link.read(65536) and time.monotonic() < deadline:
+            pass  # drain what was in flight (scan data, a reset banner)
+        self.link.flush_input()
+
+    def _exchange(self, req: bytes, dtype: int, payload: bool = True) -> bytes:
+        """Stop, flush, send ``req`` and return the answer's payload (or, for a stream, what followed)."""
+        self._stop_and_flush()
+        if not self.link.write(req):
+            raise TimeoutError("port lost")
+        buf = bytearray()
+        deadline = time.monotonic() + self.answer_timeout
+        while time.monotonic() < deadline and not self._reader_stop.is_set():
+            data = self.link.read(4096)
+            if not self.link.is_open:
+                raise TimeoutError("port lost")
+            buf += data
+            found = find_descriptor(buf, dtype)
+            if found is not None:
+                desc, end = found
+                if not payload:
+                    self._skipped += end - 7
+                    return bytes(buf[end:])
+                if len(buf) >= end + desc.length:
+                    return bytes(buf[end : end + desc.length])
+        self.counts["no_answer"] += 1
+        raise TimeoutError(f"no answer of type {dtype:#04x} to {req.hex(' ')} within {self.answer_timeout} s")
+
+    def _stream(self, leftover: bytes) -> None:
+        decoder = self._decoder
+        assert decoder is not None
+        self.assembler.reset()
+        last_valid = time.monotonic()
+        data = leftover
+        while not self._reader_stop.is_set():
+            if data:
+                samples = decoder.feed(data)
+                if len(samples):
+                    last_valid = time.monotonic()
+                    for scan in self.assembler.add(samples):
+                        with self._cond:
+                            self._latest = scan
+                            self._seq += 1
+                            self.counts["scans"] += 1
+                            self._cond.notify_all()
+            if time.monotonic() - last_valid > self.timeout:
+                log.warning("no valid RPLiDAR sample for %.1f s: restarting the scan", self.timeout)
+                break
+            data = self.link.read(65536)
+            if not self.link.is_open:
+                break
+        self._skipped += decoder.skipped_bytes
+        self._decoder = None
