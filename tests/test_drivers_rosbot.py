@@ -1,0 +1,254 @@
+"""The ROSbot rosserial driver against the documented frames and the firmware emulator over a pty."""
+
+from __future__ import annotations
+
+import os
+import time
+import tty
+
+import pytest
+import serial
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from drivers.rosbot import RosbotBase
+from drivers.rosbot.messages import deserialize, serialize
+from drivers.rosbot.rosserial import REQUEST_TOPICS, TX_STOP, FrameParser, encode_frame
+from sim.emulators.rosbot_firmware import RosbotFirmware
+from sim.emulators.sources import SyntheticRoom
+
+FAST = {"pose": 50.0, "velocity": 50.0, "battery": 20.0, "range": 20.0, "imu": 20.0, "joint_states": 20.0}
+CMD_VEL_FRAME = bytes.fromhex(
+    "FF FE 30 00 CF 65 00 9A 99 99 99 99 99 C9 3F" + "00" * 32 + "00 00 00 00 00 00 E0 3F DC"
+)
+
+
+def wait_for(predicate, timeout: float = 3.0) -> bool:
+    """Poll until ``predicate()`` holds; False after ``timeout`` s."""
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.01)
+    return True
+
+
+@pytest.fixture
+def firmware():
+    with RosbotFirmware(rates=FAST) as fw:
+        yield fw
+
+
+@pytest.fixture
+def base(firmware):
+    with RosbotBase(firmware.port, 525000, sync_timeout=1.0, negotiate_retry=0.3) as b:
+        assert b.wait_connected(3.0)
+        yield b
+
+
+# --- codec ----------------------------------------------------------------------------------------
+
+
+def test_frames_match_the_documented_bytes():
+    twist = serialize("geometry_msgs/Twist", {"linear": {"x": 0.2}, "angular": {"z": 0.5}})
+    assert encode_frame(101, twist) == CMD_VEL_FRAME
+    assert bytes.fromhex("FF FE 00 00 FF 00 00 FF") == REQUEST_TOPICS
+    assert bytes.fromhex("FF FE 00 00 FF 0B 00 F4") == TX_STOP
+    time_reply = serialize("std_msgs/Time", {"data": {"secs": 1700000000, "nsecs": 500000000}})
+    assert encode_frame(10, time_reply) == bytes.fromhex("FF FE 08 00 F7 0A 00 00 F1 53 65 00 65 CD 1D FD")
+    request = serialize("rosbot_ekf/ConfigurationRequest", {"command": "EJSM", "data": "1"})
+    assert encode_frame(100, request) == bytes.fromhex(
+        "FF FE 0D 00 F2 64 00 04 00 00 00 45 4A 53 4D 01 00 00 00 31 36"
+    )
+
+
+def test_topic_info_round_trip_matches_the_documented_frame():
+    info = {"topic_id": 128, "topic_name": "velocity", "message_type": "geometry_msgs/Twist",
+            "md5sum": "9f195f881246fdfa2798d1d3eebca84a", "buffer_size": 512}  # fmt: skip
+    frame = encode_frame(0, serialize("rosserial_msgs/TopicInfo", info))
+    assert frame[:7] == bytes.fromhex("FF FE 4D 00 B2 00 00") and frame[7:9] == bytes.fromhex("80 00")
+    assert frame[-1] == 0xCF
+    [(topic, payload)] = FrameParser().feed(frame)
+    assert topic == 0 and deserialize("rosserial_msgs/TopicInfo", payload) == info
+
+
+frames = st.lists(
+    st.tuples(st.integers(0, 200), st.binary(max_size=60)).map(lambda t: encode_frame(*t)),
+    min_size=1,
+    max_size=8,
+)
+
+
+@given(
+    frames, st.lists(st.binary(max_size=30).map(lambda b: b.replace(b"\xff", b"")), min_size=8, max_size=8)
+)
+def test_parser_recovers_every_frame_between_garbage(payloads, garbage):
+    stream = b"".join(g + f for g, f in zip(garbage, payloads, strict=False))
+    parser = FrameParser()
+    got = []
+    for i in range(0, len(stream), 7):  # arbitrary chunking
+        got += parser.feed(stream[i : i + 7])
+    assert [encode_frame(*f) for f in got] == payloads
+    assert parser.garbage_bytes == sum(len(g) for g in garbage[: len(payloads)])
+
+
+@given(st.binary(max_size=400), st.integers(1, 55))
+def test_parser_survives_anything_and_resyncs_after_a_truncated_frame(junk, cut):
+    parser = FrameParser()
+    parser.feed(junk)
+    parser.feed(CMD_VEL_FRAME[:cut])  # a frame cut short
+    out = parser.feed(CMD_VEL_FRAME * 3)
+    assert out[-2:] == [(101, CMD_VEL_FRAME[7:-1])] * 2
+
+
+# --- against the emulated firmware ---------------------------------------------------------------
+
+
+def test_handshake_maps_ids_by_name_and_type(firmware, base):
+    topics = base.topics
+    assert topics["cmd_vel"].topic_id == 101 and topics["cmd_vel"].msgtype == "geometry_msgs/Twist"
+    assert topics["pose"].topic_id == 127 and topics["range/rl"].topic_id == 132
+    assert firmware.frames_in[0] == REQUEST_TOPICS
+    assert wait_for(lambda: base.stats["time_replies"] >= 1)
+    assert "ROSbot firmware 0.16.2" in base.firmware_log
+
+
+def test_drive_reaches_the_firmware_as_the_documented_frame(firmware, base):
+    assert base.drive(0.2, 0.5) == base.last_command
+    assert wait_for(lambda: CMD_VEL_FRAME in firmware.frames_in)
+    assert firmware.twists[-1][1:] == (0.2, 0.5)
+    assert firmware.bad_ids == []
+
+
+def test_pose_comes_back_as_odometry(firmware, base):
+    base.reset_odometry()
+    for _ in range(10):
+        base.drive(0.2, 0.0)
+        time.sleep(0.05)
+    base.stop()
+    assert wait_for(lambda: abs(base.odometry().linear) < 1e-9 and base.odometry().x > 0.05)
+    time.sleep(0.1)
+    odom, (x, y, yaw) = base.odometry(), firmware.odom
+    assert odom.x == pytest.approx(x, abs=1e-6) and odom.y == pytest.approx(y, abs=1e-6)
+    assert odom.yaw == pytest.approx(yaw, abs=1e-6)
+    base.drive(0.0, 1.0)
+    assert wait_for(lambda: base.odometry().angular == pytest.approx(1.0))
+
+
+def test_battery_ranges_imu_and_buttons(firmware, base):
+    room = firmware.source
+    assert isinstance(room, SyntheticRoom)
+    assert wait_for(lambda: base.battery() is not None and len(base.ranges()) == 4 and base.imu() is not None)
+    assert base.battery() == pytest.approx(room.battery(), abs=1e-3)
+    truth = room.sensor_ranges()
+    for r in base.ranges():
+        assert r.range == pytest.approx(truth[r.frame_id[-2:]], abs=1e-5)
+    assert base.imu().linear_acceleration[2] == pytest.approx(9.81)
+    firmware.press_button(2)
+    assert wait_for(lambda: [b for _, b in base.button_presses] == [2])
+
+
+def test_config_service_leds_and_joint_states(firmware, base):
+    base.indicate(True)
+    assert wait_for(lambda: firmware.leds.get(2) == 1)
+    base.indicate(False)
+    assert wait_for(lambda: firmware.leds.get(2) == 0)
+    assert base.configure("NOPE") == ("", 2)
+    assert base.joint_states() is None
+    assert base.configure("EJSM", "1") == ("", 0)
+    assert wait_for(lambda: base.joint_states() is not None)
+    assert set(base.joint_states()[1]) == {
+        "front_left_wheel_hinge", "front_right_wheel_hinge", "rear_left_wheel_hinge", "rear_right_wheel_hinge"
+    }  # fmt: skip
+
+
+def test_link_stays_up_past_the_firmware_time_sync_limit():
+    with (
+        RosbotFirmware(rates=FAST, sync_limit=0.5, sync_period=0.1) as fw,
+        RosbotBase(fw.port, sync_timeout=0.4, negotiate_retry=0.3) as base,
+    ):
+        assert base.wait_connected(3.0)
+        time.sleep(2.0)  # four times the firmware's limit
+        before = base.topic_counts["pose"]
+        assert wait_for(lambda: base.topic_counts["pose"] > before + 5)
+        assert fw.sync_drops == 0 and fw.negotiations == 1 and base.stats["sync_losses"] == 0
+        assert base.stats["time_replies"] >= 10
+
+
+def test_the_emulated_firmware_drops_a_host_that_never_answers_time():
+    with RosbotFirmware(rates=FAST, sync_limit=0.3, sync_period=0.1) as fw:
+        port = serial.Serial(fw.port, 525000, timeout=0.05)
+        port.write(REQUEST_TOPICS)
+        assert wait_for(lambda: fw.configured) and wait_for(lambda: fw.sync_drops == 1)
+        port.reset_input_buffer()
+        time.sleep(0.2)
+        assert not FrameParser().feed(port.read(4096))  # silent once unconfigured
+        port.close()
+
+
+def test_renegotiates_when_sync_is_lost(firmware, base):
+    firmware.drop_link()
+    assert wait_for(lambda: firmware.negotiations == 2, timeout=4.0)
+    assert base.stats["sync_losses"] == 1
+    count = base.topic_counts["pose"]
+    assert wait_for(lambda: base.topic_counts["pose"] > count)
+
+
+def test_never_sends_on_an_id_that_was_not_announced():
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    try:
+        with RosbotBase(os.ttyname(slave), negotiate_retry=0.1) as base:
+            assert not base.wait_connected(0.3)
+            base.drive(0.1, 0.0)
+            assert base.stats["dropped_commands"] == 1
+        time.sleep(0.05)
+        os.set_blocking(master, False)
+        sent = os.read(master, 65536)
+        frames = FrameParser().feed(sent)
+        assert frames and {f for f, _ in frames} <= {0, 11}  # topic requests and the final TX stop
+    finally:
+        os.close(master)
+        os.close(slave)
+
+
+truncated = st.integers(1, 55).map(lambda n: CMD_VEL_FRAME[:n])
+
+
+@settings(max_examples=8, deadline=None)
+@given(st.lists(st.one_of(st.binary(min_size=1, max_size=200), truncated), min_size=1, max_size=5))
+def test_garbage_and_truncated_frames_never_break_the_link(chunks):
+    with RosbotFirmware(rates=FAST) as fw, RosbotBase(fw.port, negotiate_retry=0.3) as base:
+        assert base.wait_connected(3.0)
+        for chunk in chunks:
+            fw.inject(chunk)
+            base.drive(0.1, 0.0)
+        count = base.topic_counts.get("pose", 0)
+        assert wait_for(lambda: base.topic_counts.get("pose", 0) > count + 3)
+        assert fw.bad_ids == []
+
+
+def test_survives_an_unplug_and_comes_back(tmp_path):
+    link = tmp_path / "ttyROSBOT"
+    with (
+        RosbotFirmware(rates=FAST, link=link) as fw,
+        RosbotBase(str(link), negotiate_retry=0.3, backoff=(0.05, 0.2)) as base,
+    ):
+        assert base.wait_connected(3.0)
+        fw.unplug()
+        assert wait_for(lambda: not base.connected)
+        base.drive(0.1, 0.0)  # while unplugged: dropped, not raised
+        time.sleep(0.3)
+        fw.replug()
+        assert wait_for(lambda: base.connected, timeout=4.0)
+        stamp = base.odometry().stamp
+        assert wait_for(lambda: base.odometry().stamp > stamp)
+        assert base.stats["reopens"] >= 1 and base.stats["port_failures"] >= 1
+
+
+def test_close_sends_zero_then_tx_stop(firmware):
+    with RosbotBase(firmware.port) as base:
+        assert base.wait_connected(3.0)
+        base.drive(0.2, 0.0)
+    assert wait_for(lambda: firmware.frames_in[-1] == TX_STOP)
+    assert firmware.twists[-1][1:] == (0.0, 0.0)
