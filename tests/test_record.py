@@ -9,6 +9,7 @@ from collections import Counter
 from pathlib import Path
 
 import numpy as np
+import pytest
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from rosbags.highlevel import AnyReader
@@ -174,3 +175,33 @@ def test_cli_records_for_a_duration_to_a_timestamped_file(bus_config, capsys):
     assert len(files) == 1 and str(files[0]) in capsys.readouterr().out
     summary = Log(files[0]).summary()
     assert summary.messages == 0 and not summary.truncated  # a finished, empty log
+
+
+def test_split_by_time_starts_a_new_file_when_a_message_comes_after_the_period(bus_config, tmp_path):
+    path = tmp_path / "timed.mcap"
+    with bus.open_session(bus_config) as s, Recorder(s, path, topics=["clock"], split_time=0.3) as rec:
+        sent = publish(s, ["clock"], 3)
+        time.sleep(0.5)
+        sent["clock"] += publish(s, ["clock"], 3, t0=2000.0)["clock"]
+        wait_written(rec, 6)
+    assert [f.name for f in rec.files] == ["timed_0.mcap", "timed_1.mcap"]
+    assert [len(list(Log(f).raw())) for f in rec.files] == [3, 3]
+    assert [m.data for m in Log(path).raw()] == sent["clock"]
+
+
+def test_a_failing_disk_is_reported_at_close(bus_config, tmp_path, monkeypatch):
+    from lira_hw.errors import LiraError
+    from lira_hw.nodes import recorder as recorder_mod
+
+    def full_disk(self, *args):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(recorder_mod.McapFile, "write", full_disk)
+    with bus.open_session(bus_config) as s:
+        rec = Recorder(s, tmp_path / "full.mcap", topics=["joy"]).start()
+        publish(s, ["joy"], 3)
+        deadline = time.monotonic() + 5
+        while rec.error is None and time.monotonic() < deadline:
+            time.sleep(0.02)
+        with pytest.raises(LiraError, match="No space left"):
+            rec.close()

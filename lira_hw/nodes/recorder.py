@@ -233,21 +233,22 @@ class Recorder:
                     item = None
                 if item is _STOP:
                     break
-                if item is not None:
-                    pending |= self._write(*item)
                 now = time.monotonic()
+                if item is not None:
+                    full = self.split_size and self._file.size >= self.split_size
+                    if self._file.messages and (
+                        full or (self.split_time and now - opened >= self.split_time)
+                    ):
+                        self._file.close()  # a new file when a message comes: no empty files
+                        index += 1
+                        self._file = self._open(index)
+                        opened = now
+                    pending |= self._write(*item)
                 if now >= next_flush:
                     if pending:
                         self._file.flush()
                         pending = False
                     next_flush = now + self.chunk_time
-                if (self.split_size and self._file.size >= self.split_size) or (
-                    self.split_time and now - opened >= self.split_time
-                ):
-                    self._file.close()
-                    index += 1
-                    self._file = self._open(index)
-                    opened = now
         except BaseException as exc:  # disk full, permissions...: say so at close, stop taking data
             self.error = exc
             LOG.error("recorder stopped: %s", exc)

@@ -54,6 +54,8 @@ class Replayer:
         self.rate = rate
         self.loop = loop
         self.topics = None if topics is None else [t.lstrip("/") for t in topics]
+        for name in self.topics or ():
+            bus.topic(name)  # LiraError for a name that is not a bus topic
         self.as_fast_as_possible = as_fast_as_possible
         self.wait_subscribers = wait_subscribers
         self.summary = self.log.summary()
