@@ -27,6 +27,12 @@ BACKENDS: dict[str, dict[str, str]] = {
         "camera": "drivers.camera:OpenCVCamera",
         "gamepad": "drivers.gamepad:PygameGamepad",
     },
+    "sim": {
+        "base": "sim.devices:SimBase",
+        "lidar": "sim.devices:SimLidar",
+        "camera": "sim.devices:SimCamera",
+        "gamepad": "sim.teacher:TeacherGamepad",
+    },
 }
 
 # The pip extra that brings what a backend needs.

@@ -12,14 +12,15 @@ from __future__ import annotations
 
 import math
 import threading
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
 from lira_hw.config import Config
-from lira_hw.interfaces import Clock, Gamepad, GamepadState, Twist
-from sim.physics import GroundTruth, RobotSpec
+from lira_hw.interfaces import Clock, Frame, Gamepad, GamepadState, Scan, Twist
+from sim.physics import GroundTruth, RobotSpec, SimWorld
 from sim.world import Obstacle, WorldSpec
 
 DS = 0.05  # [m] resolution of the planned offset profile
@@ -225,7 +226,18 @@ class TeacherGamepad(Gamepad):
         self._green: str | None = None
         self.reason = ""
         self.takeovers = 0
+        self._owned_world: SimWorld | None = None
         super().__init__(clock=clock or (lambda: truth().stamp))
+
+    @classmethod
+    def from_config(cls, config: Config, *, world: SimWorld | None = None) -> TeacherGamepad:
+        """The teacher of ``[teacher]`` watching ``world`` (or a new world of ``[sim]``, closed with it)."""
+        owned = world is None
+        world = world or SimWorld.from_config(config)
+        teacher = Teacher(world.spec, TeacherParams.from_config(config), world.robot)
+        pad = cls(teacher, world.ground_truth, period=world.period, clock=world.clock)
+        pad._owned_world = world if owned else None
+        return pad
 
     def observe_decision(
         self,
@@ -249,7 +261,8 @@ class TeacherGamepad(Gamepad):
         pass
 
     def _close(self) -> None:
-        pass
+        if self._owned_world is not None:
+            self._owned_world.close()
 
     def _read(self) -> GamepadState:
         truth = self._truth()
@@ -313,3 +326,57 @@ class TeacherGamepad(Gamepad):
         if self._green in agreeing:
             return self._green
         return agreeing[0] if len(agreeing) == 1 else None
+
+
+@dataclass(frozen=True)
+class DriveResult:
+    """How a run went: ticks, sim and wall time, RMS and largest distance to the centre line, collisions."""
+
+    ticks: int
+    sim_time: float
+    wall_time: float
+    rms_distance: float
+    max_distance: float
+    min_clearance: float
+    collisions: int
+    done: bool
+
+
+def drive(
+    world: SimWorld,
+    teacher: Teacher,
+    *,
+    max_ticks: int | None = None,
+    on_tick: Callable[[GroundTruth, Scan, Frame, Twist], None] | None = None,
+) -> DriveResult:
+    """Let the teacher alone drive ``world`` in-process until the course is done (or ``max_ticks``).
+
+    Each tick renders the sensors as the robot would see them and passes them with the teacher's
+    action to ``on_tick`` (demonstrations for behavioural cloning).
+    """
+    start = time.perf_counter()
+    distances: list[float] = []
+    clearance, ticks = math.inf, 0
+    truth = world.ground_truth()
+    while not truth.done and (max_ticks is None or ticks < max_ticks):
+        scan, frame = world.scan(), world.image()
+        action = teacher.desired_action(truth)
+        if on_tick is not None:
+            on_tick(truth, scan, frame, action)
+        distances.append(truth.distance)
+        clearance = min(clearance, truth.clearance)
+        world.command = action
+        world.step()
+        ticks += 1
+        truth = world.ground_truth()
+    d = np.asarray(distances or [0.0])
+    return DriveResult(
+        ticks=ticks,
+        sim_time=truth.stamp,
+        wall_time=time.perf_counter() - start,
+        rms_distance=float(np.sqrt(np.mean(d**2))),
+        max_distance=float(np.max(np.abs(d))),
+        min_clearance=clearance,
+        collisions=truth.collisions,
+        done=truth.done,
+    )

@@ -1,0 +1,251 @@
+"""The simulation as a node on the bus: sensors, joy, odometry, ground truth and clock out; cmd_vel in.
+
+Lockstep (``sim.lockstep``): per control period it publishes every sensor, then ``clock``, waits for
+the first ``cmd_vel`` after that clock (and, once a teach node publishes decisions, for its decision
+too, so the teacher's next move never depends on which message won a race), then steps one period;
+with no command within ``sim.step_timeout`` it steps anyway and the base's watchdog applies. Realtime:
+the same cycle paced by the wall clock. Either way a run repeats exactly for a seed in lockstep.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from typing import Any
+
+from lira_hw import bus, msgs
+from lira_hw.backends import open_device
+from lira_hw.config import Config
+from lira_hw.gamepad_profile import GamepadProfile, get_profile
+from lira_hw.interfaces import Gamepad, Twist
+from sim.devices import SimBase, SimCamera, SimLidar
+from sim.physics import GroundTruth, SimWorld
+from sim.teacher import TeacherGamepad
+
+LOG = logging.getLogger(__name__)
+GAMEPADS = ("teacher", "hw", "none")
+
+
+def ground_truth_to_msg(truth: GroundTruth) -> Any:
+    """``lira_msgs/msg/GroundTruth`` of a ``GroundTruth``."""
+    return msgs.T["lira_msgs/msg/GroundTruth"](
+        stamp=msgs.time_msg(truth.stamp),
+        world=truth.world,
+        seed=int(truth.seed),
+        x=float(truth.x),
+        y=float(truth.y),
+        yaw=float(truth.yaw),
+        distance=float(truth.distance),
+        progress=float(truth.progress),
+        course_length=float(truth.course_length),
+        collision=bool(truth.collision),
+        collisions=int(truth.collisions),
+        done=bool(truth.done),
+    )
+
+
+class _Arrivals:
+    """Counts arrivals of a topic and keeps the latest value; the stepping loop waits on it."""
+
+    def __init__(self) -> None:
+        self._cond = threading.Condition()
+        self.count = 0
+        self.value: Any = None
+
+    def put(self, value: Any) -> None:
+        with self._cond:
+            self.value = value
+            self.count += 1
+            self._cond.notify_all()
+
+    def wait_beyond(self, count: int, timeout: float, stop: threading.Event) -> bool:
+        """True once more than ``count`` arrived; False after ``timeout`` s or when ``stop`` is set."""
+        deadline = time.monotonic() + timeout
+        with self._cond:
+            while self.count <= count:
+                left = deadline - time.monotonic()
+                if left <= 0 or stop.is_set():
+                    return False
+                self._cond.wait(min(left, 0.05))
+            return True
+
+
+class SimNode:
+    """One simulated robot on the bus, built from the config; ``run()`` it (in a thread if you like).
+
+    ``gamepad`` is ``"teacher"`` (the scripted teacher), ``"hw"`` (a real pad through the hw backend)
+    or ``"none"``. ``truth`` is the latest ground truth, ``ticks`` the periods stepped so far.
+    """
+
+    def __init__(self, config: Config, *, gamepad: str = "teacher", stop: threading.Event | None = None):
+        if gamepad not in GAMEPADS:
+            raise ValueError(f"gamepad must be one of {', '.join(GAMEPADS)}, got {gamepad!r}")
+        self.config = config
+        self.stop_event = stop or threading.Event()
+        self.lockstep = bool(config["sim"]["lockstep"])
+        self.step_timeout = float(config["sim"]["step_timeout"])
+        self.world = SimWorld.from_config(config)
+        self.base = SimBase.from_config(config, world=self.world)
+        self.lidar = SimLidar(self.world)
+        self.camera = SimCamera(self.world)
+        self.gamepad: Gamepad | None = None
+        try:
+            if gamepad == "teacher":
+                self.gamepad = TeacherGamepad.from_config(config, world=self.world)
+            elif gamepad == "hw":
+                self.gamepad = open_device("hw", "gamepad", config)  # type: ignore[assignment]
+        except Exception:
+            self.close()
+            raise
+        self.profile: GamepadProfile = get_profile(config["gamepad"]["profile"])
+        self.truth = self.world.ground_truth()
+        self.ticks = 0
+        self.timeouts = 0  # periods stepped without a cmd_vel (lockstep)
+        self._cmd = _Arrivals()
+        self._decision = _Arrivals()
+        self._await_decisions = False
+        self._answered = False
+        self._leds = False
+
+    # -- bus callbacks (zenoh threads: tiny)
+
+    def _on_cmd_vel(self, msg: Any) -> None:
+        self._cmd.put(msgs.msg_to_twist(msg))
+
+    def _on_decision(self, msg: Any) -> None:
+        if isinstance(self.gamepad, TeacherGamepad):
+            self.gamepad.observe_decision(
+                msgs.seconds(msg.stamp), msg.queried, msg.policy_names, msg.policy_linear, msg.policy_angular
+            )
+        self._decision.put(msg)
+
+    def _on_leds(self, msg: Any) -> None:
+        self._leds = bool(msg.data)
+
+    # -- running
+
+    def run(self, max_ticks: int | None = None) -> int:
+        """Step until the course is done, ``stop`` is set or ``max_ticks``; closes everything; 0."""
+        try:
+            with bus.open_session(self.config) as session:
+                self._loop(session, max_ticks)
+        finally:
+            self.close()
+        return 0
+
+    def start(self, max_ticks: int | None = None) -> threading.Thread:
+        """``run()`` in a daemon thread; set ``stop_event`` (or let the course end) to finish it."""
+        thread = threading.Thread(target=self.run, args=(max_ticks,), name="sim-node", daemon=True)
+        thread.start()
+        return thread
+
+    def _loop(self, session: bus.Session, max_ticks: int | None) -> None:
+        pubs = {name: session.publisher(name) for name in ("scan", "image", "odom", "ground_truth", "clock")}
+        joy = session.publisher("joy") if self.gamepad is not None else None
+        for device in ("base", "lidar", "camera", *(("gamepad",) if self.gamepad else ())):
+            session.presence(device)
+        session.subscribe("cmd_vel", self._on_cmd_vel)
+        session.subscribe("decision", self._on_decision)
+        session.subscribe("leds", self._on_leds)
+        period, start, waiting = self.world.period, time.monotonic(), False
+        while not self.stop_event.is_set():
+            t = self.world.clock()
+            self.truth = self.world.ground_truth()
+            pubs["scan"].put(msgs.scan_to_msg(self.lidar.read()))
+            pubs["image"].put(msgs.frame_to_image(self.camera.read()))
+            pubs["odom"].put(msgs.odometry_to_msg(self.base.odometry()))
+            pubs["ground_truth"].put(ground_truth_to_msg(self.truth))
+            if joy is not None and self.gamepad is not None:
+                state = self.gamepad.read()
+                axes, buttons = (state.axes, state.buttons) if state.axes else self.profile.encode(state)
+                joy.put(msgs.joy_to_msg(t, axes, buttons))
+            seen_cmd, seen_decision = self._cmd.count, self._decision.count
+            pubs["clock"].put(msgs.clock_msg(t))
+            if self.truth.done or (max_ticks is not None and self.ticks >= max_ticks):
+                break
+            if self.lockstep:
+                if not self._await_tick(seen_cmd, seen_decision) and self.ticks == 0:
+                    if not waiting:
+                        LOG.info("lockstep: waiting for a controller to answer the clock on cmd_vel")
+                    waiting = True
+                    continue  # no controller yet: offer tick 0 again rather than run ahead of it
+            else:
+                self._pace(start + (self.ticks + 1) * period, seen_cmd)
+            self.base.indicate(self._leds)
+            self.world.step()
+            self.ticks += 1
+        self.base.stop()
+
+    def _await_tick(self, seen_cmd: int, seen_decision: int) -> bool:
+        """Lockstep: the tick's cmd_vel (and decision, when there is a teach node); False on timeout.
+
+        At the first answered tick it also waits for a decision: if one comes, a teach node is there
+        and every later tick waits for its decision too; if none, the controller is a plain one.
+        """
+        if not self._cmd.wait_beyond(seen_cmd, self.step_timeout, self.stop_event):
+            self.timeouts += 1
+            return False
+        self._drive(self._cmd.value)
+        first = not self._answered
+        self._answered = True
+        if self._await_decisions or first:
+            self._await_decisions = self._decision.wait_beyond(
+                seen_decision, self.step_timeout, self.stop_event
+            )
+        return True
+
+    def _pace(self, deadline: float, seen_cmd: int) -> None:
+        """Realtime: wait for the wall clock, then execute the newest cmd_vel of this period."""
+        while not self.stop_event.is_set():
+            left = deadline - time.monotonic()
+            if left <= 0:
+                break
+            time.sleep(min(left, 0.05))
+        if self._cmd.count > seen_cmd:
+            self._drive(self._cmd.value)
+
+    def _drive(self, twist: Twist) -> None:
+        executed = self.base.drive(twist.linear, twist.angular)
+        if isinstance(self.gamepad, TeacherGamepad):
+            self.gamepad.observe_command(executed)
+
+    def stop(self) -> None:
+        """Ask ``run()`` to finish after the current period."""
+        self.stop_event.set()
+
+    def close(self) -> None:
+        """Stop the base and close the devices and the world; idempotent."""
+        for device in (self.base, getattr(self, "lidar", None), getattr(self, "camera", None), self.gamepad):
+            if device is not None:
+                device.close()
+        self.world.close()
+
+    def __enter__(self) -> SimNode:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def run_node(
+    config: Config,
+    *,
+    gamepad: str = "teacher",
+    stop: threading.Event | None = None,
+    max_ticks: int | None = None,
+) -> int:
+    """``lira-hw up --backend sim``: the world of ``[sim]`` on the bus until done, stopped or max_ticks."""
+    node = SimNode(config, gamepad=gamepad, stop=stop)
+    spec = node.world.spec
+    LOG.info(
+        "sim %s seed %d: %.0f m, %d obstacles, %s",
+        spec.name,
+        spec.seed,
+        spec.length,
+        len(spec.obstacles),
+        "lockstep" if node.lockstep else "realtime",
+    )
+    code = node.run(max_ticks)
+    LOG.info("sim finished after %d ticks: %s", node.ticks, node.truth)
+    return code
