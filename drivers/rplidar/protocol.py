@@ -153,8 +153,12 @@ class Samples:
 class StandardDecoder:
     """SCAN / FORCE_SCAN samples (5 bytes, type 0x81) from a byte stream, with resync on garbage."""
 
-    def __init__(self, lock: int = 8) -> None:
+    def __init__(self, lock: int = 8, max_step: float = 30.0) -> None:
         self.lock = lock
+        self.max_step = max_step
+        self.implausible = 0
+        self._tail = np.full(2, np.nan)  # the last two angles, for the plausibility check
+        self._last = 360.0  # so the first S sample starts a turn
         self.samples = 0
         self.skipped_bytes = 0
         self.resyncs = 0
@@ -201,13 +205,32 @@ class StandardDecoder:
         if not out:
             return Samples.empty()
         rows = np.concatenate(out)
+        angle = ((rows[:, 1].astype(np.uint16) | rows[:, 2].astype(np.uint16) << 8) >> 1) / 64.0
+        keep = self._plausible(angle)
+        self.implausible += int(len(keep) - keep.sum())
+        rows, angle = rows[keep], angle[keep]
         self.samples += len(rows)
+        before = np.concatenate(([self._last], angle[:-1]))
+        self._last = float(angle[-1]) if len(angle) else self._last
         return Samples(
-            ((rows[:, 1].astype(np.uint16) | rows[:, 2].astype(np.uint16) << 8) >> 1) / 64.0,
+            angle,
             (rows[:, 3].astype(np.uint16) | rows[:, 4].astype(np.uint16) << 8) / 4.0,
             (rows[:, 0] >> 2).astype(np.float64),
-            (rows[:, 0] & 1).astype(bool),
+            (rows[:, 0] & 1).astype(bool) & (angle < before),  # a new turn starts where the angle wraps
         )
+
+    def _plausible(self, angle: np.ndarray) -> np.ndarray:
+        """Samples whose angle follows one of the two before by less than ``max_step`` degrees.
+
+        Two check bits per sample let a misaligned read through now and then; its angle is random,
+        so it is dropped here before its S bit can cut a revolution short.
+        """
+        prev = np.concatenate((self._tail, angle))
+        n = len(angle)
+        d1 = (angle - prev[1 : n + 1]) % 360.0
+        d2 = (angle - prev[:n]) % 360.0
+        self._tail = prev[-2:]
+        return ~((d1 >= self.max_step) & (d2 >= self.max_step))  # nan (no history yet) passes
 
     def _hunt(self, pos: int) -> int:
         """The first offset from ``pos`` where ``lock`` valid samples follow in a row, or -1."""
