@@ -1,0 +1,143 @@
+"""OpenCVCamera: a grabber thread keeps the newest frame (no V4L2 queue lag), ``read`` returns it as rgb8.
+
+A video file is paced at ``rate`` and loops; a device that stops delivering is reopened with
+backoff, so an unplugged USB camera comes back by itself.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from lira_hw.config import Config
+from lira_hw.errors import DeviceClosed, DeviceError, DeviceTimeout
+from lira_hw.interfaces import Camera, Clock, Frame, wall_clock
+
+log = logging.getLogger(__name__)
+
+
+def open_capture(source: str, width: int, height: int, rate: float) -> cv2.VideoCapture | None:
+    """A VideoCapture for ``source`` ("0" = /dev/video0 via V4L2), size and rate requested; None if it fails."""
+    if source.isdigit():
+        cap = cv2.VideoCapture(int(source), cv2.CAP_V4L2)
+    else:
+        cap = cv2.VideoCapture(source)
+    if not cap.isOpened():
+        cap.release()
+        return None
+    cap.set(cv2.CAP_PROP_FRAME_WIDTH, width)
+    cap.set(cv2.CAP_PROP_FRAME_HEIGHT, height)
+    cap.set(cv2.CAP_PROP_FPS, rate)
+    cap.set(cv2.CAP_PROP_BUFFERSIZE, 1)
+    return cap
+
+
+class OpenCVCamera(Camera):
+    """A camera read with OpenCV; frames are resized to ``width`` x ``height`` when the source differs."""
+
+    def __init__(
+        self,
+        source: str = "0",
+        *,
+        width: int = 640,
+        height: int = 480,
+        rate: float = 30.0,
+        loop: bool = True,
+        backoff: tuple[float, float] = (0.2, 2.0),
+        clock: Clock = wall_clock,
+    ) -> None:
+        self.source = str(source)
+        self.size = (int(width), int(height))
+        self.rate = float(rate)
+        self.loop = loop
+        self.is_file = Path(self.source).is_file()
+        self.backoff = backoff
+        self.counts = dict.fromkeys(("frames", "reopens", "failed_reads"), 0)
+        self._cap: cv2.VideoCapture | None = None
+        self._cond = threading.Condition()
+        self._latest: Frame | None = None
+        self._seq = self._read_seq = 0
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        super().__init__(clock=clock)
+
+    @classmethod
+    def from_config(cls, config: Config, **kwargs: Any) -> OpenCVCamera:
+        """The camera of the ``[camera]`` section."""
+        c = config["camera"]
+        return cls(
+            **{"source": c["source"], "width": c["width"], "height": c["height"], "rate": c["rate"], **kwargs}
+        )
+
+    def _open(self) -> None:
+        self._cap = open_capture(self.source, *self.size, self.rate)
+        if self._cap is None:
+            raise DeviceError(f"camera: cannot open {self.source!r} (is it plugged in? try `lira-hw probe`)")
+        self._thread = threading.Thread(target=self._run, name="camera-grabber", daemon=True)
+        self._thread.start()
+
+    def _close(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+        if self._cap is not None:
+            self._cap.release()
+        with self._cond:
+            self._cond.notify_all()
+
+    def _read(self, timeout: float | None) -> Frame:
+        with self._cond:
+            if not self._cond.wait_for(lambda: self._seq > self._read_seq or self._stop.is_set(), timeout):
+                raise DeviceTimeout(f"no frame from camera {self.source!r} within {timeout} s")
+            if self._stop.is_set():
+                raise DeviceClosed("camera is closed")
+            self._read_seq = self._seq
+            return self._latest  # type: ignore[return-value]
+
+    def _run(self) -> None:
+        period = 1.0 / self.rate
+        next_due = time.monotonic()
+        delay = self.backoff[0]
+        while not self._stop.is_set():
+            cap = self._cap
+            ok, bgr = cap.read() if cap is not None else (False, None)
+            if not ok and self.is_file and self.loop and cap is not None:
+                cap.set(cv2.CAP_PROP_POS_FRAMES, 0)
+                ok, bgr = cap.read()
+            if not ok:
+                self.counts["failed_reads"] += 1
+                if cap is not None:
+                    cap.release()
+                    log.warning("camera %r stopped delivering; reopening", self.source)
+                self._cap = None
+                if self._stop.wait(delay):
+                    break
+                delay = min(delay * 2, self.backoff[1])
+                self._cap = open_capture(self.source, *self.size, self.rate)
+                self.counts["reopens"] += self._cap is not None
+                continue
+            delay = self.backoff[0]
+            if self.is_file:  # a file would read as fast as it decodes: pace it
+                next_due += period
+                wait = next_due - time.monotonic()
+                if wait > 0 and self._stop.wait(wait):
+                    break
+                next_due = max(next_due, time.monotonic() - period)
+            self._publish(bgr)
+
+    def _publish(self, bgr: np.ndarray) -> None:
+        if (bgr.shape[1], bgr.shape[0]) != self.size:
+            bgr = cv2.resize(bgr, self.size, interpolation=cv2.INTER_AREA)
+        rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB) if bgr.ndim == 3 else cv2.cvtColor(bgr, cv2.COLOR_GRAY2RGB)
+        frame = Frame(self.clock(), np.ascontiguousarray(rgb))
+        with self._cond:
+            self._latest = frame
+            self._seq += 1
+            self.counts["frames"] += 1
+            self._cond.notify_all()
