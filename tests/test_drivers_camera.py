@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import cv2
 import numpy as np
 import pytest
@@ -41,7 +43,7 @@ def test_reads_a_video_file_as_rgb_frames_of_the_configured_size(tmp_path):
     steps = np.diff(index) % len(colours)
     assert np.all(steps >= 1) and np.mean(steps == 1) > 0.5  # in order, and the file loops
     assert len(set(index)) >= 4
-    assert all(b.stamp > a.stamp for a, b in zip(frames, frames[1:], strict=False))
+    assert all(b.stamp > a.stamp for a, b in itertools.pairwise(frames))
 
 
 def test_a_missing_source_is_a_clear_error(tmp_path):
