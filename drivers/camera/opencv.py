@@ -23,7 +23,7 @@ log = logging.getLogger(__name__)
 
 
 def open_capture(source: str, width: int, height: int, rate: float) -> cv2.VideoCapture | None:
-    """A VideoCapture for ``source`` ("0" = /dev/video0 via V4L2) asking for size and rate; None if it fails."""
+    """A VideoCapture for ``source`` ("0" = /dev/video0 by V4L2) with size and rate set; None if it fails."""
     cap = cv2.VideoCapture(int(source), cv2.CAP_V4L2) if source.isdigit() else cv2.VideoCapture(source)
     if not cap.isOpened():
         cap.release()
