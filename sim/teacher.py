@@ -226,6 +226,7 @@ class TeacherGamepad(Gamepad):
         self._green: str | None = None
         self.reason = ""
         self.takeovers = 0
+        self.world: SimWorld | None = None  # the world it watches, when made by from_config
         self._owned_world: SimWorld | None = None
         super().__init__(clock=clock or (lambda: truth().stamp))
 
@@ -236,6 +237,7 @@ class TeacherGamepad(Gamepad):
         world = world or SimWorld.from_config(config)
         teacher = Teacher(world.spec, TeacherParams.from_config(config), world.robot)
         pad = cls(teacher, world.ground_truth, period=world.period, clock=world.clock)
+        pad.world = world
         pad._owned_world = world if owned else None
         return pad
 

@@ -1,0 +1,147 @@
+"""The PyBullet world and its devices: LiDAR, floor camera, collisions, watchdog, exact repetition."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from lira_hw import backends
+from lira_hw import config as config_mod
+from lira_hw.interfaces import Twist
+from sim.devices import SimBase, SimCamera, SimLidar
+from sim.physics import SimWorld
+from sim.world import Obstacle, WorldSpec, make_world
+
+STRAIGHT = ((0.0, 0.0), (20.0, 0.0))
+
+
+def wall_world(distance: float) -> WorldSpec:
+    """A straight unpainted route and a 6 m wide wall whose near face is ``distance`` m ahead."""
+    wall = Obstacle(distance + 0.05, 0.0, "box", length=0.1, width=6.0, height=1.0)
+    return WorldSpec("wall", 0, STRAIGHT, (wall,), painted=False)
+
+
+@pytest.mark.parametrize("distance", [0.5, 1.0, 2.37, 7.5])
+def test_lidar_range_to_a_wall_is_right_within_1_cm(distance):
+    with SimWorld(wall_world(distance)) as world, SimLidar(world) as lidar:
+        scan = lidar.read()
+    assert len(scan.ranges) == 130
+    assert math.degrees(scan.angles[0]) == pytest.approx(-65.0)
+    assert math.degrees(scan.angles[-1]) == pytest.approx(65.0)
+    on_wall = np.abs(distance * np.tan(scan.angles)) < 2.9
+    expected = distance / np.cos(scan.angles[on_wall])
+    assert np.max(np.abs(scan.ranges[on_wall] - expected)) < 0.01
+    assert np.all(np.isinf(scan.ranges[~on_wall]) | (np.abs(distance * np.tan(scan.angles[~on_wall])) < 3.1))
+
+
+def test_lidar_misses_are_inf_and_hits_lie_within_the_sensor_range():
+    with SimWorld(wall_world(11.0)) as world:
+        scan = world.scan()
+    hits = np.isfinite(scan.ranges)
+    assert hits.any() and (~hits).any()
+    assert np.all((scan.ranges[hits] >= scan.range_min) & (scan.ranges[hits] <= scan.range_max))
+    assert np.all(scan.intensities[~hits] == 0)
+    # beams whose wall hit would be farther than range_max are misses
+    assert np.all(np.isinf(scan.ranges[11.0 / np.cos(scan.angles) > scan.range_max]))
+
+
+def test_lidar_sees_obstacles_but_not_the_painted_line():
+    world_spec = make_world("line", 0)
+    with SimWorld(world_spec) as world:
+        assert np.all(np.isinf(world.scan().ranges))
+
+
+def test_camera_is_dark_on_the_line_and_light_elsewhere():
+    with SimWorld(make_world("paper-course", 0)) as world, SimCamera(world) as camera:
+        on_line = camera.read().image
+        world.set_pose(1.5, 0.8, 0.0)  # on the straight lead-in, 0.8 m left of the line
+        off_line = camera.read().image
+    assert on_line.shape == (32, 32) and on_line.dtype == np.uint8
+    centre, edges = on_line[:, 14:18], np.hstack([on_line[:, :6], on_line[:, -6:]])
+    assert centre.max() < 40
+    assert edges.min() > 180
+    assert off_line.min() > 180
+
+
+def test_camera_cannot_tell_an_obstacle_from_the_line():
+    spec = make_world("paper-course", 0)
+    first = spec.obstacles[0]
+    s = spec.line.project(first.x, first.y).progress - first.length / 2 - 0.35
+    (x, y), yaw = spec.line.points_at(s), float(spec.line.heading_at(s))
+    with SimWorld(spec) as world:
+        line = world.image().image
+        world.set_pose(x, y, yaw)
+        image = world.image().image
+        scan = world.scan()
+    dark = image < 60
+    assert dark.mean() > 0.3  # the obstacle fills much of the view ...
+    assert set(np.unique(image[dark])) == set(np.unique(line[line < 60]))  # ... in the line's black
+    assert np.min(scan.ranges) < 0.6  # and the LiDAR sees it close ahead
+
+
+def test_driving_into_an_obstacle_is_a_collision_and_the_body_stops_at_it():
+    with SimWorld(wall_world(1.0)) as world:
+        world.command = Twist(0.2, 0.0)
+        for _ in range(30):  # 6 s at 0.2 m/s: 1.2 m, more than the way to the wall
+            world.step()
+        truth = world.ground_truth()
+        assert truth.collision and truth.collisions == 1
+        assert truth.x == pytest.approx(1.0 - world.robot.length / 2, abs=0.01)
+        assert truth.clearance < 0.01
+        world.command = Twist(-0.2, 0.0)
+        world.step()
+        world.step()
+        truth = world.ground_truth()
+        assert not truth.collision and truth.collisions == 1 and truth.clearance > 0.05
+        world.command = Twist(0.2, 0.0)
+        for _ in range(5):
+            world.step()
+        assert world.ground_truth().collisions == 2
+
+
+def test_sim_base_watchdog_stops_on_the_sim_clock():
+    config = config_mod.load(None, ["base.cmd_timeout=0.5"])
+    with SimWorld(wall_world(5.0)) as world, SimBase.from_config(config, world=world) as base:
+        assert base.drive(1.0, 9.0) == Twist(0.2, math.radians(210.0))  # clipped to the limits
+        base.drive(0.2, 0.0)
+        for _ in range(5):
+            world.step()
+        assert base.last_command == Twist()
+        # stopped once the command was older than 0.5 s: 26 substeps of 20 ms at 0.2 m/s
+        assert world.ground_truth().x == pytest.approx(0.2 * 0.52, abs=1e-9)
+        assert base.odometry().x == pytest.approx(0.2 * 0.52, abs=1e-9)
+
+
+def run_commands(spec: WorldSpec, noise: float, n: int = 60) -> list[tuple]:
+    """Drive seeded random commands; every sensor reading and the truth at each tick."""
+    rng = np.random.default_rng(11)
+    out = []
+    with SimWorld(spec, odom_noise=noise) as world:
+        for _ in range(n):
+            world.command = Twist(float(rng.uniform(0, 0.2)), float(rng.uniform(-2, 2)))
+            world.step()
+            scan, image, odom, truth = world.scan(), world.image(), world.odometry(), world.ground_truth()
+            out.append((scan.ranges.tobytes(), image.image.tobytes(), odom, truth))
+    return out
+
+
+def test_same_seed_and_commands_repeat_bit_for_bit_another_seed_differs():
+    spec = make_world("paper-course", 3)
+    a = run_commands(spec, noise=0.05)
+    b = run_commands(make_world("paper-course", 3), noise=0.05)
+    assert a == b
+    c = run_commands(make_world("paper-course", 4), noise=0.05)
+    assert [t[1] for t in a] != [t[1] for t in c]
+    odom, truth = a[-1][2], a[-1][3]
+    assert (odom.x, odom.y) != (truth.x, truth.y)  # the odometry noise is there, and seeded
+
+
+def test_sim_backend_opens_every_device_kind():
+    config = config_mod.load(None, ["sim.world=line", "sim.length=10"])
+    for kind in ("base", "lidar", "camera", "gamepad"):
+        with backends.open_device("sim", kind, config) as device:
+            assert device.kind == kind
+            if kind != "base":
+                assert device.read() is not None
