@@ -2,7 +2,7 @@
 
 A publisher process sends 10 Hz 130-beam scans, 30 Hz 640x480 JPEG and 32x32 mono8 images, 50 Hz joy
 and 20 Hz odometry for ``--duration`` seconds; a recorder process (``lira-hw record``) writes them.
-Reported per compression: messages sent, recorded and dropped, MB/s recorded, file size, and the
+Reported per compression: messages sent, recorded and dropped, payload MB/s, file size and MB/s, the
 recorder process's CPU % over the publishing window (psutil). ``example_message`` makes a plausible
 message for any bus topic; the record and replay tests use it too.
 """
@@ -38,11 +38,12 @@ SOURCES = ("human", "novice", "expert0", "expert1", "average")
 
 @cache
 def _jpegs() -> tuple[bytes, ...]:
-    """A few distinct 640x480 JPEGs (gradient, shapes and noise), encoded once."""
+    """Distinct 640x480 JPEGs (gradients and noise), encoded once; more than a chunk holds, so that
+    chunk compression cannot just find repeats."""
     rng = np.random.default_rng(0)
     yy, xx = np.mgrid[0:480, 0:640]
     out = []
-    for k in range(8):
+    for k in range(32):
         img = np.stack([(xx + 20 * k) % 256, (yy + 10 * k) % 256, (xx + yy) // 5 % 256], axis=-1)
         img = (img + rng.integers(0, 40, img.shape)).clip(0, 255).astype(np.uint8)
         out.append(bytes(msgs.frame_to_compressed(Frame(0.0, img, "camera"), 85).data))
@@ -121,8 +122,11 @@ def example_message(topic: str, t: float, i: int) -> Any:
 # The publisher process
 
 
-def publish_mix(config: Config, duration: float, rates: dict[str, float] = MIX) -> dict[str, int]:
-    """Publish the mix at its rates for ``duration`` s once every topic has a subscriber; counts sent."""
+def publish_mix(config: Config, duration: float, rates: dict[str, float] = MIX) -> dict[str, Any]:
+    """Publish the mix at its rates for ``duration`` s once every topic has a subscriber.
+
+    Returns the messages sent by topic and the payload bytes sent.
+    """
     for name in rates:  # JPEGs and serializers made now, not as a late burst in the first second
         msgs.encode(example_message(name, 0.0, 0))
     with bus.open_session(config) as session:
@@ -137,6 +141,7 @@ def publish_mix(config: Config, duration: float, rates: dict[str, float] = MIX) 
         start = time.monotonic()
         due = dict.fromkeys(rates, start)
         index = dict.fromkeys(rates, 0)
+        payload = 0
         while True:
             name = min(due, key=due.__getitem__)
             if due[name] >= start + duration:
@@ -144,10 +149,12 @@ def publish_mix(config: Config, duration: float, rates: dict[str, float] = MIX) 
             delay = due[name] - time.monotonic()
             if delay > 0:
                 time.sleep(delay)
-            pubs[name].put(example_message(name, time.time(), index[name]))
+            data = msgs.encode(example_message(name, time.time(), index[name]))
+            pubs[name].put_raw(data)
+            payload += len(data)
             index[name] += 1
             due[name] += 1.0 / rates[name]
-        return {name: p.sent for name, p in pubs.items()}
+        return {"sent": {name: p.sent for name, p in pubs.items()}, "bytes": payload}
 
 
 def _publisher_main() -> None:
@@ -157,9 +164,11 @@ def _publisher_main() -> None:
     parser.add_argument("--port", type=int, required=True)
     parser.add_argument("--robot", required=True)
     parser.add_argument("--duration", type=float, required=True)
+    parser.add_argument("--scale", type=float, default=1.0)
     a = parser.parse_args()
     config = config_mod.load(None, [f"bus.port={a.port}", f"robot.name={a.robot}"])
-    print(json.dumps(publish_mix(config, a.duration)), flush=True)
+    rates = {name: rate * a.scale for name, rate in MIX.items()}
+    print(json.dumps(publish_mix(config, a.duration, rates)), flush=True)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -167,8 +176,9 @@ def _publisher_main() -> None:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """``--duration`` and ``--compression``."""
+    """``--duration``, ``--compression`` and ``--scale``."""
     parser.add_argument("--duration", type=float, default=30.0, help="seconds of traffic per compression")
+    parser.add_argument("--scale", type=float, default=1.0, help="multiply every rate (headroom test)")
     parser.add_argument(
         "--compression", nargs="+", choices=COMPRESSIONS, default=list(COMPRESSIONS), help="which to run"
     )
@@ -185,27 +195,40 @@ def run(args: argparse.Namespace, config: Config) -> int:
         task = bar.add_task("bench record", total=len(args.compression))
         for comp in args.compression:
             bar.update(task, description=f"recording with {comp}")
-            results[comp] = _one_run(comp, args.duration, Path(tmp))
+            results[comp] = _one_run(comp, args.duration, args.scale, Path(tmp))
             bar.advance(task)
     if args.json:
-        flat: dict[str, Any] = {"duration": args.duration, "rates_hz": MIX}
+        flat: dict[str, Any] = {
+            "duration": args.duration,
+            "rates_hz": {k: v * args.scale for k, v in MIX.items()},
+        }
         for comp, r in results.items():
             flat.update({f"{k}_{comp}": v for k, v in r.items()})
         print(json.dumps(flat, indent=2))
     else:
         from rich.table import Table
 
-        table = Table("compression", "sent", "recorded", "dropped", "MB/s", "file MB", "recorder CPU %")
+        columns = (
+            "compression",
+            "sent",
+            "recorded",
+            "dropped",
+            "MB/s",
+            "file MB",
+            "file MB/s",
+            "recorder CPU %",
+        )
+        table = Table(*columns)
         for comp, r in results.items():
             table.add_row(
                 comp, str(r["sent"]), str(r["recorded"]), str(r["dropped"]), f"{r['mb_per_s']:.2f}",
-                f"{r['file_mb']:.1f}", f"{r['recorder_cpu_percent']:.1f}",
+                f"{r['file_mb']:.1f}", f"{r['file_mb_per_s']:.2f}", f"{r['recorder_cpu_percent']:.1f}",
             )  # fmt: skip
         Console().print(table)
     return 0
 
 
-def _one_run(compression: str, duration: float, tmp: Path) -> dict[str, Any]:
+def _one_run(compression: str, duration: float, scale: float, tmp: Path) -> dict[str, Any]:
     import psutil
 
     port, robot = _free_port(), f"bench{os.getpid()}"
@@ -218,7 +241,7 @@ def _one_run(compression: str, duration: float, tmp: Path) -> dict[str, Any]:
     )  # fmt: skip
     publisher = subprocess.Popen(
         [sys.executable, "-m", "tools.bench_record", "--port", str(port), "--robot", robot,
-         "--duration", str(duration)],
+         "--duration", str(duration), "--scale", str(scale)],
         stdout=subprocess.PIPE, text=True,
     )  # fmt: skip
     try:
@@ -227,7 +250,7 @@ def _one_run(compression: str, duration: float, tmp: Path) -> dict[str, Any]:
         if publisher.stdout.readline().strip() != "start":
             raise RuntimeError("the benchmark publisher did not start")
         cpu0, t0 = sum(proc.cpu_times()[:2]), time.monotonic()
-        sent = json.loads(publisher.stdout.readline())
+        report = json.loads(publisher.stdout.readline())
         cpu1, t1 = sum(proc.cpu_times()[:2]), time.monotonic()
         publisher.wait(30)
         time.sleep(0.3)  # the last messages reach the recorder
@@ -240,15 +263,16 @@ def _one_run(compression: str, duration: float, tmp: Path) -> dict[str, Any]:
             if p.poll() is None:
                 p.kill()
                 p.wait()
+    sent = report["sent"]
     summary = Log(out).summary()
     recorded = {name: t.count for name, t in summary.topics.items()}
-    payload = sum(m.count for m in summary.topics.values())
     size = out.stat().st_size
     return {
         "sent": sum(sent.values()),
-        "recorded": payload,
+        "recorded": summary.messages,
         "dropped": sum(max(0, n - recorded.get(name, 0)) for name, n in sent.items()),
-        "mb_per_s": size / 1e6 / (t1 - t0),
+        "mb_per_s": report["bytes"] / 1e6 / (t1 - t0),
+        "file_mb_per_s": size / 1e6 / (t1 - t0),
         "file_mb": size / 1e6,
         "recorder_cpu_percent": 100.0 * (cpu1 - cpu0) / (t1 - t0),
         "sent_by_topic": sent,
