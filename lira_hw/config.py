@@ -117,7 +117,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
         ),
         "dominance": Key(
             0.5,
-            "one expert is 'far more confident' when its s is below this times the others'",
+            "one expert is 'far more confident' when its s is below this times the others' "
+            "(and theirs are above this times theta)",
             unit_interval,
         ),
         "lidar_latent": Key(8, "latent size of the LiDAR autoencoder", positive),

@@ -1,0 +1,167 @@
+"""GP policies: sensor encoders feeding one online GP over (linear, angular) velocity.
+
+An expert sees one sensor and is cloned from demonstrations; the novice sees the concatenated latents
+of every expert's sensor, starts empty with the experts' hyperparameters and learns online with the
+paper's update rule. Actions are stored in units of the velocity limits, so both outputs share one
+kernel (and one Cholesky factor) and the normalised variance is a single number per policy.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import numpy as np
+
+from lira_hw.learning.gp import Hyperparameters, OnlineGP, fit_hyperparameters
+
+ACTIONS = ("linear", "angular")
+
+
+class ViewEncoder(Protocol):
+    """What a policy needs of an encoder (``lira_hw.learning.encoders.Encoder`` is one)."""
+
+    sensor: str
+    latent: int
+
+    def encode(self, views: np.ndarray) -> np.ndarray: ...
+
+
+@dataclass(frozen=True)
+class Prediction:
+    """A policy's action [m/s, rad/s] and normalised variance s in [0, 1] (0: next to its data)."""
+
+    action: np.ndarray
+    variance: float
+
+    @property
+    def linear(self) -> float:
+        """Linear velocity [m/s]."""
+        return float(self.action[0])
+
+    @property
+    def angular(self) -> float:
+        """Angular velocity [rad/s]."""
+        return float(self.action[1])
+
+    def confident(self, theta: float) -> bool:
+        """True where the policy may act on its own: s < theta."""
+        return self.variance < theta
+
+
+def encode_views(encoders: Mapping[str, ViewEncoder], obs: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """Latent code of each sensor's view, each encoder run once (share the result between policies)."""
+    missing = [sensor for sensor in encoders if sensor not in obs]
+    if missing:
+        raise KeyError(f"observation lacks {', '.join(missing)} (has {', '.join(obs) or 'nothing'})")
+    return {sensor: enc.encode(np.asarray(obs[sensor])[None])[0] for sensor, enc in encoders.items()}
+
+
+class GPPolicy:
+    """Encoders of its sensors + one ``OnlineGP`` on their concatenated latents, two outputs."""
+
+    def __init__(
+        self, name: str, encoders: Mapping[str, ViewEncoder], gp: OnlineGP, action_scale: Sequence[float]
+    ) -> None:
+        if sum(enc.latent for enc in encoders.values()) != gp.dim or gp.n_outputs != len(ACTIONS):
+            raise ValueError(f"policy {name}: GP of dim {gp.dim} does not fit its encoders' latents")
+        self.name = name
+        self.encoders = dict(encoders)
+        self.gp = gp
+        self.action_scale = np.asarray(action_scale, dtype=np.float64)
+
+    @property
+    def sensors(self) -> tuple[str, ...]:
+        """The sensors this policy reads, in the order of its input."""
+        return tuple(self.encoders)
+
+    @property
+    def size(self) -> int:
+        """Number of points in its data."""
+        return self.gp.n
+
+    def features(self, latents: Mapping[str, np.ndarray]) -> np.ndarray:
+        """The GP input: the latents of this policy's sensors, concatenated."""
+        return np.concatenate([latents[sensor] for sensor in self.encoders])
+
+    def predict(self, obs: Mapping[str, np.ndarray]) -> Prediction:
+        """Action and normalised variance for one observation (views by sensor)."""
+        return self.predict_latents(encode_views(self.encoders, obs))
+
+    def predict_latents(self, latents: Mapping[str, np.ndarray]) -> Prediction:
+        """As ``predict``, from latents already computed this tick."""
+        post = self.gp.predict(self.features(latents))
+        return Prediction(post.mean[0] * self.action_scale, float(post.s[0]))
+
+    def update(self, obs: Mapping[str, np.ndarray], action: Sequence[float], theta: float) -> str:
+        """Learn label ``action`` at ``obs``; returns what it did (see ``update_latents``)."""
+        return self.update_latents(encode_views(self.encoders, obs), action, theta)
+
+    def update_latents(self, latents: Mapping[str, np.ndarray], action: Sequence[float], theta: float) -> str:
+        """Where not confident (s >= theta) add the point; else correct the data (paper Eq. 3).
+
+        At ``max_points`` nothing is added any more: the label is applied as an Eq. 3 correction,
+        so the data stops growing but still follows the teacher. Returns "added", "corrected" or
+        "corrected (data full)".
+        """
+        x = self.features(latents)
+        y = np.asarray(action, dtype=np.float64) / self.action_scale
+        if not self.gp.predict(x).s[0] < theta:
+            if not self.gp.full:
+                self.gp.add(x, y)
+                return "added"
+            self.gp.correct(x, y)
+            return "corrected (data full)"
+        self.gp.correct(x, y)
+        return "corrected"
+
+
+def action_scale(config: Mapping[str, Any]) -> np.ndarray:
+    """The velocity limits [m/s, rad/s] that actions are stored in units of."""
+    return np.array([config["base"]["max_linear"], config["base"]["max_angular"]], dtype=np.float64)
+
+
+def train_expert(sensor: str, views: np.ndarray, actions: np.ndarray, config: Mapping[str, Any]) -> GPPolicy:
+    """Behavioural cloning: an autoencoder on the views, then a GP from latents to actions [m/s, rad/s].
+
+    The latent size is ``learning.<sensor>_latent``; with more than ``learning.max_points``
+    demonstrations a seeded random subset is kept in the GP (all of them train the encoder).
+    """
+    from lira_hw.learning.encoders import train_encoder  # torch only where encoders are trained
+
+    learning = config["learning"]
+    views = np.asarray(views, dtype=np.float64)
+    actions = np.asarray(actions, dtype=np.float64)
+    if len(views) != len(actions) or actions.shape[1:] != (len(ACTIONS),):
+        raise ValueError(f"need N views and N x 2 actions, got {views.shape} and {actions.shape}")
+    seed = int(learning["seed"])
+    encoder = train_encoder(sensor, views, int(learning[f"{sensor}_latent"]), seed=seed)
+    X = encoder.encode(views)
+    Y = actions / action_scale(config)
+    hyper = fit_hyperparameters(X, Y, seed=seed)
+    cap = int(learning["max_points"])
+    if len(X) > cap:
+        rows = np.sort(np.random.default_rng(seed).choice(len(X), cap, replace=False))
+        X, Y = X[rows], Y[rows]
+    return GPPolicy(sensor, {sensor: encoder}, OnlineGP(hyper, len(ACTIONS), cap, X, Y), action_scale(config))
+
+
+def make_novice(experts: Sequence[GPPolicy], config: Mapping[str, Any]) -> GPPolicy:
+    """An empty policy on all the experts' latents, with their hyperparameters.
+
+    Lengthscales are the experts' concatenated (the input is their latents concatenated); the signal
+    and noise variances are the experts' means (all in units of the velocity limits).
+    """
+    if not experts:
+        raise ValueError("the novice needs at least one expert")
+    encoders: dict[str, ViewEncoder] = {}
+    for expert in experts:
+        encoders.update(expert.encoders)
+    hyper = Hyperparameters(
+        np.concatenate([e.gp.hyper.lengthscales for e in experts]),
+        float(np.mean([e.gp.hyper.signal_variance for e in experts])),
+        float(np.mean([e.gp.hyper.noise_variance for e in experts])),
+    )
+    gp = OnlineGP(hyper, len(ACTIONS), int(config["learning"]["max_points"]))
+    return GPPolicy("novice", encoders, gp, action_scale(config))
