@@ -13,7 +13,7 @@ import pytest
 from rosbags.highlevel import AnyReader
 from rosbags.highlevel.anyreader import AnyReaderError
 
-from lira_hw import bus, msgs
+from lira_hw import bus, cli, msgs
 from lira_hw.logs import Log
 from tools.bench_record import example_message
 
@@ -72,3 +72,11 @@ def test_sigkilled_recorder_loses_at_most_its_last_chunk(bus_config, tmp_path):
     assert summary.topics["scan"].count == len(indices) and summary.truncated == [path]
     with pytest.raises(AnyReaderError), AnyReader([path]):  # an indexed reader needs the footer
         pass
+
+    # `lira-hw log recover` turns what is readable into a complete log that indexed readers open
+    assert cli.main(["log", "recover", str(path)]) == 0
+    recovered = path.with_suffix(".recovered.mcap")
+    with AnyReader([recovered]) as ar:
+        assert [
+            round(ar.deserialize(raw, c.msgtype).header.stamp.sec) for c, _, raw in ar.messages()
+        ] == indices

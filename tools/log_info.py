@@ -1,4 +1,6 @@
-"""``lira-hw log SUBCOMMAND``: inspect MCAP logs. ``info FILE...``: span, topics, compression, labels.
+"""``lira-hw log SUBCOMMAND``: MCAP logs. ``info FILE...``: span, topics, compression, labels;
+``recover FILE``: rewrite a log that a killed recorder left without a footer into a complete one, so
+that indexed readers (rosbags, ``ros2 bag``, Foxglove's seeking) open it.
 
 The label counts come from the decision topic (``lira_msgs/msg/Decision``, one per teaching tick):
 ticks where a label was recorded grouped by who gave it (``label_source``), ticks where the robot
@@ -10,23 +12,37 @@ from __future__ import annotations
 import argparse
 import json
 from collections import Counter
+from pathlib import Path
 from typing import Any
 
+from lira_hw import msgs
 from lira_hw.config import Config
+from lira_hw.errors import LiraError
 from lira_hw.logs import Log, ros_topic
+from lira_hw.nodes.recorder import COMPRESSION, McapFile
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Subcommands: ``info``."""
+    """Subcommands: ``info``, ``recover``."""
     sub = parser.add_subparsers(dest="log_command", metavar="SUBCOMMAND", required=True)
     info = sub.add_parser("info", help="duration, topics with types, counts and rates, compression, labels")
     info.add_argument("files", nargs="+", metavar="FILE", help="MCAP log (file, split files or directory)")
     info.add_argument("--json", action="store_true", help="print one JSON object")
+    recover = sub.add_parser(
+        "recover", help="rewrite a log without a footer (killed recorder) into a complete one"
+    )
+    recover.add_argument("files", nargs="+", metavar="FILE", help="MCAP log (file, split files or directory)")
+    recover.add_argument(
+        "-o", "--output", metavar="FILE", help="output (default: <first file>.recovered.mcap)"
+    )
+    recover.add_argument(
+        "--compression", choices=sorted(COMPRESSION), default="lz4", help="chunk compression"
+    )
 
 
 def run(args: argparse.Namespace, config: Config) -> int:
     """Run the chosen subcommand."""
-    return {"info": run_info}[args.log_command](args)
+    return {"info": run_info, "recover": run_recover}[args.log_command](args)
 
 
 def run_info(args: argparse.Namespace) -> int:
@@ -37,6 +53,36 @@ def run_info(args: argparse.Namespace) -> int:
     else:
         _print(info)
     return 0
+
+
+def run_recover(args: argparse.Namespace) -> int:
+    """Rewrite the readable part of a log into one complete file; say what was kept and skipped."""
+    log = Log(args.files)
+    out = Path(args.output) if args.output else log.files[0].with_suffix(".recovered.mcap")
+    written, skipped = recover(log, out, args.compression)
+    cut = f" (cut short: {', '.join(map(str, log.truncated))})" if log.truncated else ""
+    print(f"{out}: {written} messages{cut}")
+    for topic, n in sorted(skipped.items()):
+        print(f"skipped {n} messages of {ros_topic(topic)}: type unknown to lira-hw")
+    return 0
+
+
+def recover(log: Log, out: Path, compression: str = "lz4") -> tuple[int, Counter[str]]:
+    """Copy every readable message of ``log`` into a complete MCAP file ``out``; (written, skipped)."""
+    if out.resolve() in {f.resolve() for f in log.files}:
+        raise LiraError(f"{out} is one of the log's own files; give another --output")
+    skipped: Counter[str] = Counter()
+    known = msgs.typestore.types
+    f = McapFile(out, compression)
+    try:
+        for m in log.raw():
+            if m.msgtype in known:
+                f.write(m.topic, m.msgtype, m.log_time, m.publish_time, m.data)
+            else:
+                skipped[m.topic] += 1
+    finally:
+        f.close()
+    return f.messages, skipped
 
 
 def describe(log: Log) -> dict[str, Any]:
