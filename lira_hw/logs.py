@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import zstandard
 from mcap.exceptions import McapError
 from mcap.reader import SeekingReader
 from mcap.records import Channel, Chunk, Message, Schema
@@ -32,8 +33,9 @@ class LogNotFound(LiraError, FileNotFoundError):
     """There is no MCAP log at the path given."""
 
 
-# What a torn tail can raise inside the mcap reader: short reads, bad lengths, broken compressed frames.
-_TORN = (McapError, struct.error, ValueError, RuntimeError, EOFError, UnicodeDecodeError, IndexError)
+# What a torn tail can raise inside the mcap reader: short reads, bad lengths, broken compressed
+# frames (lz4: RuntimeError, zstd: ZstdError), chunk CRC mismatches (ValueError).
+_TORN = (McapError, struct.error, ValueError, RuntimeError, EOFError, IndexError, zstandard.ZstdError)
 
 
 def ros_topic(topic: str) -> str:
@@ -154,7 +156,7 @@ class Log:
             summary.size += path.stat().st_size
             if not self._add_indexed(path, summary):
                 self._add_scanned(path, summary)
-        summary.truncated = list(dict.fromkeys(self.truncated))
+        summary.truncated = list(self.truncated)
         return summary
 
     # -- reading
@@ -166,11 +168,15 @@ class Log:
             while True:
                 try:
                     record = next(records)
-                    inner = [record, *breakup_chunk(record)] if isinstance(record, Chunk) else [record]
+                    if isinstance(record, Chunk):
+                        inner = [record, *breakup_chunk(record, validate_crc=True)]
+                    else:
+                        inner = [record]
                 except StopIteration:
                     return
                 except _TORN:
-                    self.truncated.append(path)
+                    if path not in self.truncated:
+                        self.truncated.append(path)
                     return
                 yield from inner
 
