@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import contextlib
 import math
+import os
+import sys
 from collections.abc import Callable
 from dataclasses import dataclass
 from types import ModuleType
@@ -166,6 +168,9 @@ class SimWorld:
 
     def _connect(self, gui: bool) -> int:
         p = self._p
+        if gui and sys.platform.startswith("linux") and not os.environ.get("DISPLAY"):
+            # PyBullet's GUI would end the whole process when it finds no X server
+            raise DeviceError("the PyBullet GUI needs a display (DISPLAY is not set); run without --gui")
         cid = p.connect(p.GUI if gui else p.DIRECT)
         if cid < 0:
             raise DeviceError("PyBullet could not open its GUI (no display?); run without --gui")
