@@ -249,11 +249,13 @@ class Recorder:
                         self._file.flush()
                         pending = False
                     next_flush = now + self.chunk_time
-        except BaseException as exc:  # disk full, permissions...: say so at close, stop taking data
+        except BaseException as exc:  # disk full, permissions...: said at close; the queue fills, drops
             self.error = exc
             LOG.error("recorder stopped: %s", exc)
-        finally:
+        try:
             self._file.close()
+        except BaseException as exc:
+            self.error = self.error or exc
 
     def _write(self, name: str, data: bytes, received: int) -> bool:
         msgtype = self.topics[name]
