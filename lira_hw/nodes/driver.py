@@ -12,6 +12,7 @@ simulator's node instead.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import importlib
 import logging
@@ -310,6 +311,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--gamepad", choices=("teacher", "hw"), default="teacher", help="sim: scripted teacher or a real pad"
     )
+    parser.add_argument(
+        "--record",
+        nargs="?",
+        const="",
+        metavar="FILE",
+        help="also record every topic to MCAP (default file: record.dir/<robot>_<time>.mcap)",
+    )
 
 
 def sim_overrides(args: argparse.Namespace) -> dict[str, Any]:
@@ -333,13 +341,29 @@ def run(args: argparse.Namespace, config: Config) -> int:
             raise DriverNotAvailable(
                 f"the sim backend needs {exc.name or exc}; install it with: pip install 'lira-hw[sim]'"
             ) from None
-        return int(sim_node.run_node(config, gamepad=args.gamepad) or 0)
-    with bus.open_session(config) as session, DriverNode(config, args.backend, session) as node:
+        with contextlib.ExitStack() as stack:
+            if args.record is not None:  # the simulator opens its own session: record from another
+                _start_recorder(stack, stack.enter_context(bus.open_session(config)), args.record)
+            return int(sim_node.run_node(config, gamepad=args.gamepad) or 0)
+    with contextlib.ExitStack() as stack:
+        session = stack.enter_context(bus.open_session(config))
+        if args.record is not None:
+            _start_recorder(stack, session, args.record)
+        node = stack.enter_context(DriverNode(config, args.backend, session))
         try:
             _show_status(node)
         finally:
             node.stop()
     return 0
+
+
+def _start_recorder(stack: contextlib.ExitStack, session: bus.Session, path: str) -> None:
+    """Record every topic of ``session`` to ``path`` (the default file when empty) until ``stack`` closes."""
+    from lira_hw.nodes.recorder import Recorder
+
+    recorder = Recorder(session, path or None)
+    stack.callback(lambda: print(f"recorded {', '.join(str(p) for p in recorder.files)}", file=sys.stderr))
+    stack.enter_context(recorder)  # closed before the line above prints
 
 
 def _show_status(node: DriverNode) -> None:
