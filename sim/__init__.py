@@ -1,0 +1,7 @@
+"""The PyBullet simulation behind the same device interfaces as the robot.
+
+``world`` (seeded worlds as data) and ``polyline`` (centre-line geometry) need only numpy;
+``physics`` is the PyBullet world, ``devices`` the ``sim`` backend's base, LiDAR and camera,
+``teacher`` the scripted teacher (a planner and a ``Gamepad``), ``node`` the sim on the bus.
+``emulators`` speak the real devices' wire protocols over a pty.
+"""
