@@ -272,26 +272,26 @@ class CapsuleDecoder:
         self._last_angle = 0.0
 
     def feed(self, data: bytes) -> Samples:
-        """The samples completed by ``data``."""
-        buf = self._buf = bytes(self._buf) + data
+        """The samples completed by ``data``; whole runs of good capsules are decoded at once."""
+        buf = self._buf = self._buf + data
         out: list[Samples] = []
         pos = 0
         while len(buf) - pos >= CAPSULE_SIZE:
-            if buf[pos] >> 4 != 0xA or buf[pos + 1] >> 4 != 0x5:
-                nxt = self._next_candidate(pos + 1)
-                self.skipped_bytes += nxt - pos
-                self._prev = None
-                pos = nxt
+            n = (len(buf) - pos) // CAPSULE_SIZE
+            caps = np.frombuffer(buf, np.uint8, n * CAPSULE_SIZE, pos).reshape(n, CAPSULE_SIZE)
+            synced = ((caps[:, 0] >> 4) == 0xA) & ((caps[:, 1] >> 4) == 0x5)
+            chk = (caps[:, 0] & 0xF) | ((caps[:, 1] & 0xF) << 4)
+            ok = synced & (np.bitwise_xor.reduce(caps[:, 2:], axis=1) == chk)
+            good = n if ok.all() else int(np.argmin(ok))
+            if good:
+                self._decode(caps[:good], out)
+                pos += good * CAPSULE_SIZE
                 continue
-            cap = np.frombuffer(buf, np.uint8, CAPSULE_SIZE, pos)
-            if int(np.bitwise_xor.reduce(cap[2:])) != (cap[0] & 0xF) | (cap[1] & 0xF) << 4:
-                self.bad_checksums += 1
-                self.skipped_bytes += 1
-                self._prev = None
-                pos += 1
-                continue
-            self._capsule(cap.copy(), out)
-            pos += CAPSULE_SIZE
+            self.bad_checksums += bool(synced[0])
+            nxt = self._next_candidate(pos + 1)
+            self.skipped_bytes += nxt - pos
+            self._prev = None  # angles need two good capsules in a row
+            pos = nxt
         self._buf = buf[pos:]
         if not out:
             return Samples.empty()
@@ -300,42 +300,47 @@ class CapsuleDecoder:
         )
 
     def _next_candidate(self, pos: int) -> int:
+        """The next offset whose two bytes carry the sync nibbles A and 5 (or the last byte)."""
         buf = self._buf
         end = len(buf) - 1
         if pos >= end:
-            return pos
+            return end
         b = np.frombuffer(buf, np.uint8, len(buf) - pos, pos)
         hits = np.flatnonzero(((b[:-1] >> 4) == 0xA) & ((b[1:] >> 4) == 0x5))
         return pos + int(hits[0]) if len(hits) else end
 
-    def _capsule(self, cap: np.ndarray, out: list[Samples]) -> None:
-        self.capsules += 1
-        word = int(cap[2]) | int(cap[3]) << 8
-        angle_q6, start_flag = word & 0x7FFF, bool(word & 0x8000)
-        prev, prev_q6 = self._prev, self._prev_angle_q6
-        self._prev, self._prev_angle_q6 = cap, angle_q6
-        if start_flag or prev is None:
-            return  # a (re)start: this capsule's samples wait for the next one
-        diff_q6 = angle_q6 - prev_q6 + (360 * 64 if prev_q6 > angle_q6 else 0)
+    def _decode(self, caps: np.ndarray, out: list[Samples]) -> None:
+        self.capsules += len(caps)
+        word = caps[:, 2].astype(np.int64) | caps[:, 3].astype(np.int64) << 8
+        q6, restart = word & 0x7FFF, (word >> 15).astype(bool)
+        if self._prev is not None:
+            caps = np.concatenate((self._prev[None, :], caps))
+            q6 = np.concatenate(([self._prev_angle_q6], q6))
+            restart = np.concatenate(([False], restart))
+        self._prev, self._prev_angle_q6 = caps[-1].copy(), int(q6[-1])
+        pair = ~restart[1:]  # capsule k is placed with capsule k+1's start angle, unless k+1 restarts
+        if not pair.any():
+            return
+        a, qa, qb = caps[:-1][pair], q6[:-1][pair], q6[1:][pair]
+        diff = qb - qa + np.where(qa > qb, 360 * 64, 0)
+        m = len(a)
         if self.dense:
-            dist = prev[4:84].view("<u2").astype(np.float64)
-            k = np.arange(40)
-            angle = prev_q6 / 64.0 + diff_q6 / 64.0 * k / 40
+            per = 40
+            dist = np.ascontiguousarray(a[:, 4:84]).view("<u2").reshape(m, per).astype(np.float64)
+            dtheta = 0.0
         else:
-            cabins = prev[4:84].reshape(16, 5)
-            d1 = cabins[:, 0].astype(np.uint16) | cabins[:, 1].astype(np.uint16) << 8
-            d2 = cabins[:, 2].astype(np.uint16) | cabins[:, 3].astype(np.uint16) << 8
-            o = cabins[:, 4]
-            dtheta1 = ((o & 0xF) | (d1 & 0x3) << 4) / 8.0
-            dtheta2 = ((o >> 4) | (d2 & 0x3) << 4) / 8.0
-            dist = np.stack([d1 >> 2, d2 >> 2], axis=1).reshape(-1).astype(np.float64)
-            dtheta = np.stack([dtheta1, dtheta2], axis=1).reshape(-1)
-            k = np.arange(32)
-            angle = prev_q6 / 64.0 + diff_q6 / 64.0 * k / 32 - dtheta
-        angle = np.mod(angle, 360.0)
-        start = np.zeros(len(angle), bool)
-        wraps = np.flatnonzero(np.diff(np.concatenate(([self._last_angle], angle))) < -180.0)
-        start[wraps] = True
+            per = 32
+            cab = a[:, 4:84].reshape(m, 16, 5).astype(np.int64)
+            d1, d2, o = cab[:, :, 0] | cab[:, :, 1] << 8, cab[:, :, 2] | cab[:, :, 3] << 8, cab[:, :, 4]
+            dist = np.stack((d1 >> 2, d2 >> 2), axis=2).reshape(m, per).astype(np.float64)
+            dtheta = (
+                np.stack(((o & 0xF) | (d1 & 0x3) << 4, (o >> 4) | (d2 & 0x3) << 4), axis=2).reshape(m, per)
+                / 8.0
+            )
+        k = np.arange(per)
+        angle = np.mod(qa[:, None] / 64.0 + diff[:, None] / 64.0 * k / per - dtheta, 360.0).reshape(-1)
+        dist = dist.reshape(-1)
+        start = np.diff(np.concatenate(([self._last_angle], angle))) < -180.0
         self._last_angle = float(angle[-1])
         self.samples += len(angle)
         out.append(Samples(angle, dist, np.where(dist > 0, 47.0, 0.0), start))

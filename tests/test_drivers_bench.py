@@ -1,0 +1,24 @@
+"""``lira-hw bench drivers --json`` runs end to end on a short budget and reports its figures."""
+
+from __future__ import annotations
+
+import json
+
+from lira_hw.cli import main
+
+
+def test_bench_drivers_reports_throughput_beside_pypi(capsys, monkeypatch):
+    argv = ["bench", "drivers", "--json", "--samples", "7200", "--seconds", "0.3"]
+    monkeypatch.setattr("sys.argv", ["lira-hw", *argv])  # tools.bench picks the sub-bench from sys.argv
+    assert main(argv) == 0
+    result = json.loads(capsys.readouterr().out)
+    for key in (
+        "rplidar_samples_per_s",
+        "rplidar_ratio_vs_pypi",
+        "pypi_samples_per_s",
+        "decode_standard_samples_per_s",
+        "decode_express_samples_per_s",
+        "decode_dense_samples_per_s",
+    ):
+        assert result[key] > 0
+    assert result["rplidar_ratio_vs_pypi"] == result["rplidar_samples_per_s"] / result["pypi_samples_per_s"]
