@@ -125,7 +125,8 @@ def test_standard_decoder_resyncs_within_one_revolution(at, fault, chunk):
         corrupted = stream_bytes[:at] + arg + stream_bytes[at:]
     clean = decode_scans(stream_bytes, StandardDecoder())
     got = decode_scans(corrupted, StandardDecoder(), chunk)
-    # The fault is in turn 1 or 2; from turn 3 on (two turns later at worst) the scans are exact.
+    assert len(got) >= len(clean) - 1  # at most the damaged turn is lost
+    # The fault is in turn 1 (or at the start of turn 2); the turns after it are exact.
     for a, b in zip(clean[-2:], got[-2:], strict=True):
         assert np.array_equal(a.ranges, b.ranges)
 
@@ -211,6 +212,29 @@ def test_a_reset_mid_stream_is_recovered(mode):
         emu.reset_now()
         assert wait_for(lambda: lidar.stats["restarts"] >= 1)
         assert_matches_room(lidar.read(3.0), 0.5)
+
+
+live_fault = st.one_of(
+    st.binary(min_size=1, max_size=500).map(lambda junk: ("inject", junk)),
+    st.integers(1, 4).map(lambda n: ("inject", bytes.fromhex("BE 01 00 10 27")[:n])),  # a truncated sample
+    st.just(("reset", b"")),
+)
+
+
+def test_faults_on_the_wire_never_raise_and_scans_recover():
+    with RPLidarEmulator(ROOM, model="a2", scan_hz=25) as emu, RPLidar(emu.port, timeout=0.2) as lidar:
+
+        @settings(max_examples=6, deadline=None)
+        @given(st.lists(live_fault, min_size=1, max_size=3))
+        def run(faults):
+            for kind, junk in faults:
+                emu.reset_now() if kind == "reset" else emu.inject(junk)
+            lidar.read(3.0)  # the turn the fault hit (or the first after a restart)
+            lidar.read(3.0)
+            assert_matches_room(lidar.read(3.0), 0.125)
+            assert lidar._reader.is_alive()
+
+        run()
 
 
 def test_survives_an_unplug_and_comes_back(tmp_path):
