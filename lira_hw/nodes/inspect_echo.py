@@ -47,7 +47,8 @@ def summarise(value: Any) -> str:
 
 def _summarise_array(value: np.ndarray | list | tuple) -> str:
     if len(value) <= SHORT_ARRAY:
-        return "[" + ", ".join(summarise(v) for v in value) + "]"
+        items = value.tolist() if isinstance(value, np.ndarray) else value
+        return "[" + ", ".join(summarise(v) for v in items) + "]"
     arr = np.asarray(value)
     if arr.dtype.kind not in "fiub":
         return f"[{len(value)} items: {summarise(value[0])}, ...]"
