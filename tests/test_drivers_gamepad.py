@@ -12,38 +12,7 @@ import pytest
 from drivers.gamepad import PygameGamepad
 from lira_hw.config import defaults
 from lira_hw.gamepad_profile import apply_deadzone
-
-
-class FakeJoystick:
-    """What pygame.joystick.Joystick(i) returns for an F710 in D mode: 4 axes, 12 buttons, a hat."""
-
-    def __init__(self, device_index: int, axes=(0.0, 0.0, 0.0, 0.0), buttons=()) -> None:
-        self.axes, self.pressed = list(axes), set(buttons)
-
-    def init(self) -> None: ...
-    def get_instance_id(self) -> int:
-        return 7
-
-    def get_name(self) -> str:
-        return "Logitech Gamepad F710"
-
-    def get_numaxes(self) -> int:
-        return len(self.axes)
-
-    def get_axis(self, i: int) -> float:
-        return self.axes[i]
-
-    def get_numbuttons(self) -> int:
-        return 12
-
-    def get_button(self, i: int) -> int:
-        return int(i in self.pressed)
-
-    def get_numhats(self) -> int:
-        return 1
-
-    def get_hat(self, i: int) -> tuple[int, int]:
-        return (0, 0)
+from sim.emulators.joystick import FakeJoystick
 
 
 class Clock:
