@@ -1,0 +1,67 @@
+"""Experts cloned from demonstrations, the novice built from them, and one tick from raw sensor values."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from lira_hw import config as config_mod
+from lira_hw.interfaces import Frame, Scan
+from lira_hw.learning import synthetic
+from lira_hw.learning.observation import camera_view, lidar_view
+from lira_hw.learning.policy import make_novice, train_expert
+from lira_hw.learning.strategy import HumanInput, make_strategy
+
+CONFIG = config_mod.defaults()
+THETA = CONFIG["learning"]["theta"]
+
+
+@pytest.fixture(scope="module")
+def demos():
+    rng = np.random.default_rng(5)
+    return {
+        "lidar": synthetic.lidar_demos(180, CONFIG, rng),
+        "camera": synthetic.camera_demos(180, CONFIG, rng),
+    }
+
+
+@pytest.fixture(scope="module")
+def experts(demos):
+    return [train_expert(sensor, v[:150], a[:150], CONFIG) for sensor, (v, a) in demos.items()]
+
+
+def test_experts_follow_their_demonstrations_on_unseen_views(demos, experts):
+    for expert in experts:
+        views, actions = demos[expert.name]
+        predicted = np.array([expert.predict({expert.name: v}).action for v in views[150:]])
+        error = np.sqrt(np.mean((predicted - actions[150:]) ** 2, axis=0))
+        assert np.all(error < 0.7 * actions.std(axis=0)), (expert.name, error, actions.std(axis=0))
+        variances = [expert.predict({expert.name: v}).variance for v in views[150:]]
+        assert np.median(variances) < THETA  # confident where it was trained
+        assert expert.size == 150 and expert.sensors == (expert.name,)
+
+
+def test_novice_starts_empty_with_the_experts_hyperparameters(experts, demos):
+    novice = make_novice(experts, CONFIG)
+    assert novice.size == 0 and novice.sensors == ("lidar", "camera")
+    np.testing.assert_array_equal(
+        novice.gp.hyper.lengthscales, np.concatenate([e.gp.hyper.lengthscales for e in experts])
+    )
+    first = novice.predict({s: demos[s][0][0] for s in demos})
+    assert first.variance == 1.0 and np.all(first.action == 0)
+
+
+def test_one_tick_from_a_scan_and_a_frame(experts):
+    novice = make_novice(experts, CONFIG)
+    strategy = make_strategy("lira", experts, novice, CONFIG)
+    ranges = np.full(360, 2.0)
+    scan = Scan(0.0, -math.pi, 2 * math.pi / 360, ranges)
+    image = np.full((48, 64, 3), 200, np.uint8)
+    image[:, 28:36] = 20  # a dark line straight ahead
+    obs = {"lidar": lidar_view(scan, CONFIG), "camera": camera_view(Frame(0.0, image), CONFIG)}
+    d = strategy.decide(obs, HumanInput(active=True, linear=0.15, angular=0.3))
+    assert d.source == "human" and d.novice_size == 1 and d.policy_names == ("novice", "lidar", "camera")
+    d = strategy.decide(obs, HumanInput())
+    assert d.source == "novice" and d.linear == pytest.approx(0.15, abs=0.01)
