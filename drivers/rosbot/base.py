@@ -231,6 +231,16 @@ class RosbotBase(Base):
     # --- reader thread ------------------------------------------------------------------------
 
     def _run(self) -> None:
+        while not self._reader_stop.is_set():
+            try:
+                self._serve()
+            except Exception:  # a bug must not end the reader: log it, renegotiate, go on
+                log.exception("ROSbot reader failed; renegotiating")
+                self.counts["bad_messages"] += 1
+                self._forget_topics()
+                self._reader_stop.wait(0.1)
+
+    def _serve(self) -> None:
         was_open = False
         while not self._reader_stop.is_set():
             if not self.link.is_open:

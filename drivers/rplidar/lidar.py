@@ -64,6 +64,7 @@ class RPLidar(Lidar):
         pwm: int = 660,
         mount_yaw_deg: float = 0.0,
         timeout: float = 1.0,
+        spinup: float = 3.0,
         answer_timeout: float = 1.0,
         settle: float = 0.01,
         backoff: tuple[float, float] = (0.2, 2.0),
@@ -73,7 +74,8 @@ class RPLidar(Lidar):
             raise ValueError(f"mode must be standard, express or dense, got {mode!r}")
         self.link = SerialLink(port, baudrate, timeout=0.02, dtr=False, backoff=backoff)
         self.model, self.mode, self.pwm = model, mode, pwm
-        self.timeout, self.answer_timeout, self.settle = timeout, answer_timeout, settle
+        self.timeout, self.spinup = timeout, spinup
+        self.answer_timeout, self.settle = answer_timeout, settle
         self.assembler = ScanAssembler(
             beams, range_max=range_max, mount_yaw=math.radians(mount_yaw_deg), clock=clock
         )
@@ -252,7 +254,7 @@ class RPLidar(Lidar):
         decoder = self._decoder
         assert decoder is not None
         self.assembler.reset()
-        last_valid = time.monotonic()
+        last_valid = time.monotonic() + max(0.0, self.spinup - self.timeout)  # a motor may need to spin up
         data = leftover
         while not self._reader_stop.is_set():
             if data:

@@ -79,11 +79,6 @@ class Descriptor:
     dtype: int
 
 
-def encode_descriptor(length: int, multiple: bool, dtype: int) -> bytes:
-    """The 7 descriptor bytes ``A5 5A len|mode<<30 type``."""
-    return bytes((SYNC, SYNC2)) + struct.pack("<I", length | (int(multiple) << 30)) + bytes((dtype,))
-
-
 def find_descriptor(buf: bytes | bytearray, dtype: int) -> tuple[Descriptor, int] | None:
     """The first descriptor of type ``dtype`` in ``buf`` and the offset just after it; None if absent yet."""
     pos = 0

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from drivers.rplidar import protocol as rp
 from sim.emulators.pty_device import PtyDevice
 from sim.emulators.sources import RangeSource, SyntheticRoom
 
@@ -26,7 +27,11 @@ MODELS: dict[str, dict] = {
     "a3": {"model": 0x31, "firmware": (1, 26), "hardware": 6, "scan_hz": 10.0},
 }
 # Scan modes the emulator reports through GET_LIDAR_CONF: (name, answer type).
-SCAN_MODES = (("Standard", 0x81), ("Express", 0x82), ("Boost", 0x85))
+SCAN_MODES = (
+    ("Standard", rp.TYPE_MEASUREMENT),
+    ("Express", rp.TYPE_CAPSULE),
+    ("Boost", rp.TYPE_DENSE_CAPSULE),
+)
 
 
 def banner(model: str) -> bytes:
@@ -223,50 +228,50 @@ class RPLidarEmulator(PtyDevice):
 
     def _handle(self, cmd: int, payload: bytes, now: float) -> None:
         self.commands.append((cmd, payload))
-        if cmd == 0xF0:  # SET_MOTOR_PWM, handled by the A2/A3 adapter board; streaming goes on
+        if cmd == rp.CMD_SET_MOTOR_PWM:  # handled by the A2/A3 adapter board; streaming goes on
             if self.model != "a1" and len(payload) == 2:
                 self.pwm = struct.unpack("<H", payload)[0]
             return
         self.scanning = None  # any other request ends a scan
         spec = self.spec
-        if cmd == 0x40:
+        if cmd == rp.CMD_RESET:
             self.health = (0, 0)
             self.write(banner(self.model))
-        elif cmd == 0x50:
+        elif cmd == rp.CMD_GET_INFO:
             fw = spec["firmware"]
             body = bytes((spec["model"], fw[1], fw[0], spec["hardware"])) + self.serial
-            self.write(descriptor(20, False, 0x04) + body)
-        elif cmd == 0x52:
-            self.write(descriptor(3, False, 0x06) + struct.pack("<BH", *self.health))
-        elif cmd == 0x59:
+            self.write(descriptor(20, False, rp.TYPE_INFO) + body)
+        elif cmd == rp.CMD_GET_HEALTH:
+            self.write(descriptor(3, False, rp.TYPE_HEALTH) + struct.pack("<BH", *self.health))
+        elif cmd == rp.CMD_GET_SAMPLERATE:
             us = round(1e6 / (self.stream.spr * self.scan_hz))
-            self.write(descriptor(4, False, 0x15) + struct.pack("<HH", us, us))
-        elif cmd == 0x84 and len(payload) >= 4:
+            self.write(descriptor(4, False, rp.TYPE_SAMPLERATE) + struct.pack("<HH", us, us))
+        elif cmd == rp.CMD_GET_LIDAR_CONF and len(payload) >= 4:
             self._conf(payload)
-        elif cmd in (0x20, 0x21) and self.health[0] != 2:
-            self.write(descriptor(5, True, 0x81))
+        elif cmd in (rp.CMD_SCAN, rp.CMD_FORCE_SCAN) and self.health[0] != 2:
+            self.write(descriptor(5, True, rp.TYPE_MEASUREMENT))
             self._begin("standard", now)
-        elif cmd == 0x82 and len(payload) == 5 and self.health[0] != 2:
+        elif cmd == rp.CMD_EXPRESS_SCAN and len(payload) == 5 and self.health[0] != 2:
             mode = payload[0]
-            dense = mode < len(SCAN_MODES) and SCAN_MODES[mode][1] == 0x85
-            self.write(descriptor(84, True, 0x85 if dense else 0x82))
+            dense = mode < len(SCAN_MODES) and SCAN_MODES[mode][1] == rp.TYPE_DENSE_CAPSULE
+            self.write(descriptor(84, True, rp.TYPE_DENSE_CAPSULE if dense else rp.TYPE_CAPSULE))
             self._begin("dense" if dense else "express", now)
 
     def _conf(self, payload: bytes) -> None:
         conf_type = struct.unpack_from("<I", payload)[0]
         mode = struct.unpack_from("<H", payload, 4)[0] if len(payload) >= 6 else 0
-        if conf_type == 0x70:
+        if conf_type == rp.CONF_SCAN_MODE_COUNT:
             data = struct.pack("<H", len(SCAN_MODES))
-        elif conf_type == 0x75 and mode < len(SCAN_MODES):
+        elif conf_type == rp.CONF_SCAN_MODE_ANS_TYPE and mode < len(SCAN_MODES):
             data = bytes((SCAN_MODES[mode][1],))
-        elif conf_type == 0x7C:
+        elif conf_type == rp.CONF_SCAN_MODE_TYPICAL:
             data = struct.pack("<H", 1)
-        elif conf_type == 0x7F and mode < len(SCAN_MODES):
+        elif conf_type == rp.CONF_SCAN_MODE_NAME and mode < len(SCAN_MODES):
             data = SCAN_MODES[mode][0].encode() + b"\0"
         else:
             data = b""
         body = struct.pack("<I", conf_type) + data
-        self.write(descriptor(len(body), False, 0x20) + body)
+        self.write(descriptor(len(body), False, rp.TYPE_CONF) + body)
 
     def _begin(self, kind: str, now: float) -> None:
         self.scanning, self._t0, self._emitted, self._first = kind, now, 0, True
