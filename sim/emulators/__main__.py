@@ -1,0 +1,46 @@
+"""``python -m sim.emulators``: an emulated ROSbot base and RPLiDAR on ptys, until Ctrl-C.
+
+Try the real drivers without a robot, e.g. ``lira-hw probe`` or ``lira-hw up --backend hw`` with
+the ports it prints. The lidar and the base share one synthetic room, so driving changes the scan.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import signal
+import tempfile
+import threading
+from pathlib import Path
+
+from sim.emulators.rosbot_firmware import RosbotFirmware
+from sim.emulators.rplidar_device import MODELS, RPLidarEmulator
+from sim.emulators.sources import SyntheticRoom
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Serve both emulators behind stable links in ``--dir``."""
+    parser = argparse.ArgumentParser(prog="python -m sim.emulators", description=__doc__.splitlines()[0])
+    parser.add_argument("--dir", type=Path, default=Path(tempfile.gettempdir()) / "lira-emulators")
+    parser.add_argument("--lidar-model", choices=sorted(MODELS), default="a2")
+    parser.add_argument("--garbage", type=float, default=0.0, help="chance of junk in each lidar write")
+    args = parser.parse_args(argv)
+    args.dir.mkdir(parents=True, exist_ok=True)
+    room = SyntheticRoom()
+    base_link, lidar_link = args.dir / "ttyROSBOT", args.dir / "ttyRPLIDAR"
+    done = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: done.set())
+    with (
+        RosbotFirmware(room, link=base_link),
+        RPLidarEmulator(room, model=args.lidar_model, garbage=args.garbage, link=lidar_link),
+    ):
+        print(f"ROSbot firmware on {base_link}, RPLiDAR {args.lidar_model.upper()} on {lidar_link}")
+        print(f"try: lira-hw probe {base_link} {lidar_link}")
+        print(f"     lira-hw --set base.port={base_link} --set lidar.port={lidar_link} up --backend hw")
+        with contextlib.suppress(KeyboardInterrupt):
+            done.wait()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
