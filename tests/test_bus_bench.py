@@ -1,0 +1,30 @@
+"""``lira-hw bench bus`` runs end to end (short), loses nothing, and agrees with mcap_ros2 byte for byte.
+
+Figures are printed by the benchmark itself; nothing here asserts a speed.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+
+from lira_hw import cli
+
+
+def test_bench_bus_json_reports_every_figure(capsys, monkeypatch) -> None:
+    args = ["bench", "bus", "--json", "--duration", "0.5", "--codec-repeat", "5"]
+    monkeypatch.setattr(sys, "argv", ["lira-hw", *args])  # tools.bench picks the benchmark from sys.argv
+    assert cli.main(args) == 0
+    report = json.loads(capsys.readouterr().out)
+    for key in (
+        "scan_latency_p50_ms",
+        "scan_latency_p99_ms",
+        "image_latency_p99_ms",
+        "scan_encode_us",
+        "scan_encode_us_mcap_ros2",
+    ):
+        assert report[key] > 0, key
+    for topic, row in report["latency"].items():
+        assert row["sent"] >= 4 and row["received"] == row["sent"], topic
+    assert all(row["same_bytes_as_mcap_ros2"] for row in report["codec"].values())
+    assert report["codec"]["scan"]["bytes"] > 130 * 4 * 2  # 130 ranges and 130 intensities, float32
