@@ -150,6 +150,7 @@ class RPLidar(Lidar):
     # --- reader thread --------------------------------------------------------------------------
 
     def _run(self) -> None:
+        retry = 0.1
         while not self._reader_stop.is_set():
             if not self.link.is_open:
                 if not self.link.open():
@@ -160,9 +161,11 @@ class RPLidar(Lidar):
                 leftover = self._start()
             except (TimeoutError, ProtocolError, ValueError, struct.error) as exc:
                 if self.link.is_open:
-                    log.warning("RPLiDAR start failed: %s; retrying", exc)
-                    self._reader_stop.wait(0.1)
+                    log.warning("RPLiDAR start failed: %s; retrying in %.1f s", exc, retry)
+                    self._reader_stop.wait(retry)
+                    retry = min(retry * 2, 2.0)
                 continue
+            retry = 0.1
             try:
                 self._stream(leftover)
             except Exception:  # a decoder bug must not end the reader: log it and start over
