@@ -127,7 +127,7 @@ class RosbotBase(Base):
     @property
     def topics(self) -> dict[str, TopicInfo]:
         """Every endpoint announced on the current link, by topic name (in and out)."""
-        return {**{t.name: t for t in self._in.values()}, **self._out}
+        return {**{t.name: t for t in list(self._in.values())}, **dict(self._out)}
 
     @property
     def stats(self) -> dict[str, int]:
