@@ -53,9 +53,10 @@ def _summarise_array(value: np.ndarray | list | tuple) -> str:
     if arr.dtype.kind not in "fiub":
         return f"[{len(value)} items: {summarise(value[0])}, ...]"
     finite = arr[np.isfinite(arr)] if arr.dtype.kind == "f" else arr
-    stats = f"min {finite.min():.4g} max {finite.max():.4g} mean {finite.mean():.4g}" if finite.size else ""
-    misses = f", {arr.size - finite.size} non-finite" if finite.size != arr.size else ""
-    return f"[{arr.size} x {arr.dtype}: {stats}{misses}]"
+    parts = [f"min {finite.min():.4g} max {finite.max():.4g} mean {finite.mean():.4g}"] if finite.size else []
+    if finite.size != arr.size:
+        parts.append(f"{arr.size - finite.size} non-finite")
+    return f"[{arr.size} x {arr.dtype}: {', '.join(parts)}]"
 
 
 def run(args: argparse.Namespace, config: Config) -> int:
