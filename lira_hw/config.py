@@ -130,6 +130,11 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "strategy": Key("lira", "lira, no-expert or averaging", one_of("lira", "no-expert", "averaging")),
         "stale_after": Key(0.5, "never drive on a sensor older than this [s]", positive),
         "policies": Key("policies", "directory of the policy set"),
+        "clock": Key(
+            "auto",
+            "tick on the sim's clock topic (sim), the wall clock (wall), or whichever is there (auto)",
+            one_of("auto", "sim", "wall"),
+        ),
     },
     "sim": {
         "world": Key("paper-course", "line, forest or paper-course"),

@@ -1,0 +1,221 @@
+"""``lira-hw teach``: LIRA on the bus. Reads the sensors and the gamepad, decides, commands the base.
+
+It ticks at ``teach.rate`` on the wall clock, or on the simulator's ``clock`` whenever one is
+published (lockstep: one decision per sim period). Every tick publishes ``cmd_vel``, a ``decision``
+and the query light (``leds``). It never drives on a stale or missing sensor: it commands zero and
+says why in the decision. On exit it commands zero.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import math
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from lira_hw import bus, msgs
+from lira_hw.config import Config
+from lira_hw.gamepad_profile import get_profile
+from lira_hw.interfaces import Twist
+from lira_hw.learning.observation import camera_view, lidar_view
+from lira_hw.learning.strategy import Decision, HumanInput, Strategy
+
+LOG = logging.getLogger(__name__)
+
+SENSORS = {"lidar": "scan", "camera": "image"}  # sensor -> topic
+CLOCK_SILENCE = 1.0  # [s] of wall time without clock before ticking on the wall clock again
+
+
+@dataclass(frozen=True)
+class Tick:
+    """One tick's outcome: the decision (None when a sensor was stale) and the command sent."""
+
+    stamp: float
+    decision: Decision | None
+    command: Twist
+    reason: str
+
+
+class TeachNode:
+    """Runs a ``Strategy`` on bus data; ``run()`` until ``stop`` is set, ``tick()`` for one decision."""
+
+    def __init__(self, session: bus.Session, config: Config, strategy: Strategy) -> None:
+        self.config = config
+        self.strategy = strategy
+        self.period = 1.0 / float(config["teach"]["rate"])
+        self.stale_after = float(config["teach"]["stale_after"])
+        self.profile = get_profile(config["gamepad"]["profile"])
+        self.sensors = {sensor: session.latest(topic) for sensor, topic in SENSORS.items()}
+        self.joy = session.latest("joy")
+        self.clock_mode = config["teach"]["clock"]
+        self.clock = session.latest("clock")
+        self._cmd = session.publisher("cmd_vel")
+        self._decision = session.publisher("decision")
+        self._leds = session.publisher("leds")
+        self.ticks = 0
+        self.stale_ticks = 0
+        self.on_tick: Callable[[Tick], None] | None = None
+
+    # -- one decision
+
+    def tick(self, stamp: float, sim_time: bool) -> Tick:
+        """Decide at ``stamp`` (sim time, or wall time) from the latest data; publish the outcome."""
+        obs, why = self._observation(stamp, sim_time)
+        if obs is None:
+            self.stale_ticks += 1
+            result = Tick(stamp, None, Twist(), why)
+            self._publish(
+                stamp, Twist(), msgs.decision_msg(stamp, strategy=self.strategy.name, reason=why), False
+            )
+        else:
+            decision = self.strategy.decide(obs, self._human(stamp, sim_time))
+            command = Twist(decision.linear, decision.angular)
+            result = Tick(stamp, decision, command, decision.reason)
+            self._publish(
+                stamp, command, msgs.decision_msg(stamp, **decision.to_msg_fields()), decision.queried
+            )
+        self.ticks += 1
+        if self.on_tick is not None:
+            self.on_tick(result)
+        return result
+
+    def _publish(self, stamp: float, command: Twist, decision: Any, queried: bool) -> None:
+        # cmd_vel first: in lockstep the simulator steps on it, and waits for the decision too.
+        self._cmd.put(msgs.twist_to_msg(command))
+        self._decision.put(decision)
+        self._leds.put(msgs.bool_msg(queried))
+
+    def _fresh(self, latest: bus.Latest, stamp: float, sim_time: bool) -> tuple[Any | None, str]:
+        """The latest message if it is fresh at ``stamp``; else None and why."""
+        value = latest.get()
+        if value is None:
+            return None, "none yet"
+        msg, _ = value
+        if sim_time:
+            age = stamp - (msgs.stamp_of(msg) or -math.inf)
+        else:
+            age = latest.age()
+        if age > self.stale_after:
+            return None, f"{age:.2f} s old"
+        return msg, ""
+
+    def _observation(self, stamp: float, sim_time: bool) -> tuple[dict[str, Any] | None, str]:
+        obs, problems = {}, []
+        for sensor, latest in self.sensors.items():
+            msg, why = self._fresh(latest, stamp, sim_time)
+            if msg is None:
+                problems.append(f"{SENSORS[sensor]} {why}")
+                continue
+            if sensor == "lidar":
+                obs[sensor] = lidar_view(msgs.msg_to_scan(msg), self.config)
+            else:
+                obs[sensor] = camera_view(msgs.image_to_frame(msg), self.config)
+        if problems:
+            return None, "stale or missing sensor: " + ", ".join(problems) + ": stop"
+        return obs, ""
+
+    def _human(self, stamp: float, sim_time: bool) -> HumanInput:
+        """The person's input; a silent or unplugged gamepad is no input, never a stuck command."""
+        msg, _ = self._fresh(self.joy, stamp, sim_time)
+        if msg is None:
+            return HumanInput()
+        state = self.profile.decode(tuple(msg.axes), tuple(msg.buttons), msgs.stamp_of(msg) or stamp)
+        return HumanInput.from_gamepad(state, self.config)
+
+    # -- running
+
+    def run(self, stop: threading.Event, max_ticks: int | None = None) -> None:
+        """Tick on the sim clock while it is published, else on the wall clock, until ``stop``."""
+        last_clock = -math.inf
+        next_wall = time.monotonic()
+        try:
+            while not stop.is_set() and (max_ticks is None or self.ticks < max_ticks):
+                if self.clock_mode != "wall":
+                    msg = self.clock.wait(timeout=self.period, newer_than=last_clock + 1e-6)
+                    if msg is not None:
+                        last_clock = msgs.seconds(msg.clock)
+                        self._await_sensors(last_clock, stop)
+                        self.tick(last_clock, sim_time=True)
+                        continue
+                    if self.clock_mode == "sim" or self.clock.age() < CLOCK_SILENCE:
+                        continue  # a simulator is (or will be) publishing: wait for its clock
+                now = time.monotonic()
+                if now < next_wall:
+                    stop.wait(next_wall - now)
+                    continue
+                self.tick(time.time(), sim_time=False)
+                next_wall = max(next_wall + self.period, now)
+        finally:
+            self.stop_robot()
+
+    def _await_sensors(self, stamp: float, stop: threading.Event) -> None:
+        """In lockstep, the sensors of tick ``stamp`` may still be on their way: wait briefly for them."""
+        deadline = time.monotonic() + self.stale_after
+        for latest in (*self.sensors.values(), self.joy):
+            if latest.count == 0 and latest is self.joy:
+                continue  # no gamepad on this bus
+            while not stop.is_set() and latest.wait(0.05, newer_than=stamp) is None:
+                if time.monotonic() > deadline:
+                    return
+
+    def stop_robot(self) -> None:
+        """Command zero and turn the query light off."""
+        self._cmd.put(msgs.twist_to_msg(Twist()))
+        self._leds.put(msgs.bool_msg(False))
+
+
+# ---------------------------------------------------------------------------------------------
+# Command line
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``lira-hw teach``."""
+    parser.add_argument("--policies", metavar="DIR", help="policy set (default: teach.policies)")
+    parser.add_argument(
+        "--strategy", choices=("lira", "no-expert", "averaging"), help="default: teach.strategy"
+    )
+    parser.add_argument("--save", metavar="DIR", help="write the taught policy set here on exit")
+    parser.add_argument(
+        "--train-expert", choices=("lidar", "camera"), help="train this expert by demonstration in the sim"
+    )
+    parser.add_argument(
+        "--world", help="world for --train-expert (default: forest for lidar, line for camera)"
+    )
+    parser.add_argument("--seed", type=int, help="world seed for --train-expert (default: sim.seed)")
+    parser.add_argument("--max-ticks", type=int, help="stop after this many decisions")
+
+
+def run(args: argparse.Namespace, config: Config) -> int:
+    """Train an expert, or teach the novice on the bus until Ctrl-C."""
+    from lira_hw.learning.policy_set import load_policy_set, save_policy_set
+    from lira_hw.learning.strategy import make_strategy
+
+    policies = Path(args.policies or config["teach"]["policies"])
+    if args.train_expert:
+        from tools.expert_training import table, train_and_store
+
+        report = train_and_store(args.train_expert, config, policies, world_name=args.world, seed=args.seed)
+        print(table([report]))
+        return 0 if report.success else 1
+    policy_set = load_policy_set(policies, config)
+    strategy = make_strategy(
+        args.strategy or config["teach"]["strategy"], policy_set.experts, policy_set.novice, config
+    )
+    stop = threading.Event()
+    with bus.open_session(config) as session:
+        session.presence("teach")
+        node = TeachNode(session, config, strategy)
+        LOG.warning("teaching with %s on %s (Ctrl-C to stop)", strategy.name, session.prefix)
+        try:
+            node.run(stop, args.max_ticks)
+        except KeyboardInterrupt:
+            pass  # run() already commanded zero; save what was taught
+    if args.save:
+        save_policy_set(args.save, policy_set.experts, strategy.novice, config)
+        print(f"saved the taught policies to {args.save} (novice: {strategy.novice.size} points)")
+    return 0

@@ -1,0 +1,199 @@
+"""One lap of the simulated course over the real bus, in lockstep: the sim node and the teach node.
+
+The simulator (``sim.node.SimNode``) runs in a thread with its own zenoh session; the teach node
+runs here with another, and an optional recorder with a third, exactly as separate processes would.
+A lap is either *teaching* (the scripted teacher holds the gamepad) or *evaluation* (nobody at the
+gamepad, and the novice alone drives). Every tick is kept with the ground truth of that moment, so
+summaries and plots need no log parsing.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from lira_hw import bus
+from lira_hw.config import Config
+from lira_hw.learning.strategy import HumanInput, Strategy, _Choice
+from lira_hw.nodes.teach import TeachNode, Tick
+
+
+class NoviceAlone(Strategy):
+    """Evaluation: the novice drives on its own, whatever its confidence; nothing is learnt."""
+
+    name = "novice-alone"
+
+    def _autonomous(self, novice, experts, human):
+        return _Choice(novice.action, "novice", "evaluation: the novice alone")
+
+    def decide(self, obs, human):
+        return super().decide(obs, HumanInput())  # nobody at the gamepad
+
+
+@dataclass(frozen=True)
+class TickRecord:
+    """One tick: where the robot was (ground truth) and who drove."""
+
+    stamp: float
+    x: float
+    y: float
+    distance: float
+    progress: float
+    source: str
+    queried: bool
+    label_source: str
+
+
+@dataclass
+class Lap:
+    """The outcome of one lap: its ticks, and the course's verdict."""
+
+    teaching: bool
+    ticks: list[TickRecord] = field(default_factory=list)
+    collisions: int = 0
+    finished: bool = False
+    course_length: float = 0.0
+    wall_time: float = 0.0
+    stale_ticks: int = 0
+
+    @property
+    def success(self) -> bool:
+        """The course was finished without a collision."""
+        return self.finished and self.collisions == 0
+
+    @property
+    def rms_distance(self) -> float:
+        """Root mean square distance to the centre line over the lap [m] (paper Table II)."""
+        d = np.array([t.distance for t in self.ticks])
+        return float(np.sqrt(np.mean(d * d))) if len(d) else math.nan
+
+    @property
+    def labels(self) -> Counter[str]:
+        """Labels the novice took, by who gave them (human, expert:lidar, expert:camera, average)."""
+        return Counter(t.label_source for t in self.ticks if t.label_source)
+
+    @property
+    def human_labels(self) -> int:
+        """Labels given by the human."""
+        return self.labels["human"]
+
+    @property
+    def expert_labels(self) -> int:
+        """Labels given by the experts (one of them, or their average)."""
+        return sum(n for source, n in self.labels.items() if source != "human")
+
+    @property
+    def query_ticks(self) -> int:
+        """Ticks on which the robot was asking."""
+        return sum(t.queried for t in self.ticks)
+
+    @property
+    def queries(self) -> int:
+        """Times the robot started asking (a run of asking ticks counts once)."""
+        flags = [t.queried for t in self.ticks]
+        return sum(1 for i, q in enumerate(flags) if q and (i == 0 or not flags[i - 1]))
+
+    @property
+    def sim_time(self) -> float:
+        """Simulated seconds the lap took."""
+        return self.ticks[-1].stamp - self.ticks[0].stamp if self.ticks else 0.0
+
+
+def run_lap(
+    config: Config,
+    strategy: Strategy,
+    *,
+    teaching: bool,
+    gamepad: str | None = None,
+    record: Path | None = None,
+    progress: Callable[[float, float], None] | None = None,
+    max_ticks: int | None = None,
+) -> Lap:
+    """Drive the course of ``[sim]`` once over the bus; the teacher holds the pad if ``teaching``.
+
+    ``progress(done_m, course_m)`` is called every tick. In an evaluation lap the teach node runs
+    ``strategy`` with nobody at the gamepad, so use a strategy that drives the novice alone.
+    ``gamepad="hw"`` puts a person with a real gamepad in the teacher's place, in real time.
+    """
+    from sim.node import SimNode
+
+    gamepad = gamepad or ("teacher" if teaching else "none")
+    config = config.with_overrides({"sim.lockstep": gamepad != "hw", "teach.clock": "sim"})
+    lap = Lap(teaching=teaching)
+    stop = threading.Event()
+    started = time.monotonic()
+    sim = SimNode(config, gamepad=gamepad, stop=stop)
+    lap.course_length = sim.world.spec.length
+    limit = max_ticks or _tick_limit(lap.course_length, config)
+    with bus.open_session(config) as session:
+        truth = session.latest("ground_truth")
+        node = TeachNode(session, config, strategy)
+        node.on_tick = _keeper(lap, truth, progress)
+        recorder = _recorder(session, record)
+        thread = sim.start(max_ticks=limit)
+        watcher = threading.Thread(target=lambda: (thread.join(), stop.set()), daemon=True)
+        watcher.start()
+        try:
+            node.run(stop)
+        finally:
+            stop.set()
+            thread.join(timeout=10)
+            if recorder is not None:
+                recorder.close()
+        lap.stale_ticks = node.stale_ticks
+    final = sim.truth
+    lap.collisions = int(final.collisions)
+    lap.finished = bool(final.done)
+    lap.wall_time = time.monotonic() - started
+    return lap
+
+
+def _tick_limit(length: float, config: Config) -> int:
+    """A lap that takes longer than driving the course at a third of the top speed has failed."""
+    return int(length / (config["base"]["max_linear"] / 3) * config["teach"]["rate"]) + 100
+
+
+def _keeper(
+    lap: Lap, truth: bus.Latest, progress: Callable[[float, float], None] | None
+) -> Callable[[Tick], None]:
+    """The teach node's per-tick hook: pair the decision with the ground truth of its moment."""
+
+    def keep(tick: Tick) -> None:
+        value = truth.get()
+        if value is None:
+            return
+        gt = value[0]
+        d = tick.decision
+        lap.ticks.append(
+            TickRecord(
+                stamp=tick.stamp,
+                x=gt.x,
+                y=gt.y,
+                distance=gt.distance,
+                progress=gt.progress,
+                source=d.source if d else "none",
+                queried=bool(d and d.queried),
+                label_source=(d.label_source if d and d.labelled else ""),
+            )
+        )
+        if progress is not None:
+            progress(gt.progress, gt.course_length)
+
+    return keep
+
+
+def _recorder(session: bus.Session, path: Path | None) -> Any:
+    if path is None:
+        return None
+    from lira_hw.nodes.recorder import Recorder
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return Recorder(session, path).start()

@@ -1,0 +1,230 @@
+"""``lira-hw sim``: the simulated teaching session, start to finish, with no hardware.
+
+1. Experts: load them from ``--policies`` or train both by demonstration (LiDAR in the forest, camera
+   on the line) and keep them there for next time; prints the paper's Table I.
+2. Teach a new novice on the paper-course with the scripted teacher at the gamepad, in lockstep over
+   the real bus, recording every message to MCAP; after each teaching lap the novice drives a lap
+   alone, and teaching stops once it finishes without a collision (or after ``--laps``).
+3. Summary: labels by source, queries, collisions, success, RMS distance to the centre line, wall
+   time; a PNG of the trajectories coloured by who drove; ``--json`` for scripts.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from rich.console import Console
+from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.table import Table
+
+from lira_hw.config import Config
+from lira_hw.errors import PolicyError
+from lira_hw.learning.policy import GPPolicy
+
+QUICK = {"sim.length": 25.0}
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``lira-hw sim``."""
+    parser.add_argument("--out", metavar="DIR", default="runs/sim", help="where logs, plots and policies go")
+    parser.add_argument(
+        "--policies",
+        metavar="DIR",
+        help="experts to load, or where to keep trained ones (default: OUT/experts)",
+    )
+    parser.add_argument(
+        "--strategy", choices=("lira", "no-expert", "averaging"), help="default: teach.strategy"
+    )
+    parser.add_argument("--quick", action="store_true", help="a short course (25 m) for a first look")
+    parser.add_argument("--seed", type=int, help="course layout seed (default: sim.seed)")
+    parser.add_argument("--laps", type=int, default=3, help="teaching laps at most (default: 3)")
+    parser.add_argument("--retrain", action="store_true", help="train the experts even if some are stored")
+    parser.add_argument("--no-record", action="store_true", help="do not write MCAP logs")
+    parser.add_argument("--json", metavar="FILE", help="write the summary as JSON")
+    parser.add_argument("--gamepad", choices=("teacher", "hw"), default="teacher", help="who teaches")
+    parser.add_argument("--gui", action="store_true", help="show the PyBullet window")
+
+
+@dataclass
+class Session:
+    """What a session did: the expert reports, the laps, and where it wrote things."""
+
+    expert_reports: list[Any] = field(default_factory=list)
+    laps: list[Any] = field(default_factory=list)
+    files: dict[str, str] = field(default_factory=dict)
+    wall_time: float = 0.0
+
+    def summary(self, strategy: str) -> dict[str, Any]:
+        """The figures of the session (teaching summed over its laps, driving from the last lap alone)."""
+        teaching = [lap for lap in self.laps if lap.teaching]
+        final = next((lap for lap in reversed(self.laps) if not lap.teaching), None)
+        labels: dict[str, int] = {}
+        for lap in teaching:
+            for source, n in lap.labels.items():
+                labels[source] = labels.get(source, 0) + n
+        return {
+            "strategy": strategy,
+            "success": bool(final and final.success),
+            "collisions": final.collisions if final else None,
+            "rms_distance_m": final.rms_distance if final else None,
+            "teaching_laps": len(teaching),
+            "labels_human": labels.get("human", 0),
+            "labels_expert": sum(n for s, n in labels.items() if s != "human"),
+            "labels_by_source": labels,
+            "queries": sum(lap.queries for lap in teaching),
+            "query_ticks": sum(lap.query_ticks for lap in teaching),
+            "teaching_collisions": sum(lap.collisions for lap in teaching),
+            "expert_labels_table1": {r.sensor: r.total_labels for r in self.expert_reports},
+            "wall_time_s": round(self.wall_time, 1),
+            "files": self.files,
+        }
+
+
+def load_or_train_experts(
+    config: Config, policies: Path, *, retrain: bool, say: Any
+) -> tuple[list[GPPolicy], list[Any]]:
+    """The experts stored at ``policies`` if they fit the config; else both trained now and stored."""
+    from lira_hw.learning.policy_set import load_policy_set
+    from tools.expert_training import train_and_store
+
+    if not retrain and (policies / "manifest.json").exists():
+        try:
+            experts = load_policy_set(policies, config).experts
+            if {e.name for e in experts} == {"lidar", "camera"}:
+                say(f"loaded the experts from {policies}")
+                return experts, []
+        except PolicyError as exc:
+            say(f"[yellow]not using {policies}: {exc}; training new experts[/]")
+    reports = [train_and_store(s, config, policies, progress=say) for s in ("lidar", "camera")]
+    return load_policy_set(policies, config).experts, reports
+
+
+def teach(
+    config: Config,
+    experts: list[GPPolicy],
+    strategy_name: str,
+    out: Path,
+    *,
+    laps: int,
+    record: bool,
+    gamepad: str = "teacher",
+    console: Console | None = None,
+) -> tuple[list[Any], Any]:
+    """Teaching laps, each followed by the novice alone, until it drives the course; (laps, strategy)."""
+    from lira_hw.learning.policy import make_novice
+    from lira_hw.learning.strategy import make_strategy
+    from tools.laps import NoviceAlone, run_lap
+
+    strategy = make_strategy(strategy_name, experts, make_novice(experts, config), config)
+    done: list[Any] = []
+    with Progress(
+        TextColumn("{task.description}"),
+        BarColumn(),
+        TextColumn("{task.completed:.0f}/{task.total:.0f} m"),
+        TimeElapsedColumn(),
+        console=console,
+        transient=False,
+    ) as bar:
+        for k in range(laps):
+            for teaching in (True, False):
+                name = f"lap {k + 1} {'teaching' if teaching else 'novice alone'}"
+                task = bar.add_task(name, total=1.0)
+                lap = run_lap(
+                    config,
+                    strategy if teaching else NoviceAlone(experts, strategy.novice, config),
+                    teaching=teaching,
+                    gamepad=gamepad if teaching else "none",
+                    record=out / f"lap{k + 1}_{'teach' if teaching else 'alone'}.mcap" if record else None,
+                    progress=lambda done_m, total, t=task: bar.update(t, completed=done_m, total=total),
+                )
+                bar.update(task, description=f"{name}: {'ok' if lap.success else 'failed'}")
+                done.append(lap)
+            if done[-1].success:
+                break
+    return done, strategy
+
+
+def run(args: argparse.Namespace, config: Config) -> int:
+    """The whole session; 0 when the taught novice drove the course alone without a collision."""
+    from lira_hw.learning.policy_set import save_policy_set
+    from tools.expert_training import table
+    from tools.plots import plot_laps
+
+    console = Console()
+    started = time.monotonic()
+    overrides: dict[str, Any] = {"sim.world": "paper-course", **(QUICK if args.quick else {})}
+    if args.seed is not None:
+        overrides["sim.seed"] = args.seed
+    if args.gui:
+        overrides["sim.gui"] = True
+    config = config.with_overrides(overrides)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    policies = Path(args.policies) if args.policies else out / "experts"
+    strategy_name = args.strategy or config["teach"]["strategy"]
+    session = Session()
+
+    console.rule("experts")
+    experts, session.expert_reports = load_or_train_experts(
+        config, policies, retrain=args.retrain, say=console.print
+    )
+    if session.expert_reports:
+        console.print(table(session.expert_reports))
+
+    console.rule(f"teaching a novice with {strategy_name} on the paper-course (seed {config['sim']['seed']})")
+    session.laps, strategy = teach(
+        config,
+        experts,
+        strategy_name,
+        out,
+        laps=args.laps,
+        record=not args.no_record,
+        gamepad=args.gamepad,
+        console=console,
+    )
+    save_policy_set(out / "policies", experts, strategy.novice, config)
+    from sim.world import world_from_config
+
+    png = plot_laps(
+        world_from_config(config),
+        session.laps[-2:],
+        out / "trajectory.png",
+        title=f"{strategy_name}, seed {config['sim']['seed']}",
+    )
+    session.files = {
+        "policies": str(out / "policies"),
+        "trajectory_png": str(png),
+        "logs": ", ".join(str(p) for p in sorted(out.glob("lap*.mcap"))),
+    }
+    session.wall_time = time.monotonic() - started
+    summary = session.summary(strategy_name)
+    console.print(_table(summary))
+    if args.json:
+        Path(args.json).write_text(json.dumps(summary, indent=2) + "\n")
+    return 0 if summary["success"] else 1
+
+
+def _table(summary: dict[str, Any]) -> Table:
+    t = Table(title="teaching session", show_header=False)
+    rows = [
+        ("strategy", summary["strategy"]),
+        ("novice drove the course alone", "yes" if summary["success"] else "no"),
+        ("collisions (novice alone)", summary["collisions"]),
+        ("RMS distance to the centre line", f"{summary['rms_distance_m']:.3f} m"),
+        ("teaching laps", summary["teaching_laps"]),
+        ("labels from the human", summary["labels_human"]),
+        ("labels from the experts", summary["labels_expert"]),
+        ("labels by source", ", ".join(f"{k} {v}" for k, v in sorted(summary["labels_by_source"].items()))),
+        ("queries (ticks asking)", f"{summary['queries']} ({summary['query_ticks']})"),
+        ("collisions while teaching", summary["teaching_collisions"]),
+        ("wall time", f"{summary['wall_time_s']:.0f} s"),
+        *((k.replace("_", " "), v) for k, v in summary["files"].items()),
+    ]
+    for key, value in rows:
+        t.add_row(key, str(value))
+    return t
