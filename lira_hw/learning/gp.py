@@ -184,7 +184,8 @@ class OnlineGP:
         if len(X) > self.max_points:
             raise ValueError(f"{len(X)} points exceed max_points={self.max_points}")
         n = len(X)
-        self._alloc(max(n, min(self.max_points, 64)))
+        self._n = 0
+        self._alloc(min(self.max_points, max(64, n + n // 2)))  # room to grow without a copy
         self._X[:n], self._Y[:n] = X, Y
         self._Xs[:n] = X * self._inv_ls
         K = self._kernel(self._Xs[:n], self._Xs[:n]) + self.hyper.noise_variance * np.eye(n)

@@ -115,14 +115,14 @@ class Strategy(ABC):
         self.agree_tol = float(learning["agree_tol"])
         self.dominance = float(learning["dominance"])
         self.scale = novice.action_scale
-        self._encoders = dict(novice.encoders)
+        self.encoders = dict(novice.encoders)
         for expert in experts:
-            self._encoders.update(expert.encoders)
+            self.encoders.update(expert.encoders)
         self.long_term_expert: str | None = None
 
     def decide(self, obs: Mapping[str, np.ndarray], human: HumanInput) -> Decision:
         """Encode each sensor once, ask every policy, choose, and apply the label to the novice."""
-        latents = encode_views(self._encoders, obs)
+        latents = encode_views(self.encoders, obs)
         novice = self.novice.predict_latents(latents)
         experts = {name: expert.predict_latents(latents) for name, expert in self.experts.items()}
         if human.active:
