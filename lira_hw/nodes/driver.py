@@ -120,6 +120,9 @@ class DriverNode:
                 device = open_device(self.backend, kind, self.config)
             except (DeviceError, OSError) as exc:
                 self._failed(kind, "open", exc, backoff)
+            except Exception as exc:  # a driver bug: keep the other devices going, show the traceback
+                LOG.exception("opening the %s raised", kind)
+                self._failed(kind, "open", exc, backoff)
             else:
                 status.opens += 1
                 with self._lock:
@@ -131,7 +134,9 @@ class DriverNode:
                 except DeviceClosed:
                     if not self._stop.is_set():
                         self._failed(kind, "read", DeviceError("closed under the node"), BACKOFF_MIN)
-                except (DeviceError, OSError) as exc:
+                except Exception as exc:  # DeviceError/OSError expected; anything else is a driver bug
+                    if not isinstance(exc, DeviceError | OSError):
+                        LOG.exception("serving the %s raised", kind)
                     if status.readings > readings:  # it worked for a while: start the backoff over
                         backoff = BACKOFF_MIN
                     self._failed(kind, "read", exc, backoff)
