@@ -24,12 +24,13 @@ FAR = 5.0  # a feature value far from every policy's data
 
 
 class Feature:
-    """The view is already the latent (a 1-D feature)."""
+    """The view is already the latent (a 1-D feature); counts how often it is asked."""
 
     def __init__(self, sensor: str) -> None:
-        self.sensor, self.latent = sensor, 1
+        self.sensor, self.latent, self.calls = sensor, 1, 0
 
     def encode(self, views: np.ndarray) -> np.ndarray:
+        self.calls += 1
         return np.asarray(views, dtype=np.float64).reshape(len(views), 1)
 
 
@@ -175,6 +176,12 @@ def test_averaging_baseline_averages_even_disagreeing_experts(lira):
     d = averaging.decide(obs(0.5, 0.9), human())
     assert d.source == "average" and not d.queried and d.label_source == "average"
     np.testing.assert_allclose(executed(d), (STRAIGHT + TURN) / 2, atol=1e-2)
+
+
+def test_each_sensor_is_encoded_once_per_tick(lira):
+    for _ in range(3):
+        lira.decide(obs(0.5, 0.9), human([0.05, -1.0]))  # novice and both experts predict, novice learns
+    assert [lira.encoders[s].calls for s in ("lidar", "camera")] == [3, 3]
 
 
 def test_replaying_the_same_inputs_gives_the_same_decisions():
