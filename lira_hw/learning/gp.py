@@ -93,9 +93,9 @@ def to_gpflow(gp: OnlineGP):  # -> gpflow.models.GPR
 
     h = gp.hyper
     kernel = gpflow.kernels.SquaredExponential(variance=h.signal_variance, lengthscales=h.lengthscales)
-    return gpflow.models.GPR(
-        (gp.inputs.copy(), gp.targets.copy()), kernel=kernel, noise_variance=h.noise_variance
-    )
+    # A fitted noise can sit on GPflow's default lower bound, which a parameter may not equal.
+    likelihood = gpflow.likelihoods.Gaussian(h.noise_variance, variance_lower_bound=h.noise_variance / 2)
+    return gpflow.models.GPR((gp.inputs.copy(), gp.targets.copy()), kernel=kernel, likelihood=likelihood)
 
 
 @dataclass(frozen=True)
