@@ -30,6 +30,7 @@ from lira_hw.interfaces import Frame, Odometry, Scan, Twist
 
 ROOT = Path(__file__).resolve().parents[1]
 LATENCY_TOPICS = {"scan": 10.0, "image/compressed": 30.0}  # topic -> publish rate [Hz]
+WARMUP = "warmup"  # frame_id of the untimed messages sent first
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -144,7 +145,9 @@ def echo_peer(config: Config) -> int:
 
     def recorder(topic: str) -> Any:
         def on_msg(msg: Any) -> None:
-            latencies[topic].append((time.time() - msgs.stamp_of(msg)) * 1e3)
+            latency = (time.time() - msgs.stamp_of(msg)) * 1e3
+            if msg.header.frame_id != WARMUP:
+                latencies[topic].append(latency)
 
         return on_msg
 
@@ -196,10 +199,13 @@ def bench_latency(config: Config, duration: float) -> dict[str, dict[str, float]
                 "image/compressed": msgs.frame_to_compressed(camera_frame(0.0), 85),
             }
 
-            def restamped(topic: str) -> Any:
+            def restamped(topic: str, frame_id: str | None = None) -> Any:
                 msg = templates[topic]
-                return lambda t: dataclasses.replace(msg, header=msgs.header(t, msg.header.frame_id))
+                frame = frame_id or msg.header.frame_id
+                return lambda t: dataclasses.replace(msg, header=msgs.header(t, frame))
 
+            for topic in templates:  # first messages pay one-off costs (rosbags compiles its decoder)
+                _publish_for(publishers[topic], restamped(topic, WARMUP), 50.0, 0.1)
             makers = {topic: restamped(topic) for topic in templates}
             sent = {
                 topic: _publish_for(publishers[topic], makers[topic], rate, duration)
