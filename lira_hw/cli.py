@@ -36,6 +36,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
+# The arguments being parsed, for commands whose own options depend on a sub-choice (``bench NAME``).
+current_argv: list[str] = []
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """``lira-hw config`` takes no arguments of its own."""
 
@@ -53,6 +57,8 @@ def build_parser(argv: list[str]) -> argparse.ArgumentParser:
     common = argparse.ArgumentParser(add_help=False)
     _add_common(common, "")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    global current_argv
+    current_argv = list(argv)
     chosen = next((a for a in argv if a in COMMANDS), None)
     for name, (module, help_text) in COMMANDS.items():
         p = sub.add_parser(name, help=help_text, description=help_text, parents=[common])

@@ -7,9 +7,8 @@ import json
 from lira_hw.cli import main
 
 
-def test_bench_drivers_reports_throughput_beside_pypi(capsys, monkeypatch):
+def test_bench_drivers_reports_throughput_beside_pypi(capsys):
     argv = ["bench", "drivers", "--json", "--samples", "7200", "--seconds", "0.3"]
-    monkeypatch.setattr("sys.argv", ["lira-hw", *argv])  # tools.bench picks the sub-bench from sys.argv
     assert main(argv) == 0
     result = json.loads(capsys.readouterr().out)
     for key in (

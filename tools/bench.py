@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import sys
 
+from lira_hw import cli
 from lira_hw.config import Config
 
 BENCHES = ("bus", "sim", "learn", "drivers", "record")
@@ -14,7 +14,7 @@ BENCHES = ("bus", "sim", "learn", "drivers", "record")
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """``bench NAME [its options]``: only the chosen benchmark's module is imported."""
     sub = parser.add_subparsers(dest="bench", metavar="NAME", required=True)
-    argv = sys.argv[1:]
+    argv = cli.current_argv
     chosen = next((a for a in argv if a in BENCHES), None)
     for name in BENCHES:
         p = sub.add_parser(name, help=f"benchmark: {name}")
