@@ -102,3 +102,17 @@ def test_robots_do_not_hear_each_other(bus_config) -> None:
         assert mine.wait(5.0) is not None
         time.sleep(0.1)
         assert mine.count == 1 and not theirs.matched
+
+
+def test_every_topic_drops_garbage_and_still_delivers(two_sessions) -> None:
+    a, b = two_sessions
+    latest = {name: b.latest(name) for name in bus.TOPICS}
+    publishers = {name: a.publisher(name) for name in bus.TOPICS}
+    assert all(wait_until(lambda p=p: p.matched) for p in publishers.values())
+    junk = (b"\xde\xad\xbe\xef", b"\x00\x01\x00\x00" + b"\xff" * 200, b"\x00\x01\x00\x00" + b"\x00" * 200)
+    for name, publisher in publishers.items():
+        for payload in junk:
+            publisher.put_raw(payload)
+        publisher.put(SAMPLES[name])
+    assert wait_until(lambda: all(latest[name].count == 1 for name in bus.TOPICS))
+    assert wait_until(lambda: all(b.malformed[name] == len(junk) for name in bus.TOPICS))

@@ -14,8 +14,8 @@ from test_bus import wait_until
 from lira_hw import backends, bus, msgs
 from lira_hw.errors import DeviceError, DriverNotAvailable
 from lira_hw.imaging import policy_view
-from lira_hw.interfaces import Twist
-from lira_hw.mock import MockLidar
+from lira_hw.interfaces import Imu, Range, Twist
+from lira_hw.mock import MockBase, MockLidar
 from lira_hw.nodes.driver import DriverNode
 
 
@@ -84,6 +84,31 @@ def test_malformed_commands_are_dropped_and_counted_and_the_node_keeps_answering
     leds.put(msgs.bool_msg(True))
     assert wait_until(lambda: base.last == Twist(0.05, 0.25) and base.indications == [True])
     assert node.session.received["cmd_vel"] == 1 and node.session.received["leds"] == 1
+
+
+class SensingBase(MockBase):
+    """A mock base with the ROSbot's extra sensors: four infrared ranges and an IMU."""
+
+    def _ranges(self) -> list[Range]:
+        return [Range(self.clock(), f"range_{corner}", 0.3) for corner in ("fl", "fr", "rl", "rr")]
+
+    def _imu(self) -> Imu:
+        return Imu(self.clock(), angular_velocity=(0.0, 0.0, 0.25))
+
+
+def test_base_sensors_are_published_when_the_base_has_them(bus_config, monkeypatch) -> None:
+    monkeypatch.setitem(backends.BACKENDS, "sensing", {"base": f"{__name__}:SensingBase"})
+    with (
+        bus.open_session(bus_config) as node_session,
+        bus.open_session(bus_config) as peer,
+        DriverNode(bus_config, "sensing", node_session, kinds=("base",)),
+    ):
+        latest = {t: peer.latest(t) for t in ("imu", "range/fl", "range/fr", "range/rl", "range/rr")}
+        got = {t: channel.wait(5.0) for t, channel in latest.items()}
+    assert got["imu"].angular_velocity.z == pytest.approx(0.25)
+    for corner in ("fl", "fr", "rl", "rr"):
+        assert got[f"range/{corner}"].range == pytest.approx(0.3)
+        assert got[f"range/{corner}"].header.frame_id == f"range_{corner}"
 
 
 class FlakyLidar(MockLidar):
