@@ -6,14 +6,12 @@ Figures are printed by the benchmark itself; nothing here asserts a speed.
 from __future__ import annotations
 
 import json
-import sys
 
 from lira_hw import cli
 
 
-def test_bench_bus_json_reports_every_figure(capsys, monkeypatch) -> None:
+def test_bench_bus_json_reports_every_figure(capsys) -> None:
     args = ["bench", "bus", "--json", "--duration", "0.5", "--codec-repeat", "5"]
-    monkeypatch.setattr(sys, "argv", ["lira-hw", *args])  # tools.bench picks the benchmark from sys.argv
     assert cli.main(args) == 0
     report = json.loads(capsys.readouterr().out)
     for key in (
