@@ -114,7 +114,7 @@ def test_agreeing_experts_are_averaged(lira):
 
 def test_disagreeing_experts_slow_down_and_query(lira):
     d = lira.decide(obs(0.5, 0.9), human())
-    assert d.queried and d.label is None and "disagree" in d.reason
+    assert d.queried and d.source == "none" and d.label is None and "disagree" in d.reason
     assert all(s < THETA for s in d.policy_variance[1:])
     novice_action = np.array([d.policy_linear[0], d.policy_angular[0]])
     np.testing.assert_allclose(executed(d), SLOW * novice_action)
@@ -165,7 +165,7 @@ def test_points_are_added_only_where_the_novice_is_unsure(lira):
 def test_no_expert_baseline_asks_where_the_novice_is_unsure(lira):
     no_expert = make_strategy("no-expert", list(lira.experts.values()), lira.novice, CONFIG)
     d = no_expert.decide(obs(0.5, 0.2), human())  # the experts agree, but they are not asked
-    assert d.queried and d.source == "novice" and d.label is None
+    assert d.queried and d.source == "none" and d.label is None
     d = no_expert.decide(obs(0.5, 0.2), human(STRAIGHT))
     assert d.source == "human" and d.label_source == "human"
     assert no_expert.decide(obs(0.5, 0.2), human()).source == "novice"

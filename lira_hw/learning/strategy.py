@@ -165,9 +165,10 @@ class Strategy(ABC):
         """The decision when the human is not in control."""
 
     def _ask(self, novice: Prediction, why: str) -> _Choice:
-        """Slow down (the novice's action scaled by ``slowdown``) and ask the human; no label."""
+        """Nobody is trusted (source "none"): creep on with the novice's action scaled by
+        ``slowdown`` and ask the human; no label."""
         return _Choice(
-            self.slowdown * novice.action, "novice", f"{why}: slow down, ask the human", queried=True
+            self.slowdown * novice.action, "none", f"{why}: slow down, ask the human", queried=True
         )
 
     def _distance(self, a: np.ndarray, b: np.ndarray) -> float:
