@@ -56,7 +56,7 @@ def tick_bench(
     from lira_hw.learning.policy import encode_views, make_novice, train_expert
     from lira_hw.learning.strategy import HumanInput, make_strategy
 
-    config = config.with_overrides({"learning.max_points": max(sizes) + ticks})
+    config = config.with_overrides({"learning.max_points": max(sizes) + ticks + 20})
     rng = np.random.default_rng(int(config["learning"]["seed"]))
     pool = max(sizes) + ticks
     with console.status("synthetic demonstrations"):
@@ -82,25 +82,30 @@ def tick_bench(
             gp = strategy.novice.gp
             gp.reset(X[:n], Y[:n])
             times = []
-            added = 0
+            added, cpu_times = 0, []
             for i in range(ticks):
                 # Even ticks: a scene like the data's. Odd ones: a LiDAR and a camera view that never
                 # came together, which the novice is unsure of, so the tick adds a point.
                 j = (n + i) % pool
                 obs = {"lidar": lidar[j], "camera": camera[(j + 7 * i) % pool]}
                 human = HumanInput(True, *(lidar_actions[j] if i % 2 else camera_actions[j]))
-                start = time.perf_counter()
+                start, cpu = time.perf_counter(), time.thread_time()
                 decision = strategy.decide(obs, human)
                 times.append(time.perf_counter() - start)
+                cpu_times.append(time.thread_time() - cpu)
                 added += "added" in decision.reason
             result[f"tick_p50_ms_{n}"] = 1e3 * float(np.percentile(times, 50))
             result[f"tick_p99_ms_{n}"] = 1e3 * float(np.percentile(times, 99))
+            # CPU time of the tick's thread: what the tick costs, without the waits for a busy CPU.
+            result[f"tick_cpu_p50_ms_{n}"] = 1e3 * float(np.percentile(cpu_times, 50))
+            result[f"tick_cpu_p99_ms_{n}"] = 1e3 * float(np.percentile(cpu_times, 99))
             result[f"ticks_adding_{n}"] = added
             gpflow_ms, error = _gpflow(strategy, lidar[:gpflow_calls], camera[:gpflow_calls], X[-50:])
             parity = max(parity, error)
             result[f"gpflow_tick_p50_ms_{n}"] = gpflow_ms
             result[f"gpflow_ratio_{n}"] = gpflow_ms / result[f"tick_p50_ms_{n}"]
-            result[f"refactor_ms_{n}"], result[f"extend_ms_{n}"] = _refactor_vs_extend(gp, X[n], Y[n])
+            refactor, extend = _refactor_vs_extend(gp, X[n : n + 20], Y[n : n + 20])
+            result[f"refactor_ms_{n}"], result[f"extend_ms_{n}"] = refactor, extend
         console.log(
             f"n={n}: tick p50 {result[f'tick_p50_ms_{n}']:.2f} ms, p99 {result[f'tick_p99_ms_{n}']:.2f} ms, "
             f"GPflow {gpflow_ms:.1f} ms"
@@ -138,17 +143,21 @@ def _gpflow(strategy: Any, lidar: np.ndarray, camera: np.ndarray, probe: np.ndar
     return 1e3 * float(np.median(times)), float(error)
 
 
-def _refactor_vs_extend(gp: Any, x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
-    """[ms] to rebuild the factor of the current data from scratch, and to extend it by one point
-    (including the solve a tick would already have done for its prediction)."""
-    X, Y = gp.inputs.copy(), gp.targets.copy()
-    start = time.perf_counter()
-    gp.reset(X, Y)
-    refactor = time.perf_counter() - start
-    start = time.perf_counter()
-    gp.add(x, y)
-    extend = time.perf_counter() - start
-    return 1e3 * refactor, 1e3 * extend
+def _refactor_vs_extend(gp: Any, X: np.ndarray, Y: np.ndarray) -> tuple[float, float]:
+    """Median [ms] to rebuild the factor of the current data from scratch, and to extend it by one
+    of the points (X, Y) (including the solve a tick would already have done for its prediction)."""
+    data = gp.inputs.copy(), gp.targets.copy()
+    refactor = []
+    for _ in range(3 if gp.n <= 2000 else 1):
+        start = time.perf_counter()
+        gp.reset(*data)
+        refactor.append(time.perf_counter() - start)
+    extend = []
+    for x, y in zip(X, Y, strict=True):
+        start = time.perf_counter()
+        gp.add(x, y)
+        extend.append(time.perf_counter() - start)
+    return 1e3 * float(np.median(refactor)), 1e3 * float(np.median(extend))
 
 
 def latent_sweep(config: Config, n: int, console: Any) -> dict[str, Any]:
