@@ -1,0 +1,312 @@
+"""Relearning from MCAP logs: datasets with the right views, labels and sources; experts retrained
+deterministically; the novice of an online run reproduced by replaying its labels; bad logs refused."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from lira_hw import cli, msgs
+from lira_hw import config as config_mod
+from lira_hw.interfaces import Frame, Scan
+from lira_hw.learning.observation import camera_view, lidar_view
+from lira_hw.learning.policy_set import load_policy_set
+from lira_hw.learning.strategy import HumanInput, make_strategy
+from lira_hw.logs import LogNotFound
+from lira_hw.nodes.recorder import McapFile
+from tools.relearn import RelearnError, build_datasets, relearn, relearn_with_report
+
+CONFIG = config_mod.defaults()
+PERIOD = 0.2  # 5 Hz ticks
+T0 = 1000.0
+
+
+class LogWriter:
+    """Writes scans, images and decisions into a ROS 2-profile MCAP file, as the recorder does."""
+
+    def __init__(self, path: Path, seed: int = 0) -> None:
+        self.file = McapFile(path)
+        self.rng = np.random.default_rng(seed)
+
+    def put(self, topic: str, msg, t: float) -> None:
+        ns = round(t * 1e9)
+        self.file.write(topic, msg.__msgtype__, ns, ns, msgs.encode(msg))
+
+    def sensors(self, t: float):
+        """A random scan and image stamped ``t``; returns the views relearning must pair with a tick."""
+        ranges = self.rng.uniform(0.3, 3.5, 360)
+        scan = msgs.scan_to_msg(Scan(t, -math.pi, 2 * math.pi / 360, ranges))
+        image = msgs.frame_to_image(Frame(t, self.rng.integers(0, 256, (32, 32), dtype=np.uint8)))
+        self.put("scan", scan, t)
+        self.put("image", image, t)
+        return {"lidar": _view("lidar", scan), "camera": _view("camera", image)}
+
+    def decision(self, t: float, **fields) -> None:
+        self.put("decision", msgs.decision_msg(t, **fields), t)
+
+    def close(self) -> None:
+        self.file.close()
+
+
+def _view(sensor: str, msg) -> np.ndarray:
+    """The view of a message after the CDR round trip, computed the way the teach node does."""
+    msg = msgs.decode(msgs.encode(msg), msg.__msgtype__)
+    if sensor == "lidar":
+        return lidar_view(msgs.msg_to_scan(msg), CONFIG)
+    return camera_view(msgs.image_to_frame(msg), CONFIG)
+
+
+def demo_fields(sensor: str, label: tuple[float, float]) -> dict:
+    return {
+        "strategy": "demonstration",
+        "source": "teacher",
+        "labelled": True,
+        "label_source": "teacher",
+        "label_linear": label[0],
+        "label_angular": label[1],
+        "policy_names": [sensor],
+    }
+
+
+def teach_fields(source: str, label: tuple[float, float] | None) -> dict:
+    fields = {
+        "strategy": "lira",
+        "source": source,
+        "theta": 0.4,
+        "policy_names": ["novice", "camera", "lidar"],
+    }
+    if label is not None:
+        fields |= {
+            "labelled": True,
+            "label_source": source,
+            "label_linear": label[0],
+            "label_angular": label[1],
+        }
+    return fields
+
+
+# ---------------------------------------------------------------------------------------------
+# Datasets (no training)
+
+
+def test_datasets_pair_each_label_with_the_views_the_teach_node_saw(tmp_path):
+    log = LogWriter(tmp_path / "mixed.mcap")
+    expected = {"lidar": [], "camera": [], "teaching": []}
+    plan = (
+        [("demo", "lidar")] * 6
+        + [("demo", "camera")] * 4
+        + [("teach", "human")] * 5
+        + [("teach", "expert:lidar")] * 3
+        + [("teach", "average")] * 2
+        + [("teach", None)] * 4
+    )
+    t = T0
+    for k, (kind, who) in enumerate(plan):
+        t = T0 + k * PERIOD
+        views = log.sensors(t)
+        # A newer scan that the recorder logged before the decision: not what the node decided from.
+        log.put("scan", msgs.scan_to_msg(Scan(t + 0.1, -math.pi, 0.1, np.full(63, 0.5))), t + 0.1)
+        label = (0.01 * k, -0.02 * k)
+        if kind == "demo":
+            log.decision(t, **demo_fields(who, label))
+            expected[who].append((views, label))
+        else:
+            log.decision(t, **teach_fields(who or "novice", label if who else None))
+            if who:
+                expected["teaching"].append((views, label, who))
+    # A labelled tick 0.7 s after the last sensors (teach.stale_after is 0.5 s): skipped, counted.
+    log.decision(t + 0.7, **teach_fields("human", (0.1, 0.0)))
+    log.file.write("scan", "sensor_msgs/msg/LaserScan", 1, 1, b"\x00\x01garbage")
+    log.close()
+
+    data = build_datasets([tmp_path / "mixed.mcap"], CONFIG)
+
+    assert sorted(data.demonstrations) == ["camera", "lidar"]
+    for sensor in ("lidar", "camera"):
+        demos = data.demonstrations[sensor]
+        assert len(demos) == len(expected[sensor])
+        assert set(demos.sources) == {"teacher"}
+        np.testing.assert_array_equal(demos.labels, [label for _, label in expected[sensor]])
+        for other in ("lidar", "camera"):
+            np.testing.assert_array_equal(demos.views(other), [v[other] for v, _ in expected[sensor]])
+    teaching = data.teaching
+    assert list(teaching.sources) == [who for _, _, who in expected["teaching"]]
+    np.testing.assert_array_equal(teaching.labels, [label for _, label, _ in expected["teaching"]])
+    np.testing.assert_array_equal(teaching.lidar, [v["lidar"] for v, _, _ in expected["teaching"]])
+    np.testing.assert_array_equal(teaching.camera, [v["camera"] for v, _, _ in expected["teaching"]])
+    np.testing.assert_allclose(np.diff(teaching.stamps), PERIOD, atol=1e-6)
+    assert teaching.lidar.shape == (10, 130) and teaching.camera.shape == (10, 32, 32)
+    (report,) = data.reports
+    assert report.decisions == len(plan) + 1 and report.stale == 1 and report.malformed == 1
+    assert dict(report.labels) == {
+        "demo:lidar": 6,
+        "demo:camera": 4,
+        "human": 5,
+        "expert:lidar": 3,
+        "average": 2,
+    }
+    assert data.teaching_experts == {"camera", "lidar"} and report.thetas == {0.4}
+
+
+def test_datasets_of_several_logs_keep_the_order_and_the_log_of_origin(tmp_path):
+    paths = []
+    for n, name in enumerate(("first.mcap", "second.mcap")):
+        log = LogWriter(tmp_path / name, seed=n)
+        for k in range(3 + n):
+            t = T0 + k * PERIOD
+            log.sensors(t)
+            log.decision(t, **teach_fields("human", (0.1 * n, 0.01 * k)))
+        log.close()
+        paths.append(tmp_path / name)
+    data = build_datasets(paths, CONFIG)
+    assert list(data.teaching.logs) == [str(paths[0])] * 3 + [str(paths[1])] * 4
+    assert list(data.teaching.labels[:, 0]) == [0.0] * 3 + [0.1] * 4
+    assert data.demonstrations == {} and [r.used for r in data.reports] == [3, 4]
+
+
+def _no_sensor_log(path: Path) -> None:
+    log = LogWriter(path)
+    for k in range(4):
+        log.decision(T0 + k * PERIOD, **teach_fields("human", (0.1, 0.0)))
+    log.close()
+
+
+def _unlabelled_log(path: Path) -> None:
+    log = LogWriter(path)
+    for k in range(4):
+        log.sensors(T0 + k * PERIOD)
+        log.decision(T0 + k * PERIOD, **teach_fields("novice", None))
+    log.close()
+
+
+def _empty_log(path: Path) -> None:
+    McapFile(path).close()
+
+
+def _garbage_file(path: Path) -> None:
+    path.write_bytes(b"this is not an MCAP file at all" * 10)
+
+
+@pytest.mark.parametrize(
+    ("make", "why"),
+    [
+        (_empty_log, "no /decision messages"),
+        (_garbage_file, "not an MCAP log"),
+        (_unlabelled_log, "4 decisions, none labelled"),
+        (_no_sensor_log, "4 labelled decisions, none usable: 4 without a /scan and /image"),
+    ],
+)
+def test_a_log_without_usable_labels_is_a_clear_error_and_writes_nothing(tmp_path, capsys, make, why):
+    path = tmp_path / "bad.mcap"
+    make(path)
+    with pytest.raises(RelearnError, match=why):
+        relearn([path], CONFIG, tmp_path / "out")
+    assert cli.main(["relearn", str(path), "--out", str(tmp_path / "out")]) == 2
+    assert why in capsys.readouterr().err
+    assert not (tmp_path / "out").exists() and sorted(p.name for p in tmp_path.iterdir()) == ["bad.mcap"]
+
+
+def test_a_missing_log_or_missing_experts_are_clear_errors(tmp_path):
+    with pytest.raises(LogNotFound):
+        relearn([tmp_path / "nothing.mcap"], CONFIG, tmp_path / "out")
+    # Teaching labels that consulted two experts, but no demonstrations and no --experts set.
+    log = LogWriter(tmp_path / "teach.mcap")
+    for k in range(3):
+        log.sensors(T0 + k * PERIOD)
+        log.decision(T0 + k * PERIOD, **teach_fields("human", (0.1, 0.0)))
+    log.close()
+    with pytest.raises(RelearnError, match="no demonstrations of camera, lidar"):
+        relearn([tmp_path / "teach.mcap"], CONFIG, tmp_path / "out")
+    assert not (tmp_path / "out").exists()
+
+
+# ---------------------------------------------------------------------------------------------
+# Policies (trains small experts: module-scoped)
+
+
+def _demo_label(sensor: str, views: dict) -> tuple[float, float]:
+    """A rule the experts can learn: steer toward the brighter / more open side."""
+    view = views[sensor].reshape(-1) if sensor == "lidar" else views[sensor].mean(axis=0)
+    half = len(view) // 2
+    return (0.15, float(np.clip(3.0 * (view[half:].mean() - view[:half].mean()), -1.0, 1.0)))
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    """A demonstration log, a policy set relearned from it, and an online LIRA run logged with it."""
+    tmp = tmp_path_factory.mktemp("relearn")
+    demo = LogWriter(tmp / "demo.mcap", seed=1)
+    for k in range(60):
+        t = T0 + k * PERIOD
+        views = demo.sensors(t)
+        sensor = "lidar" if k % 2 else "camera"
+        demo.decision(t, **demo_fields(sensor, _demo_label(sensor, views)))
+    demo.close()
+    first = relearn([tmp / "demo.mcap"], CONFIG, tmp / "first")
+
+    # Online: the teach node's strategy on the logged views, a human stepping in every third tick.
+    online = load_policy_set(tmp / "first", CONFIG)
+    strategy = make_strategy("lira", online.experts, online.novice, CONFIG)
+    log = LogWriter(tmp / "teach.mcap", seed=2)
+    for k in range(40):
+        t = T0 + 100 + k * PERIOD
+        obs = log.sensors(t)
+        human = HumanInput(active=True, linear=0.1, angular=0.6 * math.sin(k)) if k % 3 == 0 else HumanInput()
+        decision = strategy.decide(obs, human)
+        log.decision(t, **decision.to_msg_fields())
+    log.close()
+    return tmp, first, strategy.novice
+
+
+def _same_gp(a, b) -> None:
+    np.testing.assert_array_equal(a.gp.inputs, b.gp.inputs)
+    np.testing.assert_array_equal(a.gp.targets, b.gp.targets)
+    np.testing.assert_array_equal(a.gp.hyper.lengthscales, b.gp.hyper.lengthscales)
+    assert a.gp.hyper == b.gp.hyper or a.gp.hyper.to_dict() == b.gp.hyper.to_dict()
+
+
+def test_relearning_the_same_logs_twice_gives_identical_policies_and_the_online_novice(run):
+    tmp, first, online_novice = run
+    assert [e.name for e in first.experts] == ["camera", "lidar"] and first.novice.size == 0
+    assert [e.size for e in first.experts] == [30, 30]
+    result = relearn_with_report([tmp / "demo.mcap", tmp / "teach.mcap"], CONFIG, tmp / "second")
+    again = result.policy_set
+    for a, b in zip(first.experts, again.experts, strict=True):
+        _same_gp(a, b)  # retrained from the same demonstrations: the same expert, bit for bit
+    labels = len(result.datasets.teaching)
+    sources = set(result.datasets.teaching.sources)
+    assert labels >= 14 and "human" in sources and sources & {"expert:lidar", "expert:camera", "average"}
+    assert online_novice.size > 0
+    _same_gp(again.novice, online_novice)  # replaying the labels in order is the run's novice
+
+
+def test_relearning_with_kept_experts_replays_the_novice_and_refit_changes_only_its_kernel(run, capsys):
+    tmp, first, online_novice = run
+    kept = [relearn([tmp / "teach.mcap"], CONFIG, tmp / name, experts=tmp / "first") for name in ("c1", "c2")]
+    _same_gp(kept[0].novice, kept[1].novice)
+    _same_gp(kept[0].novice, online_novice)
+    for a, b in zip(first.experts, kept[0].experts, strict=True):
+        _same_gp(a, b)
+
+    out = tmp / "refit"
+    args = ["relearn", str(tmp / "teach.mcap"), "--out", str(out), "--experts", str(tmp / "first"), "--refit"]
+    assert cli.main(args) == 0
+    printed = capsys.readouterr().out
+    assert "teach.mcap" in printed and "human" in printed
+    assert f"novice {online_novice.size} points" in printed and "hyperparameters refitted" in printed
+    refit = load_policy_set(out, CONFIG).novice
+    np.testing.assert_array_equal(refit.gp.inputs, online_novice.gp.inputs)
+    np.testing.assert_array_equal(refit.gp.targets, online_novice.gp.targets)
+    assert refit.gp.hyper.to_dict() != online_novice.gp.hyper.to_dict()
+
+
+def test_a_bad_log_never_replaces_a_good_policy_set(run, tmp_path):
+    tmp = run[0]
+    before = {p.name: p.read_bytes() for p in (tmp / "first").iterdir()}
+    _empty_log(tmp_path / "empty.mcap")
+    with pytest.raises(RelearnError):
+        relearn([tmp / "teach.mcap", tmp_path / "empty.mcap"], CONFIG, tmp / "first", experts=tmp / "first")
+    assert {p.name: p.read_bytes() for p in (tmp / "first").iterdir()} == before

@@ -1,0 +1,458 @@
+"""``lira-hw relearn``: rebuild the experts and the novice offline from teaching and demonstration logs.
+
+Every labelled ``/decision`` of a log is paired with the sensor views the teach node decided from:
+the latest ``/scan`` and ``/image`` stamped at or before the decision, and no older than
+``teach.stale_after`` (a tick without both was not decided on, so its label is skipped and counted).
+Demonstration ticks (``strategy="demonstration"``, written by expert training) give each expert's
+dataset; every other labelled tick is a label of the novice, in log order. Each expert with
+demonstrations is retrained (encoder and GP, seeded); the others come from an ``--experts`` set. The
+novice is rebuilt empty from the experts and the paper's update rule is replayed over its labels in
+order: with the original encoders this is the novice of the run, with retrained ones a new,
+consistent one. The set is written atomically; a bad log raises ``RelearnError`` and writes nothing.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from collections import Counter
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from lira_hw import msgs
+from lira_hw.errors import LiraError, ProtocolError
+from lira_hw.learning.observation import camera_view, lidar_view
+from lira_hw.learning.policy_set import PolicySet
+from lira_hw.logs import Log, PathLike
+from lira_hw.nodes.teach import SENSORS
+
+DEMONSTRATION = "demonstration"  # the strategy of ticks written by expert training
+
+
+class RelearnError(LiraError, ValueError):
+    """A log holds nothing to relearn from, or the logs and expert sets do not make a policy set."""
+
+
+# ---------------------------------------------------------------------------------------------
+# Datasets
+
+
+@dataclass
+class Dataset:
+    """Labelled ticks: both sensors' views, the label [m/s, rad/s], who gave it, when, from which log."""
+
+    lidar: np.ndarray  # N x beams, in [0, 1]
+    camera: np.ndarray  # N x size x size, in [0, 1]
+    labels: np.ndarray  # N x 2
+    sources: np.ndarray  # N label sources ("human", "expert:lidar", "average", "teacher", ...)
+    stamps: np.ndarray  # N decision stamps [s]
+    logs: np.ndarray  # N paths of the log each tick came from
+
+    def __len__(self) -> int:
+        return len(self.labels)
+
+    def views(self, sensor: str) -> np.ndarray:
+        """The views of ``sensor`` ("lidar" or "camera")."""
+        return {"lidar": self.lidar, "camera": self.camera}[sensor]
+
+    @classmethod
+    def of(cls, rows: Sequence[_Row], config: Mapping[str, Any]) -> Dataset:
+        """The dataset of ``rows`` in their order (an empty one has the config's view shapes)."""
+        obs = config["observation"]
+        beams, size = int(obs["lidar_beams"]), int(obs["image_size"])
+        return cls(
+            np.array([r.lidar for r in rows]).reshape(len(rows), beams),
+            np.array([r.camera for r in rows]).reshape(len(rows), size, size),
+            np.array([r.label for r in rows], dtype=np.float64).reshape(len(rows), 2),
+            np.array([r.source for r in rows], dtype=str),
+            np.array([r.stamp for r in rows], dtype=np.float64),
+            np.array([r.log for r in rows], dtype=str),
+        )
+
+
+@dataclass(frozen=True)
+class _Row:
+    lidar: np.ndarray
+    camera: np.ndarray
+    label: tuple[float, float]
+    source: str
+    stamp: float
+    log: str
+
+
+@dataclass
+class LogReport:
+    """What one log gave: used labels per source (demonstrations as ``demo:<sensor>``), and what not."""
+
+    path: str
+    decisions: int = 0
+    labels: Counter[str] = field(default_factory=Counter)
+    stale: int = 0  # labelled ticks without a fresh scan and image: skipped
+    bad: int = 0  # labelled ticks whose sensor message or decision could not be used: skipped
+    malformed: int = 0  # messages that did not decode
+    truncated: bool = False
+    thetas: set[float] = field(default_factory=set)  # theta of the teaching ticks
+
+    @property
+    def used(self) -> int:
+        """Labels taken into a dataset."""
+        return sum(self.labels.values())
+
+
+@dataclass
+class Datasets:
+    """Per-expert demonstration datasets, the novice's labels in log order, and a report per log."""
+
+    demonstrations: dict[str, Dataset]
+    teaching: Dataset
+    reports: list[LogReport]
+    teaching_experts: set[str]  # experts the teaching runs consulted (their decisions' policy names)
+
+
+class _Sensor:
+    """One sensor topic of a log: messages sorted by stamp, views computed once when first asked for."""
+
+    def __init__(self, sensor: str, messages: list[tuple[float, Any]], config: Mapping[str, Any]) -> None:
+        order = np.argsort(np.array([s for s, _ in messages], dtype=np.float64), kind="stable")
+        self.stamps = np.array([messages[i][0] for i in order], dtype=np.float64)
+        self.messages = [messages[i][1] for i in order]
+        self.sensor, self.config = sensor, config
+        self._views: dict[int, np.ndarray | None] = {}
+
+    def view_at(self, stamp: float, stale_after: float) -> tuple[np.ndarray | None, str]:
+        """The view of the latest message stamped <= ``stamp``; None and "stale" or "bad" if unusable."""
+        i = int(np.searchsorted(self.stamps, stamp, side="right")) - 1
+        if i < 0 or stamp - self.stamps[i] > stale_after:
+            return None, "stale"
+        if i not in self._views:
+            try:
+                if self.sensor == "lidar":
+                    view = lidar_view(msgs.msg_to_scan(self.messages[i]), self.config)
+                else:
+                    view = camera_view(msgs.image_to_frame(self.messages[i]), self.config)
+                self._views[i] = view if np.all(np.isfinite(view)) else None
+            except (ProtocolError, ValueError):
+                self._views[i] = None
+        view = self._views[i]
+        return view, "" if view is not None else "bad"
+
+
+def read_log(
+    path: PathLike, config: Mapping[str, Any]
+) -> tuple[dict[str, list[_Row]], list[_Row], LogReport, set[str]]:
+    """Demonstration rows by sensor, teaching rows in log order, the report, and the experts consulted."""
+    log = Log(path)
+    name = str(path)
+    report = LogReport(name)
+    sensor_msgs: dict[str, list[tuple[float, Any]]] = {sensor: [] for sensor in SENSORS}
+    topic_sensor = {topic: sensor for sensor, topic in SENSORS.items()}
+    decisions: list[Any] = []
+    for record, msg in log.messages([*SENSORS.values(), "decision"]):
+        if record.topic == "decision":
+            if record.msgtype == "lira_msgs/msg/Decision":
+                report.decisions += 1
+                if msg.labelled:
+                    decisions.append(msg)
+        else:
+            stamp = msgs.stamp_of(msg)
+            if stamp is not None:
+                sensor_msgs[topic_sensor[record.topic]].append((stamp, msg))
+    report.malformed = sum(log.malformed.values())
+    report.truncated = bool(log.truncated)
+    sensors = {sensor: _Sensor(sensor, found, config) for sensor, found in sensor_msgs.items()}
+    stale_after = float(config["teach"]["stale_after"])
+    demos: dict[str, list[_Row]] = {}
+    teaching: list[_Row] = []
+    experts: set[str] = set()
+    for d in decisions:
+        stamp = msgs.seconds(d.stamp)
+        label = (float(d.label_linear), float(d.label_angular))
+        views, why = {}, ""
+        for sensor, topic in sensors.items():
+            views[sensor], problem = topic.view_at(stamp, stale_after)
+            why = why or problem
+        demo = d.strategy == DEMONSTRATION
+        sensor = str(d.policy_names[0]) if demo and len(d.policy_names) else ""
+        if why == "" and (not np.all(np.isfinite(label)) or (demo and sensor not in SENSORS)):
+            why = "bad"
+        if why:
+            report.stale += why == "stale"
+            report.bad += why == "bad"
+            continue
+        row = _Row(views["lidar"], views["camera"], label, str(d.label_source), stamp, name)
+        if demo:
+            demos.setdefault(sensor, []).append(row)
+            report.labels[f"demo:{sensor}"] += 1
+        else:
+            teaching.append(row)
+            report.labels[row.source] += 1
+            report.thetas.add(float(d.theta))
+            experts.update(str(n) for n in d.policy_names if n != "novice")
+    return demos, teaching, report, experts
+
+
+def build_datasets(logs: Iterable[PathLike], config: Mapping[str, Any]) -> Datasets:
+    """The datasets of ``logs`` (in the order given); ``RelearnError`` for a log without usable labels."""
+    demos: dict[str, list[_Row]] = {}
+    teaching: list[_Row] = []
+    reports: list[LogReport] = []
+    experts: set[str] = set()
+    for path in logs:
+        log_demos, log_teaching, report, log_experts = read_log(path, config)
+        if report.used == 0:
+            raise RelearnError(f"{path}: {_nothing_to_learn(report)}; nothing written")
+        for sensor, rows in log_demos.items():
+            demos.setdefault(sensor, []).extend(rows)
+        teaching.extend(log_teaching)
+        reports.append(report)
+        experts |= log_experts
+    if not reports:
+        raise RelearnError("no logs given")
+    return Datasets(
+        {sensor: Dataset.of(rows, config) for sensor, rows in sorted(demos.items())},
+        Dataset.of(teaching, config),
+        reports,
+        experts,
+    )
+
+
+def _nothing_to_learn(report: LogReport) -> str:
+    """Why a log gave no label, in words."""
+    if report.decisions == 0:
+        torn = " (not an MCAP log, or cut before its first decision)" if report.truncated else ""
+        return f"no /decision messages{torn}"
+    labelled = report.stale + report.bad
+    if labelled == 0:
+        return f"{report.decisions} decisions, none labelled"
+    return (
+        f"{labelled} labelled decisions, none usable: {report.stale} without a /scan and /image "
+        f"at most teach.stale_after old, {report.bad} with a broken sensor message or label"
+    )
+
+
+# ---------------------------------------------------------------------------------------------
+# Relearning
+
+
+@dataclass
+class RelearnResult:
+    """The written policy set, the datasets it came from, where each expert came from, and timings [s]."""
+
+    policy_set: PolicySet
+    datasets: Datasets
+    expert_origin: dict[str, str]
+    seconds: dict[str, float]
+    config_theta: float
+    refit: bool = False
+
+
+def relearn(
+    logs: Sequence[PathLike],
+    config: Mapping[str, Any],
+    out: PathLike,
+    experts: PathLike | None = None,
+    *,
+    refit: bool = False,
+    progress: bool = False,
+) -> PolicySet:
+    """Relearn from ``logs`` and write the policy set to ``out`` (see ``relearn_with_report``)."""
+    return relearn_with_report(logs, config, out, experts, refit=refit, progress=progress).policy_set
+
+
+def relearn_with_report(
+    logs: Sequence[PathLike],
+    config: Mapping[str, Any],
+    out: PathLike,
+    experts: PathLike | None = None,
+    *,
+    refit: bool = False,
+    progress: bool = False,
+) -> RelearnResult:
+    """Datasets from ``logs``; experts retrained from demonstrations or kept from the ``experts`` set;
+    the novice replayed over its labels (and with ``refit`` refitted); written atomically to ``out``."""
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from lira_hw.learning.policy import train_expert
+    from lira_hw.learning.policy_set import load_policy_set, save_policy_set
+
+    seconds: dict[str, float] = {}
+    columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
+    with Progress(*columns, console=Console(stderr=True), disable=not progress) as bar:
+        clock = _Stopwatch(seconds)
+        task = bar.add_task("reading logs", total=len(logs))
+        data = _read_all(logs, config, lambda: bar.advance(task))
+        clock.lap("read logs")
+        kept = {e.name: e for e in load_policy_set(experts, config).experts} if experts else {}
+        origin = {name: f"kept from {experts}" for name in kept}
+        # The kept set's order first (it is the order of the novice's input), then the others sorted.
+        new = set(data.demonstrations) | data.teaching_experts
+        needed = [*kept, *sorted(new - set(kept))]
+        missing = [s for s in needed if s not in kept and s not in data.demonstrations]
+        if missing:
+            raise RelearnError(
+                f"no demonstrations of {', '.join(missing)} in the logs and no --experts set with "
+                f"{'that expert' if len(missing) == 1 else 'those experts'}; nothing written"
+            )
+        few = [f"{len(d)} of {s}" for s, d in data.demonstrations.items() if len(d) < 2]
+        if few:
+            raise RelearnError(f"too few demonstrations ({', '.join(few)}): need 2 or more; nothing written")
+        for sensor, demos in data.demonstrations.items():
+            task = bar.add_task(f"training the {sensor} expert on {len(demos)} demonstrations", total=1)
+            kept[sensor] = train_expert(sensor, demos.views(sensor), demos.labels, config)
+            origin[sensor] = f"trained on {len(demos)} demonstrations"
+            bar.advance(task)
+            clock.lap(f"train {sensor}")
+        policies = [kept[name] for name in needed]
+        task = bar.add_task(f"replaying {len(data.teaching)} novice labels", total=len(data.teaching))
+        novice = replay_novice(policies, data.teaching, config, lambda: bar.advance(task))
+        clock.lap("replay novice")
+        if refit:
+            task = bar.add_task(f"refitting the novice on its {novice.size} points", total=1)
+            novice = refit_novice(novice, config)
+            bar.advance(task)
+            clock.lap("refit novice")
+        task = bar.add_task(f"writing {out}", total=1)
+        save_policy_set(out, policies, novice, config)
+        written = load_policy_set(out, config)
+        bar.advance(task)
+        clock.lap("write")
+    return RelearnResult(written, data, origin, seconds, float(config["learning"]["theta"]), refit)
+
+
+def _read_all(logs: Sequence[PathLike], config: Mapping[str, Any], step: Callable[[], None]) -> Datasets:
+    def each() -> Iterable[PathLike]:
+        for path in logs:
+            yield path
+            step()
+
+    return build_datasets(each(), config)
+
+
+def replay_novice(
+    experts: Sequence[Any],
+    teaching: Dataset,
+    config: Mapping[str, Any],
+    step: Callable[[], None] | None = None,
+) -> Any:
+    """A novice made from ``experts`` that learnt ``teaching``'s labels in order (the paper's update).
+
+    Views are encoded one at a time like on the teach node, so with the run's encoders the result is
+    the run's novice.
+    """
+    from lira_hw.learning.policy import encode_views, make_novice
+
+    novice = make_novice(experts, config)
+    theta = float(config["learning"]["theta"])
+    for i in range(len(teaching)):
+        obs = {sensor: teaching.views(sensor)[i] for sensor in novice.sensors}
+        novice.update_latents(encode_views(novice.encoders, obs), teaching.labels[i], theta)
+        if step is not None:
+            step()
+    return novice
+
+
+def refit_novice(novice: Any, config: Mapping[str, Any]) -> Any:
+    """The novice with its hyperparameters refitted (GPflow, marginal likelihood) on its final data.
+
+    The data (inputs and Eq. 3-corrected targets) stay as they are; only the kernel and the noise
+    change, and the GP is refactorised with them.
+    """
+    from lira_hw.learning.gp import OnlineGP, fit_hyperparameters
+    from lira_hw.learning.policy import GPPolicy
+
+    if novice.size < 2:
+        raise RelearnError(f"--refit needs a novice with at least 2 points, it has {novice.size}")
+    X, Y = np.array(novice.gp.inputs), np.array(novice.gp.targets)
+    hyper = fit_hyperparameters(X, Y, seed=int(config["learning"]["seed"]))
+    gp = OnlineGP(hyper, novice.gp.n_outputs, novice.gp.max_points, X, Y)
+    return GPPolicy(novice.name, novice.encoders, gp, novice.action_scale)
+
+
+class _Stopwatch:
+    """Seconds per stage into ``seconds``."""
+
+    def __init__(self, seconds: dict[str, float]) -> None:
+        self.seconds, self.last = seconds, time.perf_counter()
+
+    def lap(self, name: str) -> None:
+        now = time.perf_counter()
+        self.seconds[name] = now - self.last
+        self.last = now
+
+
+# ---------------------------------------------------------------------------------------------
+# Command line
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``lira-hw relearn``."""
+    parser.add_argument("logs", nargs="+", metavar="FILE", help="teaching and demonstration logs (MCAP)")
+    parser.add_argument("--out", required=True, metavar="DIR", help="where to write the policy set")
+    parser.add_argument(
+        "--experts",
+        metavar="DIR",
+        help="policy set to keep experts from where the logs have no demonstrations",
+    )
+    parser.add_argument(
+        "--refit",
+        action="store_true",
+        help="refit the novice's hyperparameters on its final data (GPflow) and rebuild its GP",
+    )
+
+
+def run(args: argparse.Namespace, config: Any) -> int:
+    """Relearn and print what each log gave, where each policy came from, and the time taken."""
+    from rich.console import Console
+
+    result = relearn_with_report(args.logs, config, args.out, args.experts, refit=args.refit, progress=True)
+    Console().print(summary_table(result, config))
+    print(_summary_line(result, args.out))
+    return 0
+
+
+SOURCES = ("human", "expert:lidar", "expert:camera", "average", "demo:lidar", "demo:camera")
+
+
+def summary_table(result: RelearnResult, config: Mapping[str, Any]) -> Any:
+    """Labels per source per log, skipped ticks, and the theta the teaching ran with."""
+    from rich.table import Table
+
+    reports = result.datasets.reports
+    sources = [s for s in SOURCES if any(r.labels[s] for r in reports)]
+    sources += sorted({s for r in reports for s in r.labels} - set(sources))
+    table = Table(title="labels used per log and source")
+    for column in ("log", *sources, "skipped (stale)", "skipped (bad)", "theta"):
+        table.add_column(column, justify="left" if column == "log" else "right")
+    for r in reports:
+        theta = ", ".join(f"{t:g}" for t in sorted(r.thetas)) or "-"
+        table.add_row(
+            Path(r.path).name + (" (cut)" if r.truncated else ""),
+            *(str(r.labels[s]) for s in sources),
+            str(r.stale),
+            str(r.bad),
+            theta,
+        )
+    return table
+
+
+def _summary_line(result: RelearnResult, out: PathLike) -> str:
+    ps = result.policy_set
+    experts = "; ".join(f"{name}: {how}" for name, how in sorted(result.expert_origin.items()))
+    refit = " (hyperparameters refitted)" if result.refit else ""
+    stages = ", ".join(f"{name} {s:.1f} s" for name, s in result.seconds.items())
+    theta = float(result.config_theta)
+    logged = sorted({t for r in result.datasets.reports for t in r.thetas} - {theta})
+    note = (
+        f"\nnote: the teaching ran with theta {', '.join(map(str, logged))}, replayed with {theta}"
+        if logged
+        else ""
+    )
+    return (
+        f"wrote {out}: novice {ps.novice.size} points from {len(result.datasets.teaching)} labels{refit}; "
+        f"experts {experts}\ntime {sum(result.seconds.values()):.1f} s ({stages}){note}"
+    )
