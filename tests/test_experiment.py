@@ -1,0 +1,120 @@
+"""``lira-hw experiment``: experts, teaching runs in worker processes, results, and resuming a kept run.
+
+The end-to-end test uses a tiny setting (10 m courses, one obstacle on the paper-course, one seed, two
+strategies, one held-out seed) so that it stays well under the suite's budget; the CLI's ``--quick``
+is the same code path on the 25 m course with two seeds.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+
+from lira_hw import cli
+from lira_hw import config as config_mod
+from tools import experiment
+from tools.laps import Lap, TickRecord
+
+
+def _argv(bus_config, out, *extra: str) -> list[str]:
+    return [
+        "--set",
+        f"bus.port={bus_config['bus']['port']}",
+        "--set",
+        f"robot.name={bus_config['robot']['name']}",
+        "--set",
+        "sim.length=10",
+        "--set",
+        "sim.obstacles=1",
+        "experiment",
+        "--out",
+        str(out),
+        "--seeds",
+        "1",
+        "--strategies",
+        "no-expert",
+        "lira",
+        "--heldout",
+        "1",
+        *extra,
+    ]
+
+
+def test_experiment_writes_the_tables_and_resumes_without_recomputing(bus_config, tmp_path, capsys):
+    out = tmp_path / "exp"
+    rc = cli.main(_argv(bus_config, out, "--workers", "2"))
+    first = capsys.readouterr().out
+    assert "computing 2" in first
+
+    runs = {p.stem: json.loads(p.read_text()) for p in (out / "runs").glob("*.json")}
+    assert set(runs) == {"no-expert-seed0", "lira-seed0"}
+    assert rc == (0 if all(r["success"] for r in runs.values()) else 1)
+    for r in runs.values():
+        assert r["labels_human"] + r["labels_expert"] == sum(r["labels_by_source"].values())
+        assert r["teaching_laps"] >= 1
+        assert r["final_lap"]["ticks"] and not r["final_lap"]["teaching"]
+        assert [h["seed"] for h in r["heldout"]] == [experiment.HELDOUT_BASE]
+        assert (out / "runs" / f"{r['strategy']}-seed0" / "policies" / "manifest.json").exists()
+    # No Expert learns from the human alone; LIRA takes labels from the experts too.
+    assert runs["no-expert-seed0"]["labels_human"] > 0
+    assert runs["no-expert-seed0"]["labels_expert"] == 0
+    assert runs["lira-seed0"]["labels_expert"] > 0
+
+    experts = json.loads((out / "experts.json").read_text())["reports"]
+    assert {e["sensor"] for e in experts} == {"lidar", "camera"}
+    assert all(e["total_labels"] > 0 for e in experts)
+
+    md = (out / "results.md").read_text()
+    for figure in ("350", "455", "0.23 / 0.29 / 0.33", "0.18 / 0.23 / 0.28", "Held-out"):
+        assert figure in md
+    assert "no numbers" in md  # Fig. 6 has no figures in the paper: said, not invented
+    rms = runs["lira-seed0"]["rms_distance_m"]
+    assert f"{rms:.3f} / {rms:.3f} / {rms:.3f}" in md
+
+    with open(out / "results.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert sorted((r["kind"], r["strategy"]) for r in rows) == [
+        ("heldout", "lira"),
+        ("heldout", "no-expert"),
+        ("teach", "lira"),
+        ("teach", "no-expert"),
+    ]
+    teach = {r["strategy"]: r for r in rows if r["kind"] == "teach"}
+    assert int(teach["no-expert"]["labels_human"]) == runs["no-expert-seed0"]["labels_human"]
+    for png in ("human_labels.png", "trajectories.png"):
+        assert (out / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+    kept = {p: p.stat().st_mtime_ns for p in [*(out / "runs").glob("*.json"), out / "experts.json"]}
+    assert cli.main(_argv(bus_config, out, "--workers", "1")) == rc
+    second = capsys.readouterr().out
+    assert "experts loaded" in second
+    assert "computed 0 runs, reused 2" in second
+    assert {p: p.stat().st_mtime_ns for p in kept} == kept
+
+
+def test_a_run_kept_under_other_settings_is_not_reused(tmp_path):
+    base = config_mod.defaults()
+    assert experiment.settings_key(base) == experiment.settings_key(base.with_overrides({"bus.port": 9999}))
+    assert experiment.settings_key(base) != experiment.settings_key(base.with_overrides({"sim.length": 25.0}))
+    job = experiment.Job("lira", 3, {}, str(tmp_path), 3, (1000,), False, key="new")
+    assert experiment.kept_result(job) is None
+    job.path.parent.mkdir(parents=True)
+    job.path.write_text(json.dumps({"key": "old", "strategy": "lira", "seed": 3}))
+    assert experiment.kept_result(job) is None
+    job.path.write_text(json.dumps({"key": "new", "strategy": "lira", "seed": 3}))
+    assert experiment.kept_result(job) == {"key": "new", "strategy": "lira", "seed": 3}
+    job.path.write_text('{"key": "new", "strat')  # a torn file is recomputed, not a crash
+    assert experiment.kept_result(job) is None
+
+
+def test_a_kept_lap_comes_back_as_the_same_lap():
+    ticks = [
+        TickRecord(
+            0.2 * i, 0.1 * i, 0.01 * i, 0.05 * (-1) ** i, 0.1 * i, "novice", i == 2, "human" if i else ""
+        )
+        for i in range(5)
+    ]
+    lap = Lap(teaching=False, ticks=ticks, collisions=1, finished=True, course_length=10.0, wall_time=2.5)
+    back = experiment.lap_from_json(json.loads(json.dumps(experiment.lap_to_json(lap))))
+    assert back == lap
+    assert back.rms_distance == lap.rms_distance and back.labels == lap.labels

@@ -1,0 +1,632 @@
+"""``lira-hw experiment``: the paper's simulation experiments (Sec. IV-A, Tables I and II, Fig. 6).
+
+1. The two experts are trained by demonstration in their own worlds (LiDAR in the forest, camera on
+   the line) once, and kept in ``OUT/experts``; their label counts are Table I.
+2. For each strategy (no-expert, averaging, lira) and course seed, a new novice is taught on the
+   paper-course by the scripted teacher until it drives the course alone without a collision
+   (``tools.session.teach``); labels by source are Fig. 6, the RMS distance to the centre line of its
+   final lap alone is Table II.
+3. Each learned novice then drives course layouts it was never taught on (held-out seeds).
+
+Every finished (strategy, seed) run is kept as JSON in ``OUT/runs``, so an interrupted experiment
+resumes where it stopped; runs are spread over worker processes, each with its own bus port.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import hashlib
+import json
+import os
+import socket
+import statistics
+import time
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import asdict, dataclass
+from multiprocessing import get_context
+from pathlib import Path
+from typing import Any
+
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.table import Table
+
+from lira_hw.config import Config
+from lira_hw.errors import LiraError
+
+STRATEGIES = ("no-expert", "averaging", "lira")
+QUICK = {"sim.length": 25.0}
+QUICK_SEEDS = 2
+HELDOUT_BASE = 1000
+SENSORS = ("lidar", "camera")
+LABEL_SOURCES = ("human", "expert:lidar", "expert:camera", "average")
+# The paper's figures (simulation column), shown beside ours.
+PAPER_TABLE1 = {"lidar": 350, "camera": 455}
+PAPER_TABLE2 = {"no-expert": (0.23, 0.29, 0.33), "averaging": (0.22, 0.28, 0.43), "lira": (0.18, 0.23, 0.28)}
+PAPER_NAMES = {"no-expert": "No Expert", "averaging": "Expert Averaging", "lira": "LIRA"}
+EXPERT_NAMES = {"lidar": "LidExpert", "camera": "CamExpert"}
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``lira-hw experiment``."""
+    parser.add_argument("--out", metavar="DIR", default="runs/experiment", help="where results go")
+    parser.add_argument(
+        "--seeds", type=int, help=f"course seeds per strategy (default 5; --quick {QUICK_SEEDS})"
+    )
+    parser.add_argument(
+        "--quick", action="store_true", help=f"the 25 m course and {QUICK_SEEDS} seeds, for a first look"
+    )
+    parser.add_argument(
+        "--strategies", nargs="+", choices=STRATEGIES, default=list(STRATEGIES), help="strategies to compare"
+    )
+    parser.add_argument("--heldout", type=int, default=2, help="held-out course seeds per learned policy")
+    parser.add_argument("--laps", type=int, default=3, help="teaching laps per run at most (default 3)")
+    parser.add_argument(
+        "--workers", type=int, default=min(2, os.cpu_count() or 1), help="worker processes (1: in this one)"
+    )
+    parser.add_argument("--retrain", action="store_true", help="train the experts even if some are stored")
+    parser.add_argument("--record", action="store_true", help="write an MCAP log of every lap")
+
+
+@dataclass(frozen=True)
+class Job:
+    """One (strategy, seed) run, as plain data so that it crosses to a spawned worker."""
+
+    strategy: str
+    seed: int
+    sections: dict[str, dict[str, Any]]
+    out: str
+    laps: int
+    heldout: tuple[int, ...]
+    record: bool
+    key: str
+
+    @property
+    def path(self) -> Path:
+        """Where the finished run is kept."""
+        return Path(self.out) / "runs" / f"{self.strategy}-seed{self.seed}.json"
+
+
+def settings_key(config: Config, **extra: Any) -> str:
+    """A digest of everything that shapes a result, so a run kept from other settings is not reused."""
+    sections = {s: dict(v) for s, v in config.items() if s not in ("bus", "robot", "record")}
+    text = json.dumps({"config": sections, **extra}, sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def _private_bus(config: Config) -> Config:
+    """The config on a loopback port of its own, so parallel workers' buses never cross."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    return config.with_overrides({"bus.port": port, "robot.name": f"experiment{os.getpid()}"})
+
+
+class ExperimentError(LiraError, RuntimeError):
+    """A run of the experiment failed; the message names the run and the cause (picklable, one arg)."""
+
+
+def _in_worker(what: str, fn: Callable[..., Any], *args: Any) -> Any:
+    """``fn(*args)``, with a project error turned into one that crosses back from a worker process."""
+    try:
+        return fn(*args)
+    except LiraError as exc:
+        raise ExperimentError(f"{what}: {exc}") from None
+
+
+def run_job(job: Job) -> dict[str, Any]:
+    """Teach a novice with one strategy on one seed, evaluate it on held-out seeds, keep it as JSON."""
+    return _in_worker(f"{job.strategy} seed {job.seed}", _run_job, job)
+
+
+def _run_job(job: Job) -> dict[str, Any]:
+    from lira_hw.learning.policy_set import load_policy_set, save_policy_set
+    from tools.laps import NoviceAlone, run_lap
+    from tools.session import Session, teach
+
+    started = time.monotonic()
+    config = _private_bus(Config(job.sections)).with_overrides({"sim.seed": job.seed})
+    out = Path(job.out)
+    run_dir = out / "runs" / f"{job.strategy}-seed{job.seed}"
+    run_dir.mkdir(parents=True, exist_ok=True)
+    experts = load_policy_set(out / "experts", config).experts
+    with open(run_dir / "progress.log", "w") as log:
+        laps, strategy = teach(
+            config,
+            experts,
+            job.strategy,
+            run_dir,
+            laps=job.laps,
+            record=job.record,
+            console=Console(file=log, width=100),
+        )
+    save_policy_set(run_dir / "policies", experts, strategy.novice, config)
+    summary = Session(laps=laps).summary(job.strategy)
+    heldout = []
+    for seed in job.heldout:
+        lap = run_lap(
+            config.with_overrides({"sim.seed": seed}),
+            NoviceAlone(experts, strategy.novice, config),
+            teaching=False,
+        )
+        heldout.append(_lap_result(lap, seed))
+    final = next(lap for lap in reversed(laps) if not lap.teaching)
+    result = {
+        "key": job.key,
+        "strategy": job.strategy,
+        "seed": job.seed,
+        **{k: v for k, v in summary.items() if k not in ("strategy", "files", "expert_labels_table1")},
+        "novice_points": _novice_size(strategy.novice),
+        "heldout": heldout,
+        "final_lap": lap_to_json(final),
+        "wall_time_s": round(time.monotonic() - started, 1),
+    }
+    _write_json(job.path, result)
+    return result
+
+
+def _novice_size(novice: Any) -> int | None:
+    """Points the learned novice holds (a rough size of what it learnt), if the policy says."""
+    size = getattr(novice, "size", None)
+    return int(size() if callable(size) else size) if size is not None else None
+
+
+def _lap_result(lap: Any, seed: int) -> dict[str, Any]:
+    return {
+        "seed": seed,
+        "success": lap.success,
+        "finished": lap.finished,
+        "collisions": lap.collisions,
+        "rms_distance_m": lap.rms_distance,
+        "wall_time_s": round(lap.wall_time, 1),
+    }
+
+
+def lap_to_json(lap: Any) -> dict[str, Any]:
+    """A lap with its ticks, compactly, so the trajectory plot can be drawn from a kept run."""
+    fields = ("stamp", "x", "y", "distance", "progress", "source", "queried", "label_source")
+    return {
+        "teaching": lap.teaching,
+        "collisions": lap.collisions,
+        "finished": lap.finished,
+        "course_length": lap.course_length,
+        "wall_time": lap.wall_time,
+        "fields": list(fields),
+        "ticks": [[getattr(t, f) for f in fields] for t in lap.ticks],
+    }
+
+
+def lap_from_json(data: Mapping[str, Any]) -> Any:
+    """The ``tools.laps.Lap`` that ``lap_to_json`` kept."""
+    from tools.laps import Lap, TickRecord
+
+    fields = data["fields"]
+    return Lap(
+        teaching=data["teaching"],
+        ticks=[TickRecord(**dict(zip(fields, row, strict=True))) for row in data["ticks"]],
+        collisions=data["collisions"],
+        finished=data["finished"],
+        course_length=data["course_length"],
+        wall_time=data["wall_time"],
+    )
+
+
+def _write_json(path: Path, data: Any) -> None:
+    """Write atomically: a crash leaves the old file or the new one, never half of one."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(data, indent=1, allow_nan=True) + "\n")
+    os.replace(tmp, path)
+
+
+def kept_result(job: Job) -> dict[str, Any] | None:
+    """The finished run kept for ``job`` under the same settings, or None."""
+    try:
+        data = json.loads(job.path.read_text())
+    except (OSError, ValueError):
+        return None
+    return data if data.get("key") == job.key else None
+
+
+def _train_expert_job(sensor: str, sections: dict[str, dict[str, Any]], where: str) -> Any:
+    """Train one expert by demonstration into a policy set of its own (a worker's part of Table I)."""
+    from tools.expert_training import train_and_store
+
+    return _in_worker(f"{sensor} expert", train_and_store, sensor, Config(sections), Path(where))
+
+
+def experts_ready(
+    config: Config, out: Path, *, retrain: bool, pool: ProcessPoolExecutor | None, say: Callable[[str], None]
+) -> list[dict[str, Any]]:
+    """Both experts in ``OUT/experts`` (trained now if missing or from other settings); Table I rows."""
+    from lira_hw.learning.policy import make_novice
+    from lira_hw.learning.policy_set import load_policy_set, save_policy_set
+
+    where, meta = out / "experts", out / "experts.json"
+    key = settings_key(config)
+    try:
+        kept = json.loads(meta.read_text())
+    except (OSError, ValueError):
+        kept = {}
+    if not retrain and kept.get("key") == key and (where / "manifest.json").exists():
+        say(f"experts loaded from {where} (trained earlier with these settings)")
+        return kept["reports"]
+    say("training the experts by demonstration: LiDAR in the forest, camera on the line")
+    sections = {s: dict(v) for s, v in config.items()}
+    parts = {s: out / "experts.parts" / s for s in SENSORS}
+    if pool is not None:
+        futures = {s: pool.submit(_train_expert_job, s, sections, str(parts[s])) for s in SENSORS}
+        reports = {s: f.result() for s, f in futures.items()}
+    else:
+        reports = {s: _train_expert_job(s, sections, str(parts[s])) for s in SENSORS}
+    experts = [load_policy_set(parts[s], config).experts[0] for s in SENSORS]
+    experts.sort(key=lambda e: e.name)
+    save_policy_set(where, experts, make_novice(experts, config), config)
+    rows = [asdict(reports[s]) | {"total_labels": reports[s].total_labels} for s in SENSORS]
+    _write_json(meta, {"key": key, "reports": rows})
+    for r in rows:
+        say(f"{r['sensor']} expert: {r['total_labels']} labels in {len(r['labels'])} rounds")
+    return rows
+
+
+def run(args: argparse.Namespace, config: Config) -> int:
+    """The whole experiment (resuming kept runs); 0 when every taught novice drove its course alone."""
+    console = Console()
+    started = time.monotonic()
+    config = config.with_overrides({"sim.world": "paper-course", **(QUICK if args.quick else {})})
+    seeds = args.seeds if args.seeds is not None else (QUICK_SEEDS if args.quick else 5)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    heldout = tuple(HELDOUT_BASE + i for i in range(args.heldout))
+    workers = max(1, args.workers)
+    ctx = get_context("spawn")
+    with ProcessPoolExecutor(workers, mp_context=ctx) if workers > 1 else _NoPool() as pool:
+        console.rule("experts (Table I)")
+        experts = experts_ready(config, out, retrain=args.retrain, pool=pool, say=console.print)
+        key = settings_key(config, laps=args.laps, heldout=heldout, experts=_experts_key(out))
+        sections = {s: dict(v) for s, v in config.items()}
+        jobs = [
+            Job(s, seed, sections, str(out), args.laps, heldout, args.record, key)
+            for seed in range(seeds)
+            for s in args.strategies
+        ]
+        results: dict[tuple[str, int], dict[str, Any]] = {}
+        for job in jobs:
+            kept = kept_result(job)
+            if kept is not None:
+                results[(job.strategy, job.seed)] = kept
+        todo = [j for j in jobs if (j.strategy, j.seed) not in results]
+        length = config["sim"]["length"] or "120"
+        console.rule(f"teaching: {len(jobs)} runs on the {length} m paper-course, {workers} worker(s)")
+        console.print(f"reused {len(results)} kept runs, computing {len(todo)}")
+        _run_jobs(todo, pool, results, console)
+    runs = [results[(j.strategy, j.seed)] for j in jobs]
+    files = write_results(out, config, experts, runs, args.strategies)
+    print_tables(console, experts, by_strategy(runs, args.strategies))
+    wall = time.monotonic() - started
+    console.print(f"computed {len(todo)} runs, reused {len(jobs) - len(todo)}; wall time {wall:.0f} s")
+    for name, path in files.items():
+        console.print(f"{name}: {path}")
+    return 0 if all(results[(j.strategy, j.seed)]["success"] for j in jobs) else 1
+
+
+def _experts_key(out: Path) -> str:
+    """The kept experts' own key: new experts make every kept run stale."""
+    try:
+        return json.loads((out / "experts.json").read_text())["key"] + str(
+            (out / "experts" / "manifest.json").stat().st_mtime_ns
+        )
+    except (OSError, ValueError, KeyError):
+        return ""
+
+
+class _NoPool:
+    """Stands in for the process pool when everything runs in this process."""
+
+    def __enter__(self) -> None:
+        return None
+
+    def __exit__(self, *exc: object) -> None:
+        return None
+
+
+def _run_jobs(
+    todo: Sequence[Job],
+    pool: ProcessPoolExecutor | None,
+    results: dict[tuple[str, int], dict[str, Any]],
+    console: Console,
+) -> None:
+    """Run the jobs (in the pool if there is one), with a progress bar and a line per finished run."""
+    with Progress(
+        TextColumn("{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        console=console,
+    ) as bar:
+        task = bar.add_task("runs", total=len(todo))
+
+        def done(result: dict[str, Any]) -> None:
+            results[(result["strategy"], result["seed"])] = result
+            bar.advance(task)
+            console.print(_one_line(result))
+
+        if pool is None:
+            for job in todo:
+                bar.update(task, description=f"{job.strategy} seed {job.seed}")
+                done(run_job(job))
+        else:
+            futures = [pool.submit(run_job, job) for job in todo]
+            for future in as_completed(futures):
+                done(future.result())
+
+
+def _one_line(r: Mapping[str, Any]) -> str:
+    ok = "[green]drove alone[/]" if r["success"] else "[red]did not drive alone[/]"
+    return (
+        f"{r['strategy']} seed {r['seed']}: {ok} after {r['teaching_laps']} teaching lap(s), "
+        f"{r['labels_human']} human / {r['labels_expert']} expert labels, RMS {r['rms_distance_m']:.3f} m, "
+        f"held-out {sum(h['success'] for h in r['heldout'])}/{len(r['heldout'])}, {r['wall_time_s']:.0f} s"
+    )
+
+
+# ---------------------------------------------------------------------------------------------------
+# Results: tables, CSV, plots
+
+
+def _stats(values: Iterable[float]) -> tuple[float, float, float] | None:
+    v = [x for x in values if x is not None and x == x]
+    return (min(v), statistics.fmean(v), max(v)) if v else None
+
+
+def _fmt3(t: tuple[float, ...] | None, digits: int = 2) -> str:
+    return " / ".join(f"{x:.{digits}f}" for x in t) if t else "n/a"
+
+
+def table1(experts: Sequence[Mapping[str, Any]]) -> list[list[str]]:
+    """Rows of Table I: labels each expert took to drive its world alone, beside the paper's."""
+    return [
+        [
+            EXPERT_NAMES.get(r["sensor"], r["sensor"]),
+            r["world"],
+            str(r["total_labels"]),
+            str(PAPER_TABLE1.get(r["sensor"], "")),
+            "yes" if r["success"] else "no",
+        ]
+        for r in experts
+    ]
+
+
+def by_strategy(runs: Sequence[Mapping[str, Any]], strategies: Sequence[str]) -> dict[str, list[Mapping]]:
+    """The runs grouped by strategy, seeds in order."""
+    return {s: sorted((r for r in runs if r["strategy"] == s), key=lambda r: r["seed"]) for s in strategies}
+
+
+def table2(groups: Mapping[str, Sequence[Mapping[str, Any]]]) -> list[list[str]]:
+    """Rows of Table II: RMS distance of each learned policy's final lap alone, min/mean/max over seeds."""
+    rows = []
+    for s, runs in groups.items():
+        ok = sum(r["success"] for r in runs)
+        rows.append(
+            [
+                PAPER_NAMES.get(s, s),
+                _fmt3(_stats(r["rms_distance_m"] for r in runs), 3),
+                _fmt3(PAPER_TABLE2.get(s)),
+                f"{ok}/{len(runs)}",
+            ]
+        )
+    return rows
+
+
+def fig6(groups: Mapping[str, Sequence[Mapping[str, Any]]]) -> list[list[str]]:
+    """Rows of the Fig. 6 figures: human and expert labels per strategy, min/mean/max over seeds."""
+    rows = []
+    for s, runs in groups.items():
+        rows.append(
+            [
+                PAPER_NAMES.get(s, s),
+                ", ".join(str(r["labels_human"]) for r in runs),
+                _fmt3(_stats(r["labels_human"] for r in runs), 1),
+                _fmt3(_stats(r["labels_expert"] for r in runs), 1),
+                _fmt3(_stats(r["queries"] for r in runs), 1),
+                _fmt3(_stats(r["teaching_laps"] for r in runs), 1),
+            ]
+        )
+    return rows
+
+
+def heldout_table(groups: Mapping[str, Sequence[Mapping[str, Any]]]) -> list[list[str]]:
+    """Rows of the held-out evaluation: every learned policy on course seeds it was never taught on."""
+    rows = []
+    for s, runs in groups.items():
+        laps = [h for r in runs for h in r["heldout"]]
+        rows.append(
+            [
+                PAPER_NAMES.get(s, s),
+                f"{sum(h['success'] for h in laps)}/{len(laps)}",
+                f"{sum(h['finished'] for h in laps)}/{len(laps)}",
+                str(sum(h["collisions"] for h in laps)),
+                _fmt3(_stats(h["rms_distance_m"] for h in laps), 3),
+            ]
+        )
+    return rows
+
+
+def _markdown(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
+    lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
+    lines += ["| " + " | ".join(row) + " |" for row in rows]
+    return "\n".join(lines)
+
+
+T1_HEADER = ("Expert", "trained in", "labels (ours)", "labels (paper, sim)", "drives its world alone")
+T2_HEADER = ("Distance to the centre [m]", "ours min / mean / max", "paper min / mean / max", "drove alone")
+F6_HEADER = (
+    "Strategy",
+    "human labels per seed",
+    "human min / mean / max",
+    "expert labels min / mean / max",
+    "queries min / mean / max",
+    "teaching laps min / mean / max",
+)
+HO_HEADER = ("Strategy", "success", "finished", "collisions", "RMS min / mean / max [m]")
+
+
+def write_results(
+    out: Path,
+    config: Config,
+    experts: Sequence[Mapping[str, Any]],
+    runs: Sequence[Mapping[str, Any]],
+    strategies: Sequence[str],
+) -> dict[str, Path]:
+    """results.md, results.csv, the Fig. 6 box plot and the trajectory plot; their paths by name."""
+    from sim.world import world_from_config
+    from tools.plots import plot_label_boxes, plot_laps
+
+    groups = by_strategy(runs, strategies)
+    files = {
+        "results_md": out / "results.md",
+        "results_csv": out / "results.csv",
+        "human_labels_png": out / "human_labels.png",
+        "trajectories_png": out / "trajectories.png",
+    }
+    plot_label_boxes(
+        {PAPER_NAMES.get(s, s): [r["labels_human"] for r in g] for s, g in groups.items()},
+        files["human_labels_png"],
+    )
+    first = min(r["seed"] for r in runs) if runs else 0
+    shown = [(s, r) for s, g in groups.items() for r in g if r["seed"] == first]
+    if shown:
+        plot_laps(
+            world_from_config(config.with_overrides({"sim.seed": first})),
+            [lap_from_json(r["final_lap"]) for _, r in shown],
+            files["trajectories_png"],
+            title=f"the learned novices alone on seed {first}, left to right: "
+            + ", ".join(PAPER_NAMES.get(s, s) for s, _ in shown),
+        )
+    _write_csv(files["results_csv"], runs)
+    files["results_md"].write_text(_results_md(experts, groups, runs))
+    return files
+
+
+def _write_csv(path: Path, runs: Sequence[Mapping[str, Any]]) -> None:
+    header = [
+        "kind",
+        "strategy",
+        "seed",
+        "taught_on_seed",
+        *(f"labels_{s.replace(':', '_')}" for s in LABEL_SOURCES),
+        "labels_human_total",
+        "labels_expert_total",
+        "queries",
+        "query_ticks",
+        "teaching_collisions",
+        "collisions",
+        "finished",
+        "success",
+        "rms_distance_m",
+        "teaching_laps",
+        "wall_time_s",
+    ]
+    with open(path, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(header)
+        for r in runs:
+            by = r["labels_by_source"]
+            w.writerow(
+                [
+                    "teach",
+                    r["strategy"],
+                    r["seed"],
+                    r["seed"],
+                    *(by.get(s, 0) for s in LABEL_SOURCES),
+                    r["labels_human"],
+                    r["labels_expert"],
+                    r["queries"],
+                    r["query_ticks"],
+                    r["teaching_collisions"],
+                    r["collisions"],
+                    r["final_lap"]["finished"],
+                    r["success"],
+                    f"{r['rms_distance_m']:.4f}",
+                    r["teaching_laps"],
+                    r["wall_time_s"],
+                ]
+            )
+        for r in runs:
+            for h in r["heldout"]:
+                w.writerow(
+                    [
+                        "heldout",
+                        r["strategy"],
+                        h["seed"],
+                        r["seed"],
+                        *("" for _ in LABEL_SOURCES),
+                        "",
+                        "",
+                        "",
+                        "",
+                        "",
+                        h["collisions"],
+                        h["finished"],
+                        h["success"],
+                        f"{h['rms_distance_m']:.4f}",
+                        "",
+                        h["wall_time_s"],
+                    ]
+                )
+
+
+def _results_md(
+    experts: Sequence[Mapping[str, Any]],
+    groups: Mapping[str, Sequence[Mapping[str, Any]]],
+    runs: Sequence[Mapping],
+) -> str:
+    seeds = sorted({r["seed"] for r in runs})
+    length = runs[0]["final_lap"]["course_length"] if runs else 0.0
+    heldout = sorted({h["seed"] for r in runs for h in r["heldout"]})
+    return (
+        "\n\n".join(
+            [
+                "# LIRA in simulation: the paper's experiments reproduced",
+                f"Paper-course of {length:.0f} m (the paper: 120 m, 21 obstacles on the line); course seeds "
+                f"{', '.join(map(str, seeds))}; strategies {', '.join(groups)}. Each novice is taught by the "
+                "scripted teacher until it drives the course alone without a collision (or the teaching-lap "
+                "limit is reached). Produced by `lira-hw experiment`; per-run figures in `results.csv`.",
+                "## Table I: labels the experts needed to drive their training world alone",
+                _markdown(T1_HEADER, table1(experts)),
+                "## Fig. 6: labels given while teaching the novice",
+                "The paper shows these only as a box plot (no numbers), so there is no paper column; "
+                "its finding is that LIRA needs the fewest human labels. Box plot: `human_labels.png`.",
+                _markdown(F6_HEADER, fig6(groups)),
+                "![human labels per strategy](human_labels.png)",
+                "## Table II: RMS distance to the centre line of each learned policy driving alone",
+                "The final novice-alone lap of each run (the lap that ended teaching).",
+                _markdown(T2_HEADER, table2(groups)),
+                "## Held-out courses: the learned policies on layouts never taught",
+                "Each learned novice drives the paper-course alone on seeds "
+                f"{', '.join(map(str, heldout)) or 'none'} (not in the paper).",
+                _markdown(HO_HEADER, heldout_table(groups)),
+                f"## Trajectories (seed {seeds[0] if seeds else '-'})",
+                "![the learned novices alone](trajectories.png)",
+            ]
+        )
+        + "\n"
+    )
+
+
+def print_tables(
+    console: Console, experts: Sequence[Mapping], groups: Mapping[str, Sequence[Mapping]]
+) -> None:
+    """The three tables and the held-out one on the terminal."""
+    for title, header, rows in (
+        ("Table I: expert training labels", T1_HEADER, table1(experts)),
+        ("Fig. 6: labels while teaching", F6_HEADER, fig6(groups)),
+        ("Table II: RMS distance to the centre line", T2_HEADER, table2(groups)),
+        ("held-out courses", HO_HEADER, heldout_table(groups)),
+    ):
+        t = Table(*header, title=title)
+        for row in rows:
+            t.add_row(*row)
+        console.print(t)
