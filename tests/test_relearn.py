@@ -36,13 +36,26 @@ class LogWriter:
         self.file.write(topic, msg.__msgtype__, ns, ns, msgs.encode(msg))
 
     def sensors(self, t: float):
-        """A random scan and image stamped ``t``; returns the views relearning must pair with a tick."""
-        ranges = self.rng.uniform(0.3, 3.5, 360)
+        """A scan (one obstacle) and an image (a dark line) of a random place, stamped ``t``.
+
+        Returns the views relearning must pair with a tick, and the place (bearing [rad] and
+        distance [m] of the obstacle, column of the line [px]).
+        """
+        bearing, distance, column = (
+            self.rng.uniform(-0.9, 0.9),
+            self.rng.uniform(0.5, 2.5),
+            self.rng.uniform(4, 28),
+        )
+        angles = np.linspace(-math.pi, math.pi, 360, endpoint=False)
+        ranges = np.where(np.abs(angles - bearing) < 0.2, distance, 3.5) + self.rng.normal(0, 0.01, 360)
         scan = msgs.scan_to_msg(Scan(t, -math.pi, 2 * math.pi / 360, ranges))
-        image = msgs.frame_to_image(Frame(t, self.rng.integers(0, 256, (32, 32), dtype=np.uint8)))
+        image = np.where(np.abs(np.arange(32) - column) < 2.5, 30, 200)[None, :].repeat(32, axis=0)
+        image = np.clip(image + self.rng.normal(0, 5, (32, 32)), 0, 255).astype(np.uint8)
+        frame = msgs.frame_to_image(Frame(t, image))
         self.put("scan", scan, t)
-        self.put("image", image, t)
-        return {"lidar": _view("lidar", scan), "camera": _view("camera", image)}
+        self.put("image", frame, t)
+        views = {"lidar": _view("lidar", scan), "camera": _view("camera", frame)}
+        return views, (bearing, distance, column)
 
     def decision(self, t: float, **fields) -> None:
         self.put("decision", msgs.decision_msg(t, **fields), t)
@@ -106,7 +119,7 @@ def test_datasets_pair_each_label_with_the_views_the_teach_node_saw(tmp_path):
     t = T0
     for k, (kind, who) in enumerate(plan):
         t = T0 + k * PERIOD
-        views = log.sensors(t)
+        views, _ = log.sensors(t)
         # A newer scan that the recorder logged before the decision: not what the node decided from.
         log.put("scan", msgs.scan_to_msg(Scan(t + 0.1, -math.pi, 0.1, np.full(63, 0.5))), t + 0.1)
         label = (0.01 * k, -0.02 * k)
@@ -227,11 +240,12 @@ def test_a_missing_log_or_missing_experts_are_clear_errors(tmp_path):
 # Policies (trains small experts: module-scoped)
 
 
-def _demo_label(sensor: str, views: dict) -> tuple[float, float]:
-    """A rule the experts can learn: steer toward the brighter / more open side."""
-    view = views[sensor].reshape(-1) if sensor == "lidar" else views[sensor].mean(axis=0)
-    half = len(view) // 2
-    return (0.15, float(np.clip(3.0 * (view[half:].mean() - view[:half].mean()), -1.0, 1.0)))
+def _demo_label(sensor: str, place: tuple[float, float, float]) -> tuple[float, float]:
+    """What each expert's demonstrator does: steer away from the obstacle, or toward the line."""
+    bearing, distance, column = place
+    if sensor == "lidar":
+        return (0.05 + 0.05 * distance, -np.sign(bearing) * (2.5 - distance) * 0.8)
+    return (0.15, (16.0 - column) / 12.0 * 1.5)
 
 
 @pytest.fixture(scope="module")
@@ -241,19 +255,20 @@ def run(tmp_path_factory):
     demo = LogWriter(tmp / "demo.mcap", seed=1)
     for k in range(60):
         t = T0 + k * PERIOD
-        views = demo.sensors(t)
+        _, place = demo.sensors(t)
         sensor = "lidar" if k % 2 else "camera"
-        demo.decision(t, **demo_fields(sensor, _demo_label(sensor, views)))
+        demo.decision(t, **demo_fields(sensor, _demo_label(sensor, place)))
     demo.close()
     first = relearn([tmp / "demo.mcap"], CONFIG, tmp / "first")
 
     # Online: the teach node's strategy on the logged views, a human stepping in every third tick.
+    # The run revisits the demonstrated places (same seed), so the experts are confident there.
     online = load_policy_set(tmp / "first", CONFIG)
     strategy = make_strategy("lira", online.experts, online.novice, CONFIG)
-    log = LogWriter(tmp / "teach.mcap", seed=2)
+    log = LogWriter(tmp / "teach.mcap", seed=1)
     for k in range(40):
         t = T0 + 100 + k * PERIOD
-        obs = log.sensors(t)
+        obs, _ = log.sensors(t)
         human = HumanInput(active=True, linear=0.1, angular=0.6 * math.sin(k)) if k % 3 == 0 else HumanInput()
         decision = strategy.decide(obs, human)
         log.decision(t, **decision.to_msg_fields())
@@ -264,8 +279,7 @@ def run(tmp_path_factory):
 def _same_gp(a, b) -> None:
     np.testing.assert_array_equal(a.gp.inputs, b.gp.inputs)
     np.testing.assert_array_equal(a.gp.targets, b.gp.targets)
-    np.testing.assert_array_equal(a.gp.hyper.lengthscales, b.gp.hyper.lengthscales)
-    assert a.gp.hyper == b.gp.hyper or a.gp.hyper.to_dict() == b.gp.hyper.to_dict()
+    assert a.gp.hyper.to_dict() == b.gp.hyper.to_dict()
 
 
 def test_relearning_the_same_logs_twice_gives_identical_policies_and_the_online_novice(run):
