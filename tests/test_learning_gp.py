@@ -9,6 +9,7 @@ from __future__ import annotations
 import gpflow
 import numpy as np
 import pytest
+import tensorflow as tf
 
 from lira_hw.learning.gp import Hyperparameters, OnlineGP, fit_hyperparameters
 from lira_hw.learning.policy import GPPolicy
@@ -32,19 +33,31 @@ def hyper(data) -> Hyperparameters:
     return fit_hyperparameters(X[:60], Y[:60])
 
 
-def reference(X, Y, hyper: Hyperparameters) -> gpflow.models.GPR:
+@pytest.fixture(scope="module")
+def gpflow_predict(hyper):
+    """(X, Y, Xt) -> GPflow's predict_f and predict_y (means and variances) of a GPR on (X, Y).
+
+    A fresh ``gpflow.models.GPR`` per call, traced once by ``tf.function`` (eager GPflow takes
+    ~0.3 s a model, and these tests build 60 of them).
+    """
     kernel = gpflow.kernels.SquaredExponential(
         variance=hyper.signal_variance, lengthscales=hyper.lengthscales
     )
-    return gpflow.models.GPR((X, Y), kernel=kernel, noise_variance=hyper.noise_variance)
+    likelihood, zero = gpflow.likelihoods.Gaussian(hyper.noise_variance), gpflow.functions.Zero()
+    specs = [tf.TensorSpec([None, 3], tf.float64), tf.TensorSpec([None, 2], tf.float64)]
+
+    @tf.function(input_signature=[*specs, specs[0]])
+    def predict(X, Y, Xt):
+        model = gpflow.models.GPR((X, Y), kernel=kernel, likelihood=likelihood, mean_function=zero)
+        return (*model.predict_f(Xt), *model.predict_y(Xt))
+
+    return lambda X, Y, Xt: [t.numpy() for t in predict(X, Y, Xt)]
 
 
-def parity_error(gp: OnlineGP, X, Y, Xt) -> float:
+def parity_error(gp: OnlineGP, reference, X, Y, Xt) -> float:
     """Largest absolute difference to GPflow over means and variances of f and y."""
-    model = reference(X, Y, gp.hyper)
     ours = gp.predict(Xt)
-    f_mean, f_var = (t.numpy() for t in model.predict_f(Xt))
-    y_mean, y_var = (t.numpy() for t in model.predict_y(Xt))
+    f_mean, f_var, y_mean, y_var = reference(X, Y, Xt)
     return max(
         np.abs(ours.mean - f_mean).max(),
         np.abs(ours.mean - y_mean).max(),
@@ -58,13 +71,13 @@ def test_fit_finds_the_noise_and_relevant_inputs(hyper):
     assert hyper.dim == 3 and hyper.signal_variance > 0.1
 
 
-def test_posterior_equals_gpflow_after_fitting(data, hyper):
+def test_posterior_equals_gpflow_after_fitting(data, hyper, gpflow_predict):
     X, Y, Xt = data
     gp = OnlineGP(hyper, 2, 500, X[:60], Y[:60])
-    assert parity_error(gp, X[:60], Y[:60], Xt) < TOL
+    assert parity_error(gp, gpflow_predict, X[:60], Y[:60], Xt) < TOL
 
 
-def test_posterior_equals_gpflow_after_each_of_50_added_points(data, hyper):
+def test_posterior_equals_gpflow_after_each_of_50_added_points(data, hyper, gpflow_predict):
     X, Y, Xt = data
     gp = OnlineGP(hyper, 2, 500, X[:60], Y[:60])
     worst = 0.0
@@ -72,23 +85,25 @@ def test_posterior_equals_gpflow_after_each_of_50_added_points(data, hyper):
         if i % 2:
             gp.predict(X[i])  # the update then reuses this prediction's solve
         gp.add(X[i], Y[i])
-        worst = max(worst, parity_error(gp, X[: i + 1], Y[: i + 1], Xt))
+        worst = max(worst, parity_error(gp, gpflow_predict, X[: i + 1], Y[: i + 1], Xt))
     assert gp.n == 110
     assert worst < TOL
 
 
-def test_posterior_equals_gpflow_after_eq3_corrections(data, hyper):
+def test_posterior_equals_gpflow_after_eq3_corrections(data, hyper, gpflow_predict):
     X, Y, Xt = data
     gp = OnlineGP(hyper, 2, 500, X[:60], Y[:60])
     rng = np.random.default_rng(1)
     expected = Y[:60].copy()
-    kernel = reference(X[:60], expected, hyper).kernel
+    kernel = gpflow.kernels.SquaredExponential(
+        variance=hyper.signal_variance, lengthscales=hyper.lengthscales
+    )
     for _ in range(10):
         x, a = rng.uniform(-1, 1, (1, 3)), rng.uniform(-1, 1, 2)
-        mu = reference(X[:60], expected, hyper).predict_f(x)[0].numpy()[0]
+        mu = gpflow_predict(X[:60], expected, x)[0][0]  # GPflow's mean at x before the correction
         expected += kernel(X[:60], x).numpy() / (hyper.signal_variance + hyper.noise_variance) * (a - mu)
         gp.correct(x[0], a)
-        assert parity_error(gp, X[:60], expected, Xt) < TOL
+        assert parity_error(gp, gpflow_predict, X[:60], expected, Xt) < TOL
     np.testing.assert_allclose(gp.targets, expected, atol=TOL, rtol=0)
     assert gp.n == 60
 
