@@ -27,3 +27,26 @@ def bus_config(tmp_path) -> config_mod.Config:
     return config_mod.load(
         None, [f"bus.port={free_port()}", f"robot.name=test{os.getpid()}", f"record.dir={tmp_path / 'logs'}"]
     )
+
+
+@pytest.fixture(scope="session")
+def policy_dir(tmp_path_factory):
+    """A small policy set (LiDAR and camera experts cloned from synthetic demonstrations, empty novice).
+
+    Trained once per test session: fitting imports TensorFlow, which takes seconds.
+    """
+    import numpy as np
+
+    from lira_hw.learning.policy import make_novice, train_expert
+    from lira_hw.learning.policy_set import save_policy_set
+    from lira_hw.learning.synthetic import camera_demos, lidar_demos
+
+    config = config_mod.defaults()
+    rng = np.random.default_rng(0)
+    experts = [
+        train_expert("lidar", *lidar_demos(150, config, rng), config),
+        train_expert("camera", *camera_demos(150, config, rng), config),
+    ]
+    path = tmp_path_factory.mktemp("policies") / "set"
+    save_policy_set(path, experts, make_novice(experts, config), config)
+    return path

@@ -1,35 +1,32 @@
 """Train a single-sensor expert by demonstration, in-process on the simulated world (paper Sec. IV-A).
 
-Round 0: the scripted teacher drives a lap and every tick is a label (behavioural cloning), with small
-seeded perturbations of the executed command so the demonstrations also show how to recover. Then
-the expert drives on its own while the teacher watches; wherever the teacher would take over it does,
-and those ticks are added as labels (the expert keeps its earlier data). Training stops when the
-expert drives a whole lap without a takeover or a collision: that is "drives the world on its own".
-The label count is the paper's Table I.
+Round 0: the demonstrator drives a lap and every tick is a label (behavioural cloning), with small
+seeded perturbations of the executed command so the demonstrations also show how to recover; the
+encoder and the GP hyperparameters are fitted on them. Then the expert drives on its own while the
+demonstrator watches; wherever it takes over, those ticks are labels added to the expert's GP (its
+encoder and hyperparameters stay). Training stops when the expert covers a whole lap without a
+takeover or a collision: that is "drives the world on its own". The label count is Table I.
 """
 
 from __future__ import annotations
 
 import logging
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
+from lira_hw import msgs
 from lira_hw.config import Config
 from lira_hw.interfaces import Twist
 from lira_hw.learning.observation import camera_view, lidar_view
-from lira_hw.learning.policy import GPPolicy, train_expert
+from lira_hw.learning.policy import GPPolicy, encode_views, train_expert
 
 LOG = logging.getLogger(__name__)
 SENSOR_WORLDS = {"lidar": "forest", "camera": "line"}
-# The LiDAR cannot see the line, so while its expert learns the teacher steps in only for obstacles
-# and for wandering far off (it still demonstrates the way back, which the expert may not learn).
-TEACHER_FOR = {
-    "lidar": {"teacher.distance_tol": 1.0, "teacher.heading_tol_deg": 80.0, "teacher.command_tol": 2.5},
-    "camera": {},
-}
 
 
 @dataclass
@@ -61,6 +58,91 @@ def _lap_ticks(world, config: Config) -> int:
     return int(world.spec.length / (0.6 * config["base"]["max_linear"]) * config["teach"]["rate"]) + 50
 
 
+class Avoider:
+    """The LiDAR expert's demonstrator (paper: "drive straight or steer away from the obstacle").
+
+    Purely reactive, so that what it does is a function of what a LiDAR sees: straight ahead when
+    the corridor in front is clear, else away from the nearest obstacle in it, harder the closer it
+    is. While the expert drives, it takes over (for ``hold`` ticks) when an obstacle is in the
+    corridor and the expert steers the wrong way, when it crawls, or when it gets too close to one.
+    """
+
+    def __init__(self, world, config: Config, *, lookahead: float = 1.4, hold: int = 5) -> None:
+        self.world = world
+        self.speed = float(config["teacher"]["speed"])
+        self.max_angular = float(config["base"]["max_angular"])
+        self.min_clearance = float(config["teacher"]["min_clearance"])
+        self.margin = float(config["teacher"]["clearance"])
+        self.lookahead, self.hold = lookahead, hold
+        self.takeovers, self._left = 0, 0
+
+    def _threat(self, truth) -> tuple[float, float] | None:
+        """(forward, left) of the nearest obstacle in the corridor ahead, robot frame [m]."""
+        c, s = math.cos(truth.yaw), math.sin(truth.yaw)
+        best = None
+        for o in self.world.spec.obstacles:
+            dx, dy = o.x - truth.x, o.y - truth.y
+            fx, fy = c * dx + s * dy, -s * dx + c * dy
+            half = o.radius + self.world.robot.width / 2 + self.margin
+            if (
+                -o.radius < fx < self.lookahead + o.radius
+                and abs(fy) < half
+                and (best is None or fx < best[0])
+            ):
+                best = (fx, fy)
+        return best
+
+    def desired(self, truth) -> Twist:
+        """Straight on, or away from the obstacle ahead (to the left when it is dead ahead or right)."""
+        threat = self._threat(truth)
+        if threat is None:
+            return Twist(self.speed, 0.0)
+        fx, fy = threat
+        urgency = min(1.0, max(0.0, 1.0 - fx / self.lookahead) + 0.3)
+        away = -1.0 if fy > 0 else 1.0
+        return Twist(self.speed * (1.0 - 0.5 * urgency), away * self.max_angular * 0.6 * urgency)
+
+    def takes_over(self, truth, executed: Twist, desired: Twist) -> bool:
+        """True while the demonstrator holds the controls."""
+        wrong = (
+            self._threat(truth) is not None
+            and abs(executed.angular - desired.angular) > 0.3 * self.max_angular
+        )
+        if self._left == 0 and (wrong or truth.clearance < self.min_clearance):
+            self.takeovers += 1
+            self._left = self.hold
+        if self._left > 0:
+            self._left -= 1
+            return True
+        return False
+
+
+class LineFollower:
+    """The camera expert's demonstrator: the scripted teacher, which takes over when the robot strays."""
+
+    def __init__(self, world, config: Config) -> None:
+        from sim.teacher import TeacherGamepad
+
+        self.pad = TeacherGamepad.from_config(config, world=world)
+
+    @property
+    def takeovers(self) -> int:
+        """Times the teacher took control."""
+        return self.pad.takeovers
+
+    def desired(self, truth) -> Twist:
+        """Pure pursuit of the line."""
+        return self.pad.teacher.desired_action(truth)
+
+    def takes_over(self, truth, executed: Twist, desired: Twist) -> bool:
+        """The teacher's own rule (off the path, heading, wrong command)."""
+        self.pad.observe_command(executed)
+        return self.pad.read().deadman
+
+
+DEMONSTRATORS = {"lidar": Avoider, "camera": LineFollower}
+
+
 def train_by_demonstration(
     sensor: str,
     config: Config,
@@ -69,66 +151,162 @@ def train_by_demonstration(
     seed: int | None = None,
     max_rounds: int = 5,
     progress: Callable[[str], None] | None = None,
+    log_dir: Path | None = None,
 ) -> tuple[GPPolicy, ExpertReport]:
-    """Collect demonstrations for ``sensor`` until its expert drives its world alone; the expert and report."""
+    """Collect demonstrations for ``sensor`` until its expert drives its world alone; expert and report.
+
+    With ``log_dir`` every round is also written there as an MCAP log (``/scan``, ``/image`` and a
+    ``/decision`` per tick, labelled ones with ``label_source="teacher"``), for offline relearning.
+    """
     from sim.physics import SimWorld
-    from sim.teacher import TeacherGamepad
     from sim.world import make_world
 
-    config = config.with_overrides(TEACHER_FOR[sensor])
     sim = config["sim"]
     name = world_name or SENSOR_WORLDS[sensor]
     seed = int(sim["seed"] if seed is None else seed)
-    length = sim["length"] or None
-    spec = make_world(name, seed, length=length, obstacle_size=sim["obstacle_size"])
+    spec = make_world(name, seed, length=sim["length"] or None, obstacle_size=sim["obstacle_size"])
     report = ExpertReport(sensor, name, seed)
     rng = np.random.default_rng([seed, 11])
-    obs_views: list[np.ndarray] = []
-    actions: list[tuple[float, float]] = []
+    data = Demonstrations()
     say = progress or (lambda text: None)
     expert: GPPolicy | None = None
     for round_ in range(max_rounds):
-        with SimWorld.from_config(config, spec) as world:
-            pad = TeacherGamepad.from_config(config, world=world)
-            ticks, new, collisions, distances = _lap_ticks(world, config), 0, 0, []
-            for _ in range(ticks):
-                truth = world.ground_truth()
-                if truth.done:
-                    break
-                desired = pad.teacher.desired_action(truth)
-                view = views(world, config)[sensor]
-                if expert is None:
-                    label, executed = True, _perturbed(desired, rng, config)
-                else:
-                    pad.observe_command(world.command)
-                    state = pad.read()
-                    label = state.deadman
-                    executed = desired if label else Twist(*expert.predict({sensor: view}).action)
-                if label:
-                    obs_views.append(view)
-                    actions.append((desired.linear, desired.angular))
-                    new += 1
-                world.command = executed
-                world.step()
-                collisions += int(world.ground_truth().collision)
-                distances.append(truth.distance)
-            takeovers = pad.takeovers if expert is not None else 0
-            finished = world.ground_truth().done
-            pad.close()
-        report.labels.append(new)
-        if expert is not None:
-            report.takeovers.append(takeovers)
-            report.collisions.append(collisions)
-            report.rms_distance.append(float(np.sqrt(np.mean(np.square(distances)))) if distances else 0.0)
-            say(
-                f"{sensor} expert round {round_}: {takeovers} takeovers, {collisions} collisions, {new} labels"
-            )
-            if takeovers == 0 and collisions == 0 and finished:
-                report.success = True
-                break
-        expert = train_expert(sensor, np.array(obs_views), np.array(actions), config)
-        say(f"{sensor} expert trained on {len(actions)} labels")
+        log = DemoLog(log_dir / f"{sensor}_round{round_}.mcap", sensor) if log_dir else None
+        try:
+            with SimWorld.from_config(config, spec) as world:
+                lap = _drive_round(
+                    world, DEMONSTRATORS[sensor](world, config), expert, sensor, config, rng, data, log
+                )
+        finally:
+            if log is not None:
+                log.close()
+        report.labels.append(lap.labels)
+        if expert is None:
+            expert = train_expert(sensor, np.array(data.views), np.array(data.actions), config)
+            say(f"{sensor} expert cloned from {lap.labels} demonstrations")
+            continue
+        report.takeovers.append(lap.takeovers)
+        report.collisions.append(lap.collisions)
+        report.rms_distance.append(lap.rms_distance)
+        say(
+            f"{sensor} expert round {round_}: {lap.takeovers} takeovers, {lap.collisions} collisions, "
+            f"{lap.labels} new labels"
+        )
+        if lap.takeovers == 0 and lap.collisions == 0 and lap.covered:
+            report.success = True
+            break
     return expert, report  # type: ignore[return-value]
+
+
+@dataclass
+class Demonstrations:
+    """Every label so far: the sensor's view and the demonstrator's action [m/s, rad/s]."""
+
+    views: list[np.ndarray] = field(default_factory=list)
+    actions: list[tuple[float, float]] = field(default_factory=list)
+
+
+@dataclass
+class RoundLap:
+    """How one round's lap went."""
+
+    labels: int = 0
+    takeovers: int = 0
+    collisions: int = 0
+    covered: bool = False  # finished the course, or drove at least 90 % of its length
+    distances: list[float] = field(default_factory=list)
+
+    @property
+    def rms_distance(self) -> float:
+        """RMS distance to the centre line over the lap [m]."""
+        return float(np.sqrt(np.mean(np.square(self.distances)))) if self.distances else 0.0
+
+
+def _drive_round(
+    world: Any,
+    demo: Any,
+    expert: GPPolicy | None,
+    sensor: str,
+    config: Config,
+    rng: np.random.Generator,
+    data: Demonstrations,
+    log: DemoLog | None,
+) -> RoundLap:
+    """One lap: the demonstrator drives (no expert yet) or watches the expert and takes over."""
+    lap, travelled = RoundLap(), 0.0
+    for _ in range(_lap_ticks(world, config)):
+        truth = world.ground_truth()
+        if truth.done:
+            break
+        desired = demo.desired(truth)
+        view = views(world, config)[sensor]
+        if expert is None:
+            label, executed = True, _perturbed(desired, rng, config)
+        else:
+            executed = Twist(*expert.predict({sensor: view}).action)
+            label = demo.takes_over(truth, executed, desired)
+            executed = desired if label else executed
+        if label:
+            data.views.append(view)
+            data.actions.append((desired.linear, desired.angular))
+            lap.labels += 1
+            if expert is not None and not expert.gp.full:
+                _add_label(expert, sensor, view, desired)
+        if log is not None:
+            log.tick(world, executed, desired if label else None)
+        world.command = executed
+        world.step()
+        lap.collisions += int(world.ground_truth().collision)
+        lap.distances.append(truth.distance)
+        travelled += abs(executed.linear) * world.period
+    lap.takeovers = demo.takeovers if expert is not None else 0
+    lap.covered = world.ground_truth().done or travelled >= 0.9 * world.spec.length
+    return lap
+
+
+class DemoLog:
+    """An MCAP log of one demonstration round, shaped like a teaching log (same topics and types)."""
+
+    def __init__(self, path: Path, sensor: str) -> None:
+        from lira_hw.nodes.recorder import McapFile
+
+        self.file = McapFile(path)
+        self.sensor = sensor
+
+    def _put(self, topic: str, msg: Any, t_ns: int) -> None:
+        self.file.write(topic, msg.__msgtype__, t_ns, t_ns, msgs.encode(msg))
+
+    def tick(self, world: Any, executed: Twist, label: Twist | None) -> None:
+        """The sensors of this tick and its decision (labelled when the teacher gave ``label``)."""
+        t = world.clock()
+        t_ns = round(t * 1e9)
+        self._put("scan", msgs.scan_to_msg(world.scan()), t_ns)
+        self._put("image", msgs.frame_to_image(world.image()), t_ns)
+        fields: dict[str, Any] = {
+            "strategy": "demonstration",
+            "source": "teacher" if label is not None else f"expert:{self.sensor}",
+            "linear": executed.linear,
+            "angular": executed.angular,
+            "policy_names": [self.sensor],
+        }
+        if label is not None:
+            fields |= {
+                "labelled": True,
+                "label_source": "teacher",
+                "label_linear": label.linear,
+                "label_angular": label.angular,
+            }
+        self._put("decision", msgs.decision_msg(t, **fields), t_ns)
+
+    def close(self) -> None:
+        """Finish the file."""
+        self.file.close()
+
+
+def _add_label(expert: GPPolicy, sensor: str, view: np.ndarray, action: Twist) -> None:
+    """Add one demonstration to an expert's GP (its encoder and hyperparameters stay as fitted)."""
+    x = expert.features(encode_views(expert.encoders, {sensor: view}))
+    expert.gp.add(x, np.array([action.linear, action.angular]) / expert.action_scale)
 
 
 def _perturbed(desired: Twist, rng: np.random.Generator, config: Config) -> Twist:
@@ -157,6 +335,7 @@ def train_and_store(
     world_name: str | None = None,
     seed: int | None = None,
     progress: Callable[[str], None] | None = None,
+    log_dir: Path | None = None,
 ) -> ExpertReport:
     """Train ``sensor``'s expert and write it into the policy set at ``policies`` with a fresh novice.
 

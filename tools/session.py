@@ -86,9 +86,12 @@ class Session:
 
 
 def load_or_train_experts(
-    config: Config, policies: Path, *, retrain: bool, say: Any
+    config: Config, policies: Path, *, retrain: bool, say: Any, log_dir: Path | None = None
 ) -> tuple[list[GPPolicy], list[Any]]:
-    """The experts stored at ``policies`` if they fit the config; else both trained now and stored."""
+    """The experts stored at ``policies`` if they fit the config; else both trained now and stored.
+
+    Demonstrations of a new training go to MCAP logs in ``log_dir`` (for ``lira-hw relearn``).
+    """
     from lira_hw.learning.policy_set import load_policy_set
     from tools.expert_training import train_and_store
 
@@ -100,7 +103,9 @@ def load_or_train_experts(
                 return experts, []
         except PolicyError as exc:
             say(f"[yellow]not using {policies}: {exc}; training new experts[/]")
-    reports = [train_and_store(s, config, policies, progress=say) for s in ("lidar", "camera")]
+    reports = [
+        train_and_store(s, config, policies, progress=say, log_dir=log_dir) for s in ("lidar", "camera")
+    ]
     return load_policy_set(policies, config).experts, reports
 
 
@@ -171,7 +176,11 @@ def run(args: argparse.Namespace, config: Config) -> int:
 
     console.rule("experts")
     experts, session.expert_reports = load_or_train_experts(
-        config, policies, retrain=args.retrain, say=console.print
+        config,
+        policies,
+        retrain=args.retrain,
+        say=console.print,
+        log_dir=None if args.no_record else out / "demonstrations",
     )
     if session.expert_reports:
         console.print(table(session.expert_reports))
