@@ -19,6 +19,7 @@ import csv
 import hashlib
 import json
 import os
+import shutil
 import socket
 import statistics
 import time
@@ -62,7 +63,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--strategies", nargs="+", choices=STRATEGIES, default=list(STRATEGIES), help="strategies to compare"
     )
     parser.add_argument("--heldout", type=int, default=2, help="held-out course seeds per learned policy")
-    parser.add_argument("--laps", type=int, default=3, help="teaching laps per run at most (default 3)")
+    parser.add_argument("--laps", type=int, default=5, help="teaching laps per run at most (default 5)")
     parser.add_argument(
         "--workers", type=int, default=min(2, os.cpu_count() or 1), help="worker processes (1: in this one)"
     )
@@ -158,19 +159,13 @@ def _run_job(job: Job) -> dict[str, Any]:
         "strategy": job.strategy,
         "seed": job.seed,
         **{k: v for k, v in summary.items() if k not in ("strategy", "files", "expert_labels_table1")},
-        "novice_points": _novice_size(strategy.novice),
+        "novice_points": int(strategy.novice.size),
         "heldout": heldout,
         "final_lap": lap_to_json(final),
         "wall_time_s": round(time.monotonic() - started, 1),
     }
     _write_json(job.path, result)
     return result
-
-
-def _novice_size(novice: Any) -> int | None:
-    """Points the learned novice holds (a rough size of what it learnt), if the policy says."""
-    size = getattr(novice, "size", None)
-    return int(size() if callable(size) else size) if size is not None else None
 
 
 def _lap_result(lap: Any, seed: int) -> dict[str, Any]:
@@ -264,6 +259,7 @@ def experts_ready(
     experts = [load_policy_set(parts[s], config).experts[0] for s in SENSORS]
     experts.sort(key=lambda e: e.name)
     save_policy_set(where, experts, make_novice(experts, config), config)
+    shutil.rmtree(out / "experts.parts", ignore_errors=True)
     rows = [asdict(reports[s]) | {"total_labels": reports[s].total_labels} for s in SENSORS]
     _write_json(meta, {"key": key, "reports": rows})
     for r in rows:
@@ -284,7 +280,9 @@ def run(args: argparse.Namespace, config: Config) -> int:
     ctx = get_context("spawn")
     with ProcessPoolExecutor(workers, mp_context=ctx) if workers > 1 else _NoPool() as pool:
         console.rule("experts (Table I)")
-        experts = experts_ready(config, out, retrain=args.retrain, pool=pool, say=console.print)
+        with console.status("experts: loading, or training both by demonstration (minutes)"):
+            experts = experts_ready(config, out, retrain=args.retrain, pool=pool, say=console.print)
+        console.print(f"experts ready after {time.monotonic() - started:.0f} s")
         key = settings_key(config, laps=args.laps, heldout=heldout, experts=_experts_key(out))
         sections = {s: dict(v) for s, v in config.items()}
         jobs = [
@@ -301,7 +299,14 @@ def run(args: argparse.Namespace, config: Config) -> int:
         length = config["sim"]["length"] or "120"
         console.rule(f"teaching: {len(jobs)} runs on the {length} m paper-course, {workers} worker(s)")
         console.print(f"reused {len(results)} kept runs, computing {len(todo)}")
+        stage = time.monotonic()
         _run_jobs(todo, pool, results, console)
+        if todo:
+            busy = sum(results[(j.strategy, j.seed)]["wall_time_s"] for j in todo)
+            console.print(
+                f"teaching stage: {time.monotonic() - stage:.0f} s wall for {busy:.0f} s of runs "
+                f"on {workers} worker(s)"
+            )
     runs = [results[(j.strategy, j.seed)] for j in jobs]
     files = write_results(out, config, experts, runs, args.strategies)
     print_tables(console, experts, by_strategy(runs, args.strategies))
@@ -510,72 +515,60 @@ def write_results(
     return files
 
 
+CSV_FIELDS = (
+    "kind",
+    "strategy",
+    "seed",
+    "taught_on_seed",
+    *(f"labels_{s.replace(':', '_')}" for s in LABEL_SOURCES),
+    "labels_expert_total",
+    "queries",
+    "query_ticks",
+    "teaching_collisions",
+    "collisions",
+    "finished",
+    "success",
+    "rms_distance_m",
+    "teaching_laps",
+    "novice_points",
+    "wall_time_s",
+)
+
+
+def _csv_rows(runs: Sequence[Mapping[str, Any]]) -> Iterable[dict[str, Any]]:
+    """One row per teaching run (its final lap alone), then one per held-out lap."""
+    for r in runs:
+        yield {
+            "kind": "teach",
+            "strategy": r["strategy"],
+            "seed": r["seed"],
+            "taught_on_seed": r["seed"],
+            **{f"labels_{s.replace(':', '_')}": r["labels_by_source"].get(s, 0) for s in LABEL_SOURCES},
+            "labels_expert_total": r["labels_expert"],
+            "finished": r["final_lap"]["finished"],
+            "rms_distance_m": f"{r['rms_distance_m']:.4f}",
+            **{k: r[k] for k in CSV_FIELDS if k in r and k not in ("seed", "strategy", "rms_distance_m")},
+        }
+    for r in runs:
+        for h in r["heldout"]:
+            yield {
+                "kind": "heldout",
+                "strategy": r["strategy"],
+                "seed": h["seed"],
+                "taught_on_seed": r["seed"],
+                "collisions": h["collisions"],
+                "finished": h["finished"],
+                "success": h["success"],
+                "rms_distance_m": f"{h['rms_distance_m']:.4f}",
+                "wall_time_s": h["wall_time_s"],
+            }
+
+
 def _write_csv(path: Path, runs: Sequence[Mapping[str, Any]]) -> None:
-    header = [
-        "kind",
-        "strategy",
-        "seed",
-        "taught_on_seed",
-        *(f"labels_{s.replace(':', '_')}" for s in LABEL_SOURCES),
-        "labels_human_total",
-        "labels_expert_total",
-        "queries",
-        "query_ticks",
-        "teaching_collisions",
-        "collisions",
-        "finished",
-        "success",
-        "rms_distance_m",
-        "teaching_laps",
-        "wall_time_s",
-    ]
     with open(path, "w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(header)
-        for r in runs:
-            by = r["labels_by_source"]
-            w.writerow(
-                [
-                    "teach",
-                    r["strategy"],
-                    r["seed"],
-                    r["seed"],
-                    *(by.get(s, 0) for s in LABEL_SOURCES),
-                    r["labels_human"],
-                    r["labels_expert"],
-                    r["queries"],
-                    r["query_ticks"],
-                    r["teaching_collisions"],
-                    r["collisions"],
-                    r["final_lap"]["finished"],
-                    r["success"],
-                    f"{r['rms_distance_m']:.4f}",
-                    r["teaching_laps"],
-                    r["wall_time_s"],
-                ]
-            )
-        for r in runs:
-            for h in r["heldout"]:
-                w.writerow(
-                    [
-                        "heldout",
-                        r["strategy"],
-                        h["seed"],
-                        r["seed"],
-                        *("" for _ in LABEL_SOURCES),
-                        "",
-                        "",
-                        "",
-                        "",
-                        "",
-                        h["collisions"],
-                        h["finished"],
-                        h["success"],
-                        f"{h['rms_distance_m']:.4f}",
-                        "",
-                        h["wall_time_s"],
-                    ]
-                )
+        w = csv.DictWriter(f, CSV_FIELDS)
+        w.writeheader()
+        w.writerows(_csv_rows(runs))
 
 
 def _results_md(
