@@ -324,3 +324,18 @@ def test_a_bad_log_never_replaces_a_good_policy_set(run, tmp_path):
     with pytest.raises(RelearnError):
         relearn([tmp / "teach.mcap", tmp_path / "empty.mcap"], CONFIG, tmp / "first", experts=tmp / "first")
     assert {p.name: p.read_bytes() for p in (tmp / "first").iterdir()} == before
+
+
+def test_a_recorded_lockstep_lap_over_the_bus_relearns_to_the_novice_it_taught(run, bus_config, tmp_path):
+    """The real thing: sim node, teach node and recorder on a zenoh session; the log's labels replayed
+    with the run's experts give the run's novice exactly (the pairing is the teach node's)."""
+    from tools.laps import run_lap
+
+    tmp, first, _ = run
+    strategy = make_strategy("lira", first.experts, load_policy_set(tmp / "first").novice, bus_config)
+    run_lap(bus_config, strategy, teaching=True, record=tmp_path / "lap.mcap", max_ticks=80)
+    result = relearn_with_report([tmp_path / "lap.mcap"], bus_config, tmp_path / "out", experts=tmp / "first")
+    (report,) = result.datasets.reports
+    assert report.decisions >= 80 and report.used > 0 and report.stale == 0 and report.malformed == 0
+    assert result.policy_set.novice.size == strategy.novice.size > 0
+    _same_gp(result.policy_set.novice, strategy.novice)

@@ -410,7 +410,7 @@ def run(args: argparse.Namespace, config: Any) -> int:
     from rich.console import Console
 
     result = relearn_with_report(args.logs, config, args.out, args.experts, refit=args.refit, progress=True)
-    Console().print(summary_table(result, config))
+    Console().print(summary_table(result))
     print(_summary_line(result, args.out))
     return 0
 
@@ -418,25 +418,20 @@ def run(args: argparse.Namespace, config: Any) -> int:
 SOURCES = ("human", "expert:lidar", "expert:camera", "average", "demo:lidar", "demo:camera")
 
 
-def summary_table(result: RelearnResult, config: Mapping[str, Any]) -> Any:
-    """Labels per source per log, skipped ticks, and the theta the teaching ran with."""
+def summary_table(result: RelearnResult) -> Any:
+    """Labels used per log and source (demonstrations as ``demo:<sensor>``), and the ticks skipped."""
     from rich.table import Table
 
-    reports = result.datasets.reports
-    sources = [s for s in SOURCES if any(r.labels[s] for r in reports)]
-    sources += sorted({s for r in reports for s in r.labels} - set(sources))
-    table = Table(title="labels used per log and source")
-    for column in ("log", *sources, "skipped (stale)", "skipped (bad)", "theta"):
-        table.add_column(column, justify="left" if column == "log" else "right")
-    for r in reports:
-        theta = ", ".join(f"{t:g}" for t in sorted(r.thetas)) or "-"
-        table.add_row(
-            Path(r.path).name + (" (cut)" if r.truncated else ""),
-            *(str(r.labels[s]) for s in sources),
-            str(r.stale),
-            str(r.bad),
-            theta,
-        )
+    table = Table(title="labels per log and source")
+    for column, justify in (("log", "left"), ("source", "left"), ("labels", "right")):
+        table.add_column(column, justify=justify)
+    for r in result.datasets.reports:
+        rows = [(s, r.labels[s]) for s in SOURCES if r.labels[s]]
+        rows += [(s, n) for s, n in sorted(r.labels.items()) if s not in SOURCES]
+        rows += [(why, n) for why, n in (("skipped: stale sensors", r.stale), ("skipped: bad", r.bad)) if n]
+        name = Path(r.path).name + (" (cut short)" if r.truncated else "")
+        for i, (source, n) in enumerate(rows):
+            table.add_row(name if i == 0 else "", source, str(n), end_section=i == len(rows) - 1)
     return table
 
 
