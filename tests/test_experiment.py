@@ -68,6 +68,9 @@ def test_experiment_writes_the_tables_and_resumes_without_recomputing(bus_config
     for figure in ("350", "455", "0.23 / 0.29 / 0.33", "0.18 / 0.23 / 0.28", "Held-out"):
         assert figure in md
     assert "no numbers" in md  # Fig. 6 has no figures in the paper: said, not invented
+    human = (runs["lira-seed0"]["labels_human"], runs["no-expert-seed0"]["labels_human"])
+    verdict = "yes" if human[0] < human[1] else "no"
+    assert f"Does LIRA need fewer human labels than No Expert? **{verdict}**" in md
     rms = runs["lira-seed0"]["rms_distance_m"]
     assert f"{rms:.3f} / {rms:.3f} / {rms:.3f}" in md
 
@@ -118,3 +121,28 @@ def test_a_kept_lap_comes_back_as_the_same_lap():
     back = experiment.lap_from_json(json.loads(json.dumps(experiment.lap_to_json(lap))))
     assert back == lap
     assert back.rms_distance == lap.rms_distance and back.labels == lap.labels
+
+
+def test_findings_compare_lira_with_the_baselines_on_the_same_seeds():
+    def run(strategy, seed, human, rms):
+        return {
+            "strategy": strategy,
+            "seed": seed,
+            "labels_human": human,
+            "rms_distance_m": rms,
+            "success": True,
+        }
+
+    runs = [
+        run("no-expert", 0, 300, 0.20),
+        run("no-expert", 1, 100, 0.20),
+        run("averaging", 0, 50, 0.10),
+        run("averaging", 1, 60, 0.30),
+        run("averaging", 2, 60, 0.01),  # no LIRA run on seed 2: not compared
+        run("lira", 0, 120, 0.15),
+        run("lira", 1, 140, 0.22),
+    ]
+    lines = experiment.findings(experiment.by_strategy(runs, experiment.STRATEGIES))
+    assert "fewer human labels than No Expert? **yes**: mean 130 vs 200; lower on 1 of 2 seeds" in lines[0]
+    assert "lower RMS distance than Expert Averaging? **yes**: mean 0.185 vs 0.2; lower on 1 of 2" in lines[1]
+    assert "No Expert 2/2, Expert Averaging 3/3, LIRA 2/2" in lines[2]

@@ -571,6 +571,38 @@ def _write_csv(path: Path, runs: Sequence[Mapping[str, Any]]) -> None:
         w.writerows(_csv_rows(runs))
 
 
+def findings(groups: Mapping[str, Sequence[Mapping[str, Any]]]) -> list[str]:
+    """The paper's two claims checked on the same seeds: LIRA needs fewer human labels than No Expert,
+    and its policy keeps closer to the centre line (lower mean RMS) than Averaging's."""
+    by_seed = {s: {r["seed"]: r for r in runs} for s, runs in groups.items()}
+    lines = []
+    for other, field, what in (
+        ("no-expert", "labels_human", "need fewer human labels than No Expert"),
+        ("averaging", "rms_distance_m", "keep a lower RMS distance than Expert Averaging"),
+    ):
+        if "lira" not in by_seed or other not in by_seed:
+            continue
+        seeds = sorted(set(by_seed["lira"]) & set(by_seed[other]))
+        if not seeds:
+            continue
+        ours = [by_seed["lira"][k][field] for k in seeds]
+        theirs = [by_seed[other][k][field] for k in seeds]
+        wins = sum(a < b for a, b in zip(ours, theirs, strict=True))
+        mean_ours, mean_theirs = statistics.fmean(ours), statistics.fmean(theirs)
+        verdict = "yes" if mean_ours < mean_theirs else "no"
+        lines.append(
+            f"- Does LIRA {what}? **{verdict}**: mean {mean_ours:.3g} vs {mean_theirs:.3g}; "
+            f"lower on {wins} of {len(seeds)} seeds."
+        )
+    ok = {s: sum(r["success"] for r in runs) for s, runs in groups.items()}
+    lines.append(
+        "- Novices that drove the course alone within the teaching-lap limit: "
+        + ", ".join(f"{PAPER_NAMES.get(s, s)} {n}/{len(groups[s])}" for s, n in ok.items())
+        + " (a run that hit the limit is counted with the labels it took and its last lap alone)."
+    )
+    return lines
+
+
 def _results_md(
     experts: Sequence[Mapping[str, Any]],
     groups: Mapping[str, Sequence[Mapping[str, Any]]],
@@ -587,6 +619,8 @@ def _results_md(
                 f"{', '.join(map(str, seeds))}; strategies {', '.join(groups)}. Each novice is taught by the "
                 "scripted teacher until it drives the course alone without a collision (or the teaching-lap "
                 "limit is reached). Produced by `lira-hw experiment`; per-run figures in `results.csv`.",
+                "## Findings",
+                "\n".join(findings(groups)),
                 "## Table I: labels the experts needed to drive their training world alone",
                 _markdown(T1_HEADER, table1(experts)),
                 "## Fig. 6: labels given while teaching the novice",
