@@ -295,6 +295,7 @@ def test_relearning_the_same_logs_twice_gives_identical_policies_and_the_online_
     assert labels >= 14 and "human" in sources and sources & {"expert:lidar", "expert:camera", "average"}
     assert online_novice.size > 0
     _same_gp(again.novice, online_novice)  # replaying the labels in order is the run's novice
+    np.testing.assert_array_equal(result.novice_sizes, result.datasets.teaching.novice_sizes)
 
 
 def test_relearning_with_kept_experts_replays_the_novice_and_refit_changes_only_its_kernel(run, capsys):
@@ -307,10 +308,12 @@ def test_relearning_with_kept_experts_replays_the_novice_and_refit_changes_only_
 
     out = tmp / "refit"
     args = ["relearn", str(tmp / "teach.mcap"), "--out", str(out), "--experts", str(tmp / "first"), "--refit"]
+    args += ["--plot", str(tmp / "relearn.png")]
     assert cli.main(args) == 0
     printed = capsys.readouterr().out
     assert "teach.mcap" in printed and "human" in printed
     assert f"novice {online_novice.size} points" in printed and "hyperparameters refitted" in printed
+    assert (tmp / "relearn.png").stat().st_size > 10_000
     refit = load_policy_set(out, CONFIG).novice
     np.testing.assert_array_equal(refit.gp.inputs, online_novice.gp.inputs)
     np.testing.assert_array_equal(refit.gp.targets, online_novice.gp.targets)
@@ -338,4 +341,5 @@ def test_a_recorded_lockstep_lap_over_the_bus_relearns_to_the_novice_it_taught(r
     (report,) = result.datasets.reports
     assert report.decisions >= 80 and report.used > 0 and report.stale == 0 and report.malformed == 0
     assert result.policy_set.novice.size == strategy.novice.size > 0
+    np.testing.assert_array_equal(result.novice_sizes, result.datasets.teaching.novice_sizes)
     _same_gp(result.policy_set.novice, strategy.novice)

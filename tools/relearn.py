@@ -51,6 +51,7 @@ class Dataset:
     sources: np.ndarray  # N label sources ("human", "expert:lidar", "average", "teacher", ...)
     stamps: np.ndarray  # N decision stamps [s]
     logs: np.ndarray  # N paths of the log each tick came from
+    novice_sizes: np.ndarray  # N sizes the online novice had after the tick (its decision's novice_size)
 
     def __len__(self) -> int:
         return len(self.labels)
@@ -71,6 +72,7 @@ class Dataset:
             np.array([r.source for r in rows], dtype=str),
             np.array([r.stamp for r in rows], dtype=np.float64),
             np.array([r.log for r in rows], dtype=str),
+            np.array([r.novice_size for r in rows], dtype=np.int64),
         )
 
 
@@ -82,6 +84,7 @@ class _Row:
     source: str
     stamp: float
     log: str
+    novice_size: int
 
 
 @dataclass
@@ -183,7 +186,9 @@ def read_log(
             report.stale += why == "stale"
             report.bad += why == "bad"
             continue
-        row = _Row(views["lidar"], views["camera"], label, str(d.label_source), stamp, name)
+        row = _Row(
+            views["lidar"], views["camera"], label, str(d.label_source), stamp, name, int(d.novice_size)
+        )
         if demo:
             demos.setdefault(sensor, []).append(row)
             report.labels[f"demo:{sensor}"] += 1
@@ -247,6 +252,7 @@ class RelearnResult:
     expert_origin: dict[str, str]
     seconds: dict[str, float]
     config_theta: float
+    novice_sizes: np.ndarray  # the replayed novice's size after each teaching label
     refit: bool = False
 
 
@@ -309,7 +315,7 @@ def relearn_with_report(
             clock.lap(f"train {sensor}")
         policies = [kept[name] for name in needed]
         task = bar.add_task(f"replaying {len(data.teaching)} novice labels", total=len(data.teaching))
-        novice = replay_novice(policies, data.teaching, config, lambda: bar.advance(task))
+        novice, sizes = replay_novice(policies, data.teaching, config, lambda: bar.advance(task))
         clock.lap("replay novice")
         if refit:
             task = bar.add_task(f"refitting the novice on its {novice.size} points", total=1)
@@ -321,7 +327,8 @@ def relearn_with_report(
         written = load_policy_set(out, config)
         bar.advance(task)
         clock.lap("write")
-    return RelearnResult(written, data, origin, seconds, float(config["learning"]["theta"]), refit)
+    theta = float(config["learning"]["theta"])
+    return RelearnResult(written, data, origin, seconds, theta, sizes, refit)
 
 
 def _read_all(logs: Sequence[PathLike], config: Mapping[str, Any], step: Callable[[], None]) -> Datasets:
@@ -338,8 +345,9 @@ def replay_novice(
     teaching: Dataset,
     config: Mapping[str, Any],
     step: Callable[[], None] | None = None,
-) -> Any:
-    """A novice made from ``experts`` that learnt ``teaching``'s labels in order (the paper's update).
+) -> tuple[Any, np.ndarray]:
+    """A novice made from ``experts`` that learnt ``teaching``'s labels in order (the paper's update),
+    and its size after each label.
 
     Views are encoded one at a time like on the teach node, so with the run's encoders the result is
     the run's novice.
@@ -348,12 +356,14 @@ def replay_novice(
 
     novice = make_novice(experts, config)
     theta = float(config["learning"]["theta"])
+    sizes = np.zeros(len(teaching), dtype=np.int64)
     for i in range(len(teaching)):
         obs = {sensor: teaching.views(sensor)[i] for sensor in novice.sensors}
         novice.update_latents(encode_views(novice.encoders, obs), teaching.labels[i], theta)
+        sizes[i] = novice.size
         if step is not None:
             step()
-    return novice
+    return novice, sizes
 
 
 def refit_novice(novice: Any, config: Mapping[str, Any]) -> Any:
@@ -399,6 +409,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="policy set to keep experts from where the logs have no demonstrations",
     )
     parser.add_argument(
+        "--plot", metavar="FILE", help="plot labels per log and source and the novice's growth (PNG)"
+    )
+    parser.add_argument(
         "--refit",
         action="store_true",
         help="refit the novice's hyperparameters on its final data (GPflow) and rebuild its GP",
@@ -412,6 +425,8 @@ def run(args: argparse.Namespace, config: Any) -> int:
     result = relearn_with_report(args.logs, config, args.out, args.experts, refit=args.refit, progress=True)
     Console().print(summary_table(result))
     print(_summary_line(result, args.out))
+    if args.plot:
+        print(f"plot: {plot(result, args.plot)}")
     return 0
 
 
@@ -433,6 +448,42 @@ def summary_table(result: RelearnResult) -> Any:
         for i, (source, n) in enumerate(rows):
             table.add_row(name if i == 0 else "", source, str(n), end_section=i == len(rows) - 1)
     return table
+
+
+def plot(result: RelearnResult, path: PathLike) -> Path:
+    """Labels per log and source (stacked bars), and the novice's size over its labels: as logged
+    online and as replayed (the two lines coincide when the encoders are the run's)."""
+    from tools.plots import SOURCE_COLOURS, _pyplot
+
+    plt = _pyplot()
+    reports, teaching = result.datasets.reports, result.datasets.teaching
+    fig, (bars, growth) = plt.subplots(1, 2, figsize=(11, 4), constrained_layout=True)
+    names = [Path(r.path).name for r in reports]
+    bottom = np.zeros(len(reports))
+    for source in sorted({s for r in reports for s in r.labels}, key=_source_order):
+        counts = np.array([r.labels[source] for r in reports], dtype=float)
+        bars.bar(names, counts, bottom=bottom, label=source, color=SOURCE_COLOURS.get(source))
+        bottom += counts
+    bars.set_ylabel("labels used")
+    bars.set_title("labels per log and source")
+    bars.legend(fontsize="small")
+    bars.tick_params(axis="x", labelrotation=20)
+    ticks = np.arange(1, len(teaching) + 1)
+    growth.step(ticks, teaching.novice_sizes, where="post", lw=3, alpha=0.5, label="online (log)")
+    growth.step(ticks, result.novice_sizes, where="post", lw=1.2, color="black", label="replayed")
+    growth.set_xlabel("novice label (log order)")
+    growth.set_ylabel("novice points")
+    growth.set_title(f"novice: {result.policy_set.novice.size} points from {len(teaching)} labels")
+    growth.legend(fontsize="small")
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def _source_order(source: str) -> tuple[int, str]:
+    return (SOURCES.index(source) if source in SOURCES else len(SOURCES), source)
 
 
 def _summary_line(result: RelearnResult, out: PathLike) -> str:
