@@ -24,6 +24,7 @@ from sim.physics import GroundTruth, RobotSpec, SimWorld
 from sim.world import Obstacle, WorldSpec
 
 DS = 0.05  # [m] resolution of the planned offset profile
+OTHER_SIDE = 0.1  # [m] the robot has taken an obstacle's other side once that far over its middle
 
 
 @dataclass(frozen=True)
@@ -78,26 +79,49 @@ class TeacherParams:
 
 
 class Teacher:
-    """Plans the path a careful driver takes through a world and follows it by pure pursuit."""
+    """Plans the path a careful driver takes through a world and follows it by pure pursuit.
+
+    Around each obstacle it plans the better side; when the robot has already gone round the other
+    (safe) side, the teacher keeps to that side instead of dragging it across the obstacle.
+    """
 
     def __init__(
         self, spec: WorldSpec, params: TeacherParams = TeacherParams(), robot: RobotSpec | None = None
     ):
         self.spec, self.params, self.robot = spec, params, robot or RobotSpec()
         self._s = np.arange(0.0, spec.length + DS, DS)
-        self._offset = plan_offsets(spec, self._s, params, self.robot)
+        self._offset, self._swerves = plan_offsets(spec, self._s, params, self.robot)
+        self._profiles: dict[frozenset[int], np.ndarray] = {}  # by the swerves taken on the other side
 
-    def offset_at(self, progress: float) -> float:
+    def profile_for(self, truth: GroundTruth) -> np.ndarray:
+        """The offset profile the teacher holds to in ``truth``: the plan, or the other side it took."""
+        flipped = frozenset(
+            i
+            for i, sw in enumerate(self._swerves)
+            if sw.other is not None
+            and sw.start <= truth.progress <= sw.end
+            and (truth.distance - sw.obstacle) * sw.side < -OTHER_SIDE
+        )
+        if not flipped:
+            return self._offset
+        if flipped not in self._profiles:
+            profile = np.zeros_like(self._s)
+            for i, sw in enumerate(self._swerves):
+                profile = _merge(profile, sw.other if i in flipped else sw.planned)
+            self._profiles[flipped] = profile
+        return self._profiles[flipped]
+
+    def offset_at(self, progress: float, profile: np.ndarray | None = None) -> float:
         """The planned lateral offset from the centre line at ``progress`` [m], left positive."""
-        return float(np.interp(progress, self._s, self._offset))
+        return float(np.interp(progress, self._s, self._offset if profile is None else profile))
 
-    def path_point(self, progress: float) -> tuple[float, float, float]:
+    def path_point(self, progress: float, profile: np.ndarray | None = None) -> tuple[float, float, float]:
         """The planned path's point and heading at ``progress`` (extended straight past the end)."""
         line = self.spec.line
         s = min(max(progress, 0.0), line.length)
         (x, y), heading = line.points_at(s), float(line.heading_at(s))
         extra = progress - s
-        off = self.offset_at(s)
+        off = self.offset_at(s, profile)
         return (
             float(x) + extra * math.cos(heading) - off * math.sin(heading),
             float(y) + extra * math.sin(heading) + off * math.cos(heading),
@@ -105,25 +129,47 @@ class Teacher:
         )
 
     def tracking_error(self, truth: GroundTruth) -> tuple[float, float]:
-        """How far the robot is off the planned path [m] and off its heading [rad]."""
+        """How far the robot is off the path it should be on [m] and off the line's heading [rad]."""
         heading = float(self.spec.line.heading_at(truth.progress))
-        return truth.distance - self.offset_at(truth.progress), wrap(truth.yaw - heading)
+        offset = self.offset_at(truth.progress, self.profile_for(truth))
+        return truth.distance - offset, wrap(truth.yaw - heading)
 
     def desired_action(self, truth: GroundTruth) -> Twist:
-        """The command a careful person gives in ``truth``: pure pursuit of the planned path."""
+        """The command a careful person gives in ``truth``: pure pursuit of the planned path.
+
+        Far off the path it aims at a nearer point of it; when the path lies well to the side, or an
+        obstacle is close and the path is not straight ahead, it turns on the spot first; pushed
+        against an obstacle it backs off.
+        """
         p = self.params
         if truth.done:
             return Twist()
-        tx, ty, _ = self.path_point(truth.progress + p.lookahead)
+        if truth.collision or (truth.clearance < 0.1 and self._obstacle_ahead(truth)):
+            return Twist(-p.speed / 2, 0.0)  # too close in front: back off before steering round
+        profile = self.profile_for(truth)
+        lateral = truth.distance - self.offset_at(truth.progress, profile)
+        if truth.clearance < 0.15 and self._obstacle_ahead(truth):
+            lookahead = 0.1  # right in front of it: aim beside it, not past it
+        else:
+            lookahead = max(0.25, p.lookahead - max(0.0, abs(lateral) - 0.1))
+        tx, ty, _ = self.path_point(truth.progress + lookahead, profile)
         dx, dy = tx - truth.x, ty - truth.y
         c, s = math.cos(truth.yaw), math.sin(truth.yaw)
         fx, fy = c * dx + s * dy, -s * dx + c * dy
         alpha = math.atan2(fy, fx)
-        if abs(alpha) > math.pi / 2:  # the path is behind: turn on the spot towards it
-            return Twist(0.0, math.copysign(p.max_angular / 2, alpha))
+        cramped = truth.clearance < 0.12 and abs(alpha) > math.radians(20.0)
+        if abs(alpha) > math.radians(60.0) or cramped:
+            return Twist(0.0, math.copysign(min(p.max_angular / 2, 3.0 * abs(alpha)), alpha))
         v = p.speed * max(0.3, 1.0 - abs(alpha) / (math.pi / 2))
         w = v * 2.0 * math.sin(alpha) / max(math.hypot(fx, fy), 1e-3)
         return Twist(v, max(-p.max_angular, min(p.max_angular, w)))
+
+    def _obstacle_ahead(self, truth: GroundTruth) -> bool:
+        """True when the nearest obstacle lies within 70 degrees of the robot's heading."""
+        if not self.spec.obstacles:
+            return False
+        o = min(self.spec.obstacles, key=lambda o: math.hypot(o.x - truth.x, o.y - truth.y) - o.radius)
+        return abs(wrap(math.atan2(o.y - truth.y, o.x - truth.x) - truth.yaw)) < math.radians(70.0)
 
 
 def wrap(angle: float) -> float:
@@ -131,15 +177,31 @@ def wrap(angle: float) -> float:
     return math.atan2(math.sin(angle), math.cos(angle))
 
 
-def plan_offsets(spec: WorldSpec, s: np.ndarray, params: TeacherParams, robot: RobotSpec) -> np.ndarray:
+@dataclass(frozen=True)
+class Swerve:
+    """Where the plan swerves round one obstacle: the planned swerve and the other side's (or None)."""
+
+    start: float
+    end: float
+    obstacle: float  # the obstacle's offset from the centre line
+    side: float  # +1 when the plan passes it on the left, -1 on the right
+    planned: np.ndarray
+    other: np.ndarray | None
+
+
+def plan_offsets(
+    spec: WorldSpec, s: np.ndarray, params: TeacherParams, robot: RobotSpec
+) -> tuple[np.ndarray, list[Swerve]]:
     """The lateral offset profile along ``s``: a smooth swerve around each obstacle near the line.
 
     Each obstacle in the way gets a plateau at the passing offset (its side plus half the robot plus
     the clearance) over its extent, with cosine ramps of ``params.ramp`` before and after. Of the two
-    sides the teacher takes the one that keeps the larger gap to every obstacle, then the nearer one.
+    sides the teacher takes the one that keeps the larger gap to every obstacle, then the nearer one;
+    the other side is kept as an alternative where it still leaves half the clearance.
     """
     offset = np.zeros_like(s)
     placed = [_footprint(spec, o) for o in spec.obstacles]
+    chosen: list[tuple[np.ndarray, np.ndarray, float, float, float, float]] = []
     for s_o, d_o, half_s, half_d in placed:
         need = half_d + robot.width / 2 + params.clearance
         if abs(d_o) >= need:
@@ -147,11 +209,22 @@ def plan_offsets(spec: WorldSpec, s: np.ndarray, params: TeacherParams, robot: R
         plateau = half_s + robot.length / 2 + 0.1
         options = []
         for target in (d_o + need, d_o - need):
-            trial = _merge(offset, _bump(s, s_o, plateau, params.ramp, target))
-            gap = _min_gap(s, trial, placed, robot)
-            options.append((round(gap, 3), -abs(target), target, trial))
-        offset = max(options, key=lambda o: o[:3])[3]
-    return offset
+            bump = _bump(s, s_o, plateau, params.ramp, target)
+            trial = _merge(offset, bump)
+            options.append((round(_min_gap(s, trial, placed, robot), 3), -abs(target), target, trial, bump))
+        options.sort(key=lambda o: o[:3], reverse=True)
+        offset = options[0][3]
+        reach = plateau + params.ramp
+        side = math.copysign(1.0, options[0][2] - d_o)
+        chosen.append((options[0][4], options[1][4], s_o - reach, s_o + reach, d_o, side))
+    swerves = []
+    for i, (bump, other_bump, start, end, d_o, side) in enumerate(chosen):
+        other = np.zeros_like(s)
+        for j, (planned, *_) in enumerate(chosen):
+            other = _merge(other, other_bump if i == j else planned)
+        safe = _min_gap(s, other, placed, robot) >= params.clearance / 2
+        swerves.append(Swerve(start, end, d_o, side, bump, other_bump if safe else None))
+    return offset, swerves
 
 
 def _footprint(spec: WorldSpec, o: Obstacle) -> tuple[float, float, float, float]:
@@ -354,13 +427,16 @@ def drive(
     """Let the teacher alone drive ``world`` in-process until the course is done (or ``max_ticks``).
 
     Each tick renders the sensors as the robot would see them and passes them with the teacher's
-    action to ``on_tick`` (demonstrations for behavioural cloning).
+    action to ``on_tick`` (demonstrations for behavioural cloning). Without ``max_ticks`` it gives
+    up after four times the course's length at the teacher's speed.
     """
+    if max_ticks is None:
+        max_ticks = int(4 * world.spec.length / (teacher.params.speed * world.period))
     start = time.perf_counter()
     distances: list[float] = []
     clearance, ticks = math.inf, 0
     truth = world.ground_truth()
-    while not truth.done and (max_ticks is None or ticks < max_ticks):
+    while not truth.done and ticks < max_ticks:
         scan, frame = world.scan(), world.image()
         action = teacher.desired_action(truth)
         if on_tick is not None:

@@ -104,7 +104,10 @@ def test_lockstep_publishes_every_sensor_then_the_clock_and_steps_on_cmd_vel(cou
     assert odom.linear == pytest.approx(0.15) and odom.angular == pytest.approx(math.sin(3.8))
     # the teacher answered the query of tick 3 by holding blue and steering, at tick 4
     profile = get_profile(course["gamepad"]["profile"])
-    joy = {round(msgs.stamp_of(m) / 0.2): profile.decode(tuple(m.axes), tuple(m.buttons), 0.0) for m in seen["joy"]}
+    joy = {
+        round(msgs.stamp_of(m) / 0.2): profile.decode(tuple(m.axes), tuple(m.buttons), 0.0)
+        for m in seen["joy"]
+    }
     assert not joy[3].deadman and joy[4].deadman and joy[4].active
 
 

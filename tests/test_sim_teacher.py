@@ -27,7 +27,7 @@ def test_teacher_alone_drives_a_short_course_without_a_collision(name, seed, len
     assert result.sim_time < 1.5 * spec.length / 0.2
     # it swerves around obstacles and comes back: off the line only near them
     assert 0.05 < result.rms_distance < 0.35
-    assert result.max_distance < 0.7
+    assert result.max_distance < 0.8
 
 
 def test_teacher_follows_a_plain_line_closely():
@@ -146,3 +146,36 @@ def test_teacher_params_come_from_config():
     o = spec.obstacles[0]
     s = spec.line.project(o.x, o.y).progress
     assert abs(wide.offset_at(s)) > abs(narrow.offset_at(s)) + 0.15
+
+
+def test_teacher_keeps_to_the_other_side_when_the_robot_already_took_it(pad):
+    world, teacher = pad.world, pad.teacher
+    o = world.spec.obstacles[0]
+    s_o = world.spec.line.project(o.x, o.y).progress
+    s = s_o - 0.5
+    planned = teacher.offset_at(s)
+    assert abs(planned) > 0.4
+    (x, y), heading = world.spec.line.points_at(s), float(world.spec.line.heading_at(s))
+    world.set_pose(x + planned * math.sin(heading), y - planned * math.cos(heading), heading)  # mirrored
+    assert abs(teacher.tracking_error(world.ground_truth())[0]) < 0.05
+    assert not pad.read().deadman  # passing safely on the other side is fine
+    result = drive(world, teacher)
+    assert result.done and result.collisions == 0 and result.min_clearance > 0.1
+
+
+def test_driven_into_an_obstacle_the_teacher_backs_off_and_goes_round(pad):
+    world, teacher = pad.world, pad.teacher
+    o = world.spec.obstacles[1]
+    s_o = world.spec.line.project(o.x, o.y).progress
+    (x, y), heading = world.spec.line.points_at(s_o - 1.5), float(world.spec.line.heading_at(s_o - 1.5))
+    world.set_pose(x, y, heading)
+    world.command = Twist(0.2, 0.0)
+    for _ in range(40):  # straight on, into the obstacle
+        world.step()
+    assert world.ground_truth().collision and world.ground_truth().collisions == 1
+    assert pad.read().deadman  # a person would grab the pad now
+    while world.ground_truth().progress < s_o + 1.0 and world.clock() < 30.0:
+        world.command = teacher.desired_action(world.ground_truth())
+        world.step()
+    assert world.ground_truth().progress >= s_o + 1.0
+    assert world.ground_truth().collisions == 1
