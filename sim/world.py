@@ -184,7 +184,7 @@ def _on_line(rng: np.random.Generator, line: Polyline, count: int, size: float) 
         return []
     first, last = 4.5, line.length - 2.5
     spacing = (last - first) / count
-    if spacing < 2.5:
+    if spacing < 2.0:
         raise ConfigError("sim.obstacles", f"{count} obstacles do not fit on a {line.length:.0f} m course")
     out = []
     for k in range(count):

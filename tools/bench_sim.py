@@ -13,6 +13,8 @@ import json
 import time
 from typing import Any
 
+import numpy as np
+
 from lira_hw import bus, msgs
 from lira_hw.config import Config
 from lira_hw.interfaces import Twist
@@ -20,6 +22,7 @@ from sim.devices import SimBase, SimCamera, SimLidar
 from sim.node import SimNode
 from sim.physics import SimWorld
 from sim.teacher import Teacher, TeacherGamepad, TeacherParams, drive
+from sim.world import WorldSpec
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -27,6 +30,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--ticks", type=int, default=500, help="control ticks per measurement")
     parser.add_argument("--world", help="world to run in (default: sim.world)")
     parser.add_argument("--course", action="store_true", help="also let the teacher drive the whole course")
+    parser.add_argument("--plot", metavar="PNG", help="with --course: plot the course and the teacher's path")
 
 
 def bench_inprocess(config: Config, ticks: int) -> dict[str, float]:
@@ -105,8 +109,12 @@ def run(args: argparse.Namespace, config: Config) -> int:
     }
     if args.course:
         world = SimWorld.from_config(config)
+        path: list[tuple[float, float]] = []
         with world:
-            course = drive(world, Teacher(world.spec, TeacherParams.from_config(config), world.robot))
+            teacher = Teacher(world.spec, TeacherParams.from_config(config), world.robot)
+            course = drive(world, teacher, on_tick=lambda truth, *_: path.append((truth.x, truth.y)))
+        if args.plot:
+            plot_course(world.spec, path, args.plot, f"teacher: RMS {course.rms_distance:.2f} m to the line")
         result |= {
             "course_length": world.spec.length,
             "course_done": course.done,
@@ -135,3 +143,28 @@ def _table(result: dict[str, Any]) -> None:
             continue
         table.add_row(key, f"{value:.3f}" if isinstance(value, float) else str(value))
     Console().print(table)
+
+
+def plot_course(spec: WorldSpec, path: list[tuple[float, float]], out: str, title: str) -> None:
+    """A PNG of the world from above: centre line, obstacles and the driven path."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    line = np.array(spec.centre)
+    fig, ax = plt.subplots(figsize=(14, 5))
+    ax.plot(line[:, 0], line[:, 1], "k-" if spec.painted else "k:", lw=2, label="centre line")
+    for o in spec.obstacles:
+        ax.add_patch(plt.Circle((o.x, o.y), o.radius, color="tab:red"))
+    if path:
+        xy = np.array(path)
+        ax.plot(xy[:, 0], xy[:, 1], "-", color="tab:blue", lw=1, label="driven")
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_title(f"{spec.name} seed {spec.seed}: {title}")
+    ax.legend(loc="upper left")
+    fig.tight_layout()
+    fig.savefig(out, dpi=100)
+    plt.close(fig)
