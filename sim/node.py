@@ -3,8 +3,10 @@
 Lockstep (``sim.lockstep``): per control period it publishes every sensor, then ``clock``, waits for
 the first ``cmd_vel`` after that clock (and, once a teach node publishes decisions, for its decision
 too, so the teacher's next move never depends on which message won a race), then steps one period;
-with no command within ``sim.step_timeout`` it steps anyway and the base's watchdog applies. Realtime:
-the same cycle paced by the wall clock. Either way a run repeats exactly for a seed in lockstep.
+with no command within ``sim.step_timeout`` it steps anyway and the base's watchdog applies, except
+at tick 0, which it offers again until a controller answers, so a slow-starting teach node misses
+nothing. A controller answers each clock once (command, then its decision stamped with the clock's
+time). Realtime: the same cycle paced by the wall clock. In lockstep a run repeats exactly for a seed.
 """
 
 from __future__ import annotations

@@ -58,17 +58,22 @@ def bench_inprocess(config: Config, ticks: int) -> dict[str, float]:
 
 
 def bench_lockstep(config: Config, ticks: int) -> dict[str, float]:
-    """Ticks per second of a lockstep ``SimNode`` answered on every clock by a trivial controller."""
+    """Ticks per second of a lockstep ``SimNode`` answered on every clock by a trivial controller.
+
+    The controller answers with a command and a decision, as a teach node does, so the node waits
+    for both each tick (and never for a decision that will not come).
+    """
     config = config.with_overrides({"sim.lockstep": True})
     node = SimNode(config, gamepad="teacher")
     clocks: list[float] = []
     with bus.open_session(config) as session:
-        cmd = session.publisher("cmd_vel")
+        cmd, decision = session.publisher("cmd_vel"), session.publisher("decision")
         forward = msgs.twist_to_msg(Twist(0.1, 0.2))
 
-        def answer(msg: Any) -> None:
+        def answer(msg: Any) -> None:  # as a teach node does: the tick's command, then its decision
             clocks.append(time.perf_counter())
             cmd.put(forward)
+            decision.put(msgs.decision_msg(msgs.seconds(msg.clock), source="bench", linear=0.1, angular=0.2))
 
         session.subscribe("clock", answer)
         cpu = time.process_time()
