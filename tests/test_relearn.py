@@ -178,6 +178,29 @@ def test_datasets_of_several_logs_keep_the_order_and_the_log_of_origin(tmp_path)
     assert list(data.teaching.logs) == [str(paths[0])] * 3 + [str(paths[1])] * 4
     assert list(data.teaching.labels[:, 0]) == [0.0] * 3 + [0.1] * 4
     assert data.demonstrations == {} and [r.used for r in data.reports] == [3, 4]
+    # An evaluation lap (decisions, none labelled) among them gives nothing and is no error.
+    _unlabelled_log(tmp_path / "alone.mcap")
+    data = build_datasets([paths[0], tmp_path / "alone.mcap", paths[1]], CONFIG)
+    assert [r.used for r in data.reports] == [3, 0, 4] and len(data.teaching) == 7
+
+
+def test_runs_whose_clock_restarts_in_one_log_are_paired_each_with_its_own_sensors(tmp_path):
+    """A directory of two laps is one log; the second lap's sim clock starts again at the same time."""
+    expected = []
+    for lap in range(2):
+        log = LogWriter(tmp_path / "laps" / f"lap_{lap}.mcap", seed=lap)
+        for k in range(5):
+            t = T0 + k * PERIOD
+            views = log.sensors(t) if lap == 0 or k > 0 else None  # lap 1 tick 0: no sensors yet
+            log.decision(t, **teach_fields("human", (0.1, 0.01 * (5 * lap + k))))
+            if views is not None:
+                expected.append((views[0], 0.01 * (5 * lap + k)))
+        log.close()
+    data = build_datasets([tmp_path / "laps"], CONFIG)
+    assert data.reports[0].stale == 1 and len(data.teaching) == 9
+    np.testing.assert_array_equal(data.teaching.labels[:, 1], [label for _, label in expected])
+    np.testing.assert_array_equal(data.teaching.lidar, [v["lidar"] for v, _ in expected])
+    np.testing.assert_array_equal(data.teaching.camera, [v["camera"] for v, _ in expected])
 
 
 def _no_sensor_log(path: Path) -> None:
@@ -208,7 +231,7 @@ def _garbage_file(path: Path) -> None:
     [
         (_empty_log, "no /decision messages"),
         (_garbage_file, "not an MCAP log"),
-        (_unlabelled_log, "4 decisions, none labelled"),
+        (_unlabelled_log, "4 decisions in 1 log\\(s\\), none labelled"),
         (_no_sensor_log, "4 labelled decisions, none usable: 4 without a /scan and /image"),
     ],
 )
@@ -218,7 +241,7 @@ def test_a_log_without_usable_labels_is_a_clear_error_and_writes_nothing(tmp_pat
     with pytest.raises(RelearnError, match=why):
         relearn([path], CONFIG, tmp_path / "out")
     assert cli.main(["relearn", str(path), "--out", str(tmp_path / "out")]) == 2
-    assert why in capsys.readouterr().err
+    assert why.replace("\\", "") in capsys.readouterr().err
     assert not (tmp_path / "out").exists() and sorted(p.name for p in tmp_path.iterdir()) == ["bad.mcap"]
 
 

@@ -14,6 +14,7 @@ consistent one. The set is written atomically; a bad log raises ``RelearnError``
 from __future__ import annotations
 
 import argparse
+import math
 import time
 from collections import Counter
 from collections.abc import Callable, Iterable, Mapping, Sequence
@@ -147,68 +148,96 @@ class _Sensor:
 def read_log(
     path: PathLike, config: Mapping[str, Any]
 ) -> tuple[dict[str, list[_Row]], list[_Row], LogReport, set[str]]:
-    """Demonstration rows by sensor, teaching rows in log order, the report, and the experts consulted."""
+    """Demonstration rows by sensor, teaching rows in log order, the report, and the experts consulted.
+
+    A log may hold several runs whose clock starts again (a directory of lap logs): a decision
+    stamped before the previous one starts a new run, paired only with sensors of its own run (those
+    stamped too early for any later decision of the run before).
+    """
     log = Log(path)
-    name = str(path)
-    report = LogReport(name)
-    sensor_msgs: dict[str, list[tuple[float, Any]]] = {sensor: [] for sensor in SENSORS}
+    report = LogReport(str(path))
+    stale_after = float(config["teach"]["stale_after"])
     topic_sensor = {topic: sensor for sensor, topic in SENSORS.items()}
-    decisions: list[Any] = []
+    runs: list[tuple[dict[str, list[tuple[float, Any]]], list[Any]]] = [({s: [] for s in SENSORS}, [])]
+    pending: dict[str, list[tuple[float, Any]]] = {sensor: [] for sensor in SENSORS}
+    last = -math.inf  # stamp of the latest decision of the current run
     for record, msg in log.messages([*SENSORS.values(), "decision"]):
-        if record.topic == "decision":
-            if record.msgtype == "lira_msgs/msg/Decision":
-                report.decisions += 1
-                if msg.labelled:
-                    decisions.append(msg)
-        else:
-            stamp = msgs.stamp_of(msg)
-            if stamp is not None:
-                sensor_msgs[topic_sensor[record.topic]].append((stamp, msg))
+        stamp = msgs.stamp_of(msg)
+        if stamp is None:
+            continue
+        if record.topic != "decision":  # too old for this run's next decisions: maybe the next run's
+            sensor = topic_sensor[record.topic]
+            (pending if stamp < last - stale_after else runs[-1][0])[sensor].append((stamp, msg))
+            continue
+        if record.msgtype != "lira_msgs/msg/Decision":
+            continue
+        if stamp < last:
+            runs.append((pending, []))
+        pending = {sensor: [] for sensor in SENSORS}
+        last = stamp
+        report.decisions += 1
+        if msg.labelled:
+            runs[-1][1].append(msg)
     report.malformed = sum(log.malformed.values())
     report.truncated = bool(log.truncated)
-    sensors = {sensor: _Sensor(sensor, found, config) for sensor, found in sensor_msgs.items()}
-    stale_after = float(config["teach"]["stale_after"])
     demos: dict[str, list[_Row]] = {}
     teaching: list[_Row] = []
     experts: set[str] = set()
-    for d in decisions:
-        stamp = msgs.seconds(d.stamp)
-        label = (float(d.label_linear), float(d.label_angular))
-        views, why = {}, ""
-        for sensor, topic in sensors.items():
-            views[sensor], problem = topic.view_at(stamp, stale_after)
-            why = why or problem
-        demo = d.strategy == DEMONSTRATION
-        sensor = str(d.policy_names[0]) if demo and len(d.policy_names) else ""
-        if why == "" and (not np.all(np.isfinite(label)) or (demo and sensor not in SENSORS)):
-            why = "bad"
-        if why:
-            report.stale += why == "stale"
-            report.bad += why == "bad"
-            continue
-        row = _Row(
-            views["lidar"], views["camera"], label, str(d.label_source), stamp, name, int(d.novice_size)
-        )
-        if demo:
-            demos.setdefault(sensor, []).append(row)
-            report.labels[f"demo:{sensor}"] += 1
-        else:
-            teaching.append(row)
-            report.labels[row.source] += 1
-            report.thetas.add(float(d.theta))
-            experts.update(str(n) for n in d.policy_names if n != "novice")
+    for sensor_msgs, decisions in runs:
+        sensors = {sensor: _Sensor(sensor, found, config) for sensor, found in sensor_msgs.items()}
+        for d in decisions:
+            row, sensor = _row(d, sensors, stale_after, report)
+            if row is None:
+                continue
+            if sensor:
+                demos.setdefault(sensor, []).append(row)
+                report.labels[f"demo:{sensor}"] += 1
+            else:
+                teaching.append(row)
+                report.labels[row.source] += 1
+                report.thetas.add(float(d.theta))
+                experts.update(str(n) for n in d.policy_names if n != "novice")
     return demos, teaching, report, experts
 
 
+def _row(
+    d: Any, sensors: Mapping[str, _Sensor], stale_after: float, report: LogReport
+) -> tuple[_Row | None, str]:
+    """The row of labelled decision ``d`` and the expert it demonstrates ("" for a novice label);
+    None when its sensors were stale or it is broken (counted in ``report``)."""
+    stamp = msgs.seconds(d.stamp)
+    label = (float(d.label_linear), float(d.label_angular))
+    views, why = {}, ""
+    for sensor, topic in sensors.items():
+        views[sensor], problem = topic.view_at(stamp, stale_after)
+        why = why or problem
+    demo = d.strategy == DEMONSTRATION
+    sensor = str(d.policy_names[0]) if demo and len(d.policy_names) else ""
+    if why == "" and (not np.all(np.isfinite(label)) or (demo and sensor not in SENSORS)):
+        why = "bad"
+    if why:
+        report.stale += why == "stale"
+        report.bad += why == "bad"
+        return None, ""
+    source, size = str(d.label_source), int(d.novice_size)
+    return _Row(views["lidar"], views["camera"], label, source, stamp, report.path, size), sensor
+
+
 def build_datasets(logs: Iterable[PathLike], config: Mapping[str, Any]) -> Datasets:
-    """The datasets of ``logs`` (in the order given); ``RelearnError`` for a log without usable labels."""
+    """The datasets of ``logs`` (in the order given).
+
+    ``RelearnError`` for a log without decisions (empty, not MCAP, cut at the start), a log whose
+    labelled decisions are all unusable, and logs without a single label between them. A log of
+    unlabelled decisions only (an evaluation lap, a demonstration round the expert drove alone) is
+    fine and gives nothing.
+    """
     demos: dict[str, list[_Row]] = {}
     teaching: list[_Row] = []
     reports: list[LogReport] = []
     experts: set[str] = set()
     for path in logs:
         log_demos, log_teaching, report, log_experts = read_log(path, config)
-        if report.used == 0:
+        if report.decisions == 0 or (report.used == 0 and report.stale + report.bad > 0):
             raise RelearnError(f"{path}: {_nothing_to_learn(report)}; nothing written")
         for sensor, rows in log_demos.items():
             demos.setdefault(sensor, []).extend(rows)
@@ -217,6 +246,9 @@ def build_datasets(logs: Iterable[PathLike], config: Mapping[str, Any]) -> Datas
         experts |= log_experts
     if not reports:
         raise RelearnError("no logs given")
+    if not any(r.used for r in reports):
+        decisions = sum(r.decisions for r in reports)
+        raise RelearnError(f"{decisions} decisions in {len(reports)} log(s), none labelled; nothing written")
     return Datasets(
         {sensor: Dataset.of(rows, config) for sensor, rows in sorted(demos.items())},
         Dataset.of(teaching, config),
@@ -230,12 +262,9 @@ def _nothing_to_learn(report: LogReport) -> str:
     if report.decisions == 0:
         torn = " (not an MCAP log, or cut before its first decision)" if report.truncated else ""
         return f"no /decision messages{torn}"
-    labelled = report.stale + report.bad
-    if labelled == 0:
-        return f"{report.decisions} decisions, none labelled"
     return (
-        f"{labelled} labelled decisions, none usable: {report.stale} without a /scan and /image "
-        f"at most teach.stale_after old, {report.bad} with a broken sensor message or label"
+        f"{report.stale + report.bad} labelled decisions, none usable: {report.stale} without a /scan "
+        f"and /image at most teach.stale_after old, {report.bad} with a broken sensor message or label"
     )
 
 
