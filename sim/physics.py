@@ -235,11 +235,14 @@ class SimWorld:
         """Call ``hook()`` before every substep (a base's watchdog on the sim clock)."""
         self._hooks.append(hook)
 
-    def step(self) -> None:
-        """Advance one control period: the wheels execute ``command`` in substeps, stopping at obstacles."""
+    def step(self, substeps: int | None = None) -> None:
+        """Advance one control period (or ``substeps`` substeps): the wheels execute ``command``.
+
+        The body moves each substep and stops at obstacles; ``collision`` then covers this call.
+        """
         dt = self.period / self.substeps
         self._collided = False
-        for _ in range(self.substeps):
+        for _ in range(self.substeps if substeps is None else substeps):
             for hook in self._hooks:
                 hook()
             v = min(max(self.command.linear, -self.robot.max_linear), self.robot.max_linear)
@@ -286,17 +289,10 @@ class SimWorld:
         """The LiDAR's scan of the current state: a miss is inf, hits lie in [range_min, range_max]."""
         if "scan" not in self._cache:
             lid = self.lidar
-            angles = self._yaw + self._beam_angles
-            dirs = np.stack([np.cos(angles), np.sin(angles), np.zeros_like(angles)], 1)
-            origin = np.array([self._x, self._y, lid.height])
-            hits = self._p.rayTestBatch(
-                (origin + lid.range_min * dirs).tolist(),
-                (origin + lid.range_max * dirs).tolist(),
-                physicsClientId=self._cid,
+            ranges = self.cast(
+                self._x, self._y, lid.height, self._yaw + self._beam_angles, lid.range_min, lid.range_max
             )
-            fraction = np.array([h[2] for h in hits])
-            hit = np.array([h[0] >= 0 for h in hits])
-            ranges = np.where(hit, lid.range_min + fraction * (lid.range_max - lid.range_min), np.inf)
+            hit = np.isfinite(ranges)
             self._cache["scan"] = Scan(
                 stamp=self.clock(),
                 angle_min=float(self._beam_angles[0]),
@@ -308,6 +304,23 @@ class SimWorld:
                 scan_time=self.period,
             )
         return self._cache["scan"]
+
+    def cast(self, x: float, y: float, z: float, angles: np.ndarray, near: float, far: float) -> np.ndarray:
+        """Horizontal ray lengths from (x, y, z) along world ``angles``; inf: nothing in [near, far]."""
+        angles = np.asarray(angles, dtype=np.float64)
+        dirs = np.stack([np.cos(angles), np.sin(angles), np.zeros_like(angles)], 1)
+        origin = np.array([x, y, z])
+        hits = self._p.rayTestBatch(
+            (origin + near * dirs).tolist(), (origin + far * dirs).tolist(), physicsClientId=self._cid
+        )
+        fraction = np.array([h[2] for h in hits])
+        hit = np.array([h[0] >= 0 for h in hits], dtype=bool)
+        return np.where(hit, near + fraction * (far - near), np.inf)
+
+    @property
+    def pose(self) -> tuple[float, float, float]:
+        """The body's true pose (x, y, yaw)."""
+        return self._x, self._y, self._yaw
 
     def image(self) -> Frame:
         """The floor camera's mono8 image of the current state: dark on the line and obstacles."""
