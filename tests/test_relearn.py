@@ -366,3 +366,15 @@ def test_a_recorded_lockstep_lap_over_the_bus_relearns_to_the_novice_it_taught(r
     assert result.policy_set.novice.size == strategy.novice.size > 0
     np.testing.assert_array_equal(result.novice_sizes, result.datasets.teaching.novice_sizes)
     _same_gp(result.policy_set.novice, strategy.novice)
+
+
+def test_refit_of_a_novice_too_small_to_fit_is_refused_and_writes_nothing(run, tmp_path):
+    tmp = run[0]
+    log = LogWriter(tmp_path / "one.mcap")
+    log.sensors(T0)
+    log.decision(T0, **teach_fields("human", (0.1, 0.2)))
+    log.close()
+    with pytest.raises(RelearnError, match="--refit needs a novice with at least 2 points, it has 1"):
+        relearn([tmp_path / "one.mcap"], CONFIG, tmp_path / "out", experts=tmp / "first", refit=True)
+    assert not (tmp_path / "out").exists()
+    assert relearn([tmp_path / "one.mcap"], CONFIG, tmp_path / "out", experts=tmp / "first").novice.size == 1

@@ -20,16 +20,18 @@ from collections import Counter
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from lira_hw import msgs
 from lira_hw.errors import LiraError, ProtocolError
 from lira_hw.learning.observation import camera_view, lidar_view
-from lira_hw.learning.policy_set import PolicySet
 from lira_hw.logs import Log, PathLike
 from lira_hw.nodes.teach import SENSORS
+
+if TYPE_CHECKING:
+    from lira_hw.learning.policy_set import PolicySet
 
 DEMONSTRATION = "demonstration"  # the strategy of ticks written by expert training
 
