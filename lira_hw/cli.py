@@ -58,8 +58,8 @@ def build_parser(argv: list[str]) -> argparse.ArgumentParser:
     common = argparse.ArgumentParser(add_help=False)
     _add_common(common, "")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    global current_argv
-    current_argv = list(argv)
+    # Set it on the imported module, which is not this one when run as ``python -m lira_hw.cli``.
+    importlib.import_module("lira_hw.cli").current_argv = list(argv)
     chosen = next((a for a in argv if a in COMMANDS), None)
     for name, (module, help_text) in COMMANDS.items():
         p = sub.add_parser(name, help=help_text, description=help_text, parents=[common])

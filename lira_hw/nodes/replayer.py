@@ -2,8 +2,10 @@
 
 Messages go out in recorded order; with ``rate`` R the gaps between their receipt times are divided
 by R; ``as_fast_as_possible`` sends back to back with blocking congestion control, so the pace is
-what the subscribers take. Topics that are not bus topics, or whose type differs from the bus's, are
-skipped and counted.
+what the subscribers take. ``lockstep`` replays a simulated teaching log into a live teach node the
+way the simulator drove it: after each ``clock`` it waits for the teach node's decision of that tick,
+and it does not replay what the teach node itself publishes. Topics that are not bus topics, or whose
+type differs from the bus's, are skipped and counted.
 """
 
 from __future__ import annotations
@@ -17,10 +19,12 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from lira_hw import bus
+from lira_hw import bus, msgs
 from lira_hw.config import Config
 from lira_hw.errors import LiraError
 from lira_hw.logs import Log, LogMessage, ros_topic
+
+TEACH_OUTPUTS = ("cmd_vel", "decision", "leds")  # what a teach node publishes: never replayed in lockstep
 
 
 @dataclass
@@ -31,6 +35,7 @@ class ReplayStats:
     skipped: Counter[str] = field(default_factory=Counter)
     passes: int = 0
     elapsed: float = 0.0
+    unanswered: int = 0  # lockstep: clock ticks with no decision within the timeout
 
 
 class Replayer:
@@ -46,6 +51,8 @@ class Replayer:
         topics: Iterable[str] | None = None,
         as_fast_as_possible: bool = False,
         wait_subscribers: float = 1.0,
+        lockstep: bool = False,
+        step_timeout: float = 1.0,
     ) -> None:
         if rate <= 0:
             raise LiraError(f"replay rate must be > 0, got {rate}")
@@ -56,7 +63,12 @@ class Replayer:
         self.topics = None if topics is None else [t.lstrip("/") for t in topics]
         for name in self.topics or ():
             bus.topic(name)  # LiraError for a name that is not a bus topic
-        self.as_fast_as_possible = as_fast_as_possible
+        self.lockstep = lockstep
+        self.step_timeout = step_timeout
+        self._decisions = session.latest("decision") if lockstep else None
+        if lockstep:
+            self.topics = [t for t in (self.topics or bus.TOPICS) if t not in TEACH_OUTPUTS]
+        self.as_fast_as_possible = as_fast_as_possible or lockstep
         self.wait_subscribers = wait_subscribers
         self.summary = self.log.summary()
         self.stats = ReplayStats()
@@ -106,6 +118,7 @@ class Replayer:
     def _pass(self, progress: Callable[[LogMessage], None] | None) -> bool:
         """One pass over the log; False when stopped before its end."""
         first: int | None = None
+        held: LogMessage | None = None
         wall = time.monotonic()
         for m in self.log.raw(self.topics):
             pub = self._publishers.get(m.topic)
@@ -120,11 +133,30 @@ class Replayer:
                     return False
             if self._stop.is_set():
                 return False
-            pub.put_raw(m.data)
-            self.stats.sent[m.topic] += 1
-            if progress is not None:
-                progress(m)
+            if self.lockstep:
+                if held is not None and m.publish_time > held.publish_time:
+                    self._tick(held, progress)
+                    held = None
+                if m.topic == "clock":
+                    held = m  # the tick's sensors may stand after its clock in the log: send them first
+                    continue
+            self._send(pub, m, progress)
+        if held is not None:
+            self._tick(held, progress)
         return True
+
+    def _send(self, pub: bus.Publisher, m: LogMessage, progress: Callable[[LogMessage], None] | None) -> None:
+        pub.put_raw(m.data)
+        self.stats.sent[m.topic] += 1
+        if progress is not None:
+            progress(m)
+
+    def _tick(self, clock: LogMessage, progress: Callable[[LogMessage], None] | None) -> None:
+        """Lockstep: send a tick's clock, then wait for the teach node's decision of that tick."""
+        self._send(self._publishers["clock"], clock, progress)
+        tick = msgs.seconds(msgs.decode(clock.data, clock.msgtype).clock)
+        if self._decisions is not None and self._decisions.wait(self.step_timeout, newer_than=tick) is None:
+            self.stats.unanswered += 1
 
 
 # ---------------------------------------------------------------------------------------------
@@ -139,6 +171,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--topics", nargs="+", metavar="TOPIC", help="only these bus topics")
     parser.add_argument(
         "--as-fast-as-possible", action="store_true", help="no timing: as fast as the subscribers take it"
+    )
+    parser.add_argument(
+        "--lockstep", action="store_true", help="a sim log into a teach node: wait for its decision each tick"
     )
 
 
@@ -156,6 +191,8 @@ def run(args: argparse.Namespace, config: Config) -> int:
             loop=args.loop,
             topics=args.topics,
             as_fast_as_possible=args.as_fast_as_possible,
+            lockstep=args.lockstep,
+            step_timeout=config["sim"]["step_timeout"],
         )
         columns = (TextColumn("replay"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
         with Progress(*columns, console=console) as bar:

@@ -97,7 +97,8 @@ class TeachNode:
             return None, "none yet"
         msg, _ = value
         if sim_time:
-            age = stamp - (msgs.stamp_of(msg) or -math.inf)
+            sent = msgs.stamp_of(msg)
+            age = math.inf if sent is None else stamp - sent
         else:
             age = latest.age()
         if age > self.stale_after:
@@ -124,7 +125,7 @@ class TeachNode:
         msg, _ = self._fresh(self.joy, stamp, sim_time)
         if msg is None:
             return HumanInput()
-        state = self.profile.decode(tuple(msg.axes), tuple(msg.buttons), msgs.stamp_of(msg) or stamp)
+        state = self.profile.decode(tuple(msg.axes), tuple(msg.buttons), stamp)
         return HumanInput.from_gamepad(state, self.config)
 
     # -- running
