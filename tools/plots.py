@@ -41,8 +41,11 @@ def _course(ax: Any, spec: Any) -> None:
 def plot_laps(spec: Any, laps: Sequence[Any], path: Path, title: str = "") -> Path:
     """One panel per lap: the trajectory over the course, each tick coloured by who was in control."""
     plt = _pyplot()
-    fig, axes = plt.subplots(1, len(laps), figsize=(7 * len(laps), 6), squeeze=False)
-    for ax, lap in zip(axes[0], laps, strict=True):
+    centre = np.array(spec.centre)
+    width, height = np.ptp(centre[:, 0]) + 2.0, np.ptp(centre[:, 1]) + 2.0
+    panel = (12.0, float(np.clip(12.0 * height / width, 2.5, 10.0)) + 1.0)
+    fig, axes = plt.subplots(len(laps), 1, figsize=(panel[0], panel[1] * len(laps)), squeeze=False)
+    for ax, lap in zip(axes[:, 0], laps, strict=True):
         _course(ax, spec)
         xy = np.array([(t.x, t.y) for t in lap.ticks]) if lap.ticks else np.zeros((0, 2))
         sources = [t.source for t in lap.ticks]
