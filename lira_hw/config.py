@@ -164,7 +164,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "clearance": Key(0.2, "gap the teacher keeps between the robot's side and an obstacle [m]", positive),
         "ramp": Key(1.3, "length of the swerve to and from an obstacle's passing offset [m]", positive),
         "distance_tol": Key(0.25, "take over when this far off the planned path [m]", positive),
-        "heading_tol_deg": Key(40.0, "take over when the heading is this far off the path's [deg]", positive),
+        "heading_tol_deg": Key(45.0, "take over when the heading is this far off the path's [deg]", positive),
         "min_clearance": Key(
             0.1, "take over when the robot comes this close to an obstacle [m]", non_negative
         ),

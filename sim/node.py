@@ -103,7 +103,7 @@ class SimNode:
         self.profile: GamepadProfile = get_profile(config["gamepad"]["profile"])
         self.truth = self.world.ground_truth()
         self.ticks = 0
-        self.timeouts = 0  # periods stepped without a cmd_vel (lockstep)
+        self.timeouts = 0  # periods stepped without a cmd_vel once a controller answered (lockstep)
         self._cmd = _Arrivals()
         self._decision = _Arrivals()
         self._await_decisions = False
@@ -186,7 +186,7 @@ class SimNode:
         and every later tick waits for its decision too; if none, the controller is a plain one.
         """
         if not self._cmd.wait_beyond(seen_cmd, self.step_timeout, self.stop_event):
-            self.timeouts += 1
+            self.timeouts += self._answered  # waiting for a controller to appear is no timeout
             return False
         self._drive(self._cmd.value)
         first = not self._answered

@@ -36,7 +36,7 @@ class TeacherParams:
     clearance: float = 0.2
     ramp: float = 1.3
     distance_tol: float = 0.25
-    heading_tol: float = math.radians(40.0)
+    heading_tol: float = math.radians(45.0)
     min_clearance: float = 0.1
     command_tol: float = 0.5
     patience: float = 0.6
@@ -129,10 +129,11 @@ class Teacher:
         )
 
     def tracking_error(self, truth: GroundTruth) -> tuple[float, float]:
-        """How far the robot is off the path it should be on [m] and off the line's heading [rad]."""
-        heading = float(self.spec.line.heading_at(truth.progress))
-        offset = self.offset_at(truth.progress, self.profile_for(truth))
-        return truth.distance - offset, wrap(truth.yaw - heading)
+        """How far the robot is off the path it should be on [m] and off that path's heading [rad]."""
+        profile, s = self.profile_for(truth), truth.progress
+        slope = (self.offset_at(s + DS, profile) - self.offset_at(s - DS, profile)) / (2 * DS)
+        heading = float(self.spec.line.heading_at(s)) + math.atan(slope)
+        return truth.distance - self.offset_at(s, profile), wrap(truth.yaw - heading)
 
     def desired_action(self, truth: GroundTruth) -> Twist:
         """The command a careful person gives in ``truth``: pure pursuit of the planned path.
@@ -196,8 +197,10 @@ def plan_offsets(
 
     Each obstacle in the way gets a plateau at the passing offset (its side plus half the robot plus
     the clearance) over its extent, with cosine ramps of ``params.ramp`` before and after. Of the two
-    sides the teacher takes the one that keeps the larger gap to every obstacle, then the nearer one;
-    the other side is kept as an alternative where it still leaves half the clearance.
+    sides the teacher takes one that keeps the clearance to every obstacle, then the one that makes
+    the path least steep (no jump from one side to the other between close obstacles), then the
+    larger gap, then the nearer one; the other side stays an alternative where it leaves half the
+    clearance.
     """
     offset = np.zeros_like(s)
     placed = [_footprint(spec, o) for o in spec.obstacles]
@@ -211,12 +214,16 @@ def plan_offsets(
         for target in (d_o + need, d_o - need):
             bump = _bump(s, s_o, plateau, params.ramp, target)
             trial = _merge(offset, bump)
-            options.append((round(_min_gap(s, trial, placed, robot), 3), -abs(target), target, trial, bump))
-        options.sort(key=lambda o: o[:3], reverse=True)
-        offset = options[0][3]
+            gap = _min_gap(s, trial, placed, robot)
+            steep = round(float(np.max(np.abs(np.diff(trial)))) / (s[1] - s[0]), 1)
+            options.append(
+                (gap >= params.clearance - 0.01, -steep, round(gap, 3), -abs(target), target, trial, bump)
+            )
+        options.sort(key=lambda o: o[:5], reverse=True)
+        offset = options[0][5]
         reach = plateau + params.ramp
-        side = math.copysign(1.0, options[0][2] - d_o)
-        chosen.append((options[0][4], options[1][4], s_o - reach, s_o + reach, d_o, side))
+        side = math.copysign(1.0, options[0][4] - d_o)
+        chosen.append((options[0][6], options[1][6], s_o - reach, s_o + reach, d_o, side))
     swerves = []
     for i, (bump, other_bump, start, end, d_o, side) in enumerate(chosen):
         other = np.zeros_like(s)

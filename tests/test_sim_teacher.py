@@ -179,3 +179,16 @@ def test_driven_into_an_obstacle_the_teacher_backs_off_and_goes_round(pad):
         world.step()
     assert world.ground_truth().progress >= s_o + 1.0
     assert world.ground_truth().collisions == 1
+
+
+@pytest.mark.parametrize(("name", "length"), [("paper-course", QUICK_LENGTH), ("forest", 15.0)])
+def test_the_teacher_never_takes_the_pad_from_its_own_driving(name, length):
+    config = config_mod.load(None, [f"sim.world={name}", f"sim.length={length}", "sim.seed=1"])
+    with SimWorld.from_config(config) as world, TeacherGamepad.from_config(config, world=world) as pad:
+        while not world.ground_truth().done and world.clock() < 300:
+            action = pad.teacher.desired_action(world.ground_truth())
+            pad.observe_command(action)
+            assert not pad.read().deadman, pad.reason
+            world.command = action
+            world.step()
+        assert world.ground_truth().done and pad.takeovers == 0
