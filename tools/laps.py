@@ -22,20 +22,9 @@ import numpy as np
 
 from lira_hw import bus
 from lira_hw.config import Config
-from lira_hw.learning.strategy import HumanInput, Strategy, _Choice
+from lira_hw.learning.strategy import NoviceAlone as NoviceAlone  # re-exported for tools.experiment
+from lira_hw.learning.strategy import Strategy
 from lira_hw.nodes.teach import TeachNode, Tick
-
-
-class NoviceAlone(Strategy):
-    """Evaluation: the novice drives on its own, whatever its confidence; nothing is learnt."""
-
-    name = "novice-alone"
-
-    def _autonomous(self, novice, experts, human):
-        return _Choice(novice.action, "novice", "evaluation: the novice alone")
-
-    def decide(self, obs, human):
-        return super().decide(obs, HumanInput())  # nobody at the gamepad
 
 
 @dataclass(frozen=True)

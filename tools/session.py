@@ -122,8 +122,8 @@ def teach(
 ) -> tuple[list[Any], Any]:
     """Teaching laps, each followed by the novice alone, until it drives the course; (laps, strategy)."""
     from lira_hw.learning.policy import make_novice
-    from lira_hw.learning.strategy import make_strategy
-    from tools.laps import NoviceAlone, run_lap
+    from lira_hw.learning.strategy import NoviceAlone, make_strategy
+    from tools.laps import run_lap
 
     strategy = make_strategy(strategy_name, experts, make_novice(experts, config), config)
     done: list[Any] = []

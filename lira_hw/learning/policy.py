@@ -150,16 +150,27 @@ def train_expert(sensor: str, views: np.ndarray, actions: np.ndarray, config: Ma
 def make_novice(experts: Sequence[GPPolicy], config: Mapping[str, Any]) -> GPPolicy:
     """An empty policy on all the experts' latents, with their hyperparameters.
 
-    Lengthscales are the experts' concatenated (the input is their latents concatenated); the signal
-    and noise variances are the experts' means (all in units of the velocity limits).
+    Lengthscales are the experts' concatenated (the input is their latents concatenated), each capped
+    at ``learning.novice_lengthscale_cap`` times the spread of that latent in the expert's data. ARD
+    makes a latent the expert's action does not depend on nearly flat, which is right for the
+    expert's prediction but wrong for the novice's confidence: the novice must notice a new
+    situation in any latent (an obstacle the camera expert never saw), or it is confident where it
+    has never been. The signal and noise variances are the experts' means (in units of the limits).
     """
     if not experts:
         raise ValueError("the novice needs at least one expert")
     encoders: dict[str, ViewEncoder] = {}
     for expert in experts:
         encoders.update(expert.encoders)
+    cap = float(config["learning"]["novice_lengthscale_cap"])
+    lengthscales = []
+    for e in experts:
+        ls = np.array(e.gp.hyper.lengthscales, dtype=np.float64)
+        if cap > 0 and e.gp.n > 1:
+            ls = np.minimum(ls, cap * np.maximum(e.gp.inputs.std(axis=0), 1e-3))
+        lengthscales.append(ls)
     hyper = Hyperparameters(
-        np.concatenate([e.gp.hyper.lengthscales for e in experts]),
+        np.concatenate(lengthscales),
         float(np.mean([e.gp.hyper.signal_variance for e in experts])),
         float(np.mean([e.gp.hyper.noise_variance for e in experts])),
     )

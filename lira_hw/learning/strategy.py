@@ -285,6 +285,19 @@ class Averaging(Strategy):
         return _Choice(mean, "average", "novice unsure: experts' mean", label_source="average", label=mean)
 
 
+class NoviceAlone(Strategy):
+    """Evaluation: the novice drives on its own whatever its confidence; nobody is asked, nothing learnt."""
+
+    name = "novice-alone"
+
+    def decide(self, obs: Mapping[str, np.ndarray], human: HumanInput) -> Decision:
+        """As every strategy, but with nobody at the gamepad."""
+        return super().decide(obs, HumanInput())
+
+    def _autonomous(self, novice: Prediction, experts: dict[str, Prediction], human: HumanInput) -> _Choice:
+        return _Choice(novice.action, "novice", "evaluation: the novice alone")
+
+
 STRATEGIES: dict[str, type[Strategy]] = {cls.name: cls for cls in (Lira, NoExpert, Averaging)}
 
 

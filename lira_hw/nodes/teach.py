@@ -9,6 +9,7 @@ says why in the decision. On exit it commands zero.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
 import math
 import threading
@@ -212,10 +213,8 @@ def run(args: argparse.Namespace, config: Config) -> int:
         session.presence("teach")
         node = TeachNode(session, config, strategy)
         LOG.warning("teaching with %s on %s (Ctrl-C to stop)", strategy.name, session.prefix)
-        try:
+        with contextlib.suppress(KeyboardInterrupt):  # run() commands zero; save what was taught
             node.run(stop, args.max_ticks)
-        except KeyboardInterrupt:
-            pass  # run() already commanded zero; save what was taught
     if args.save:
         save_policy_set(args.save, policy_set.experts, strategy.novice, config)
         print(f"saved the taught policies to {args.save} (novice: {strategy.novice.size} points)")

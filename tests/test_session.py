@@ -1,0 +1,42 @@
+"""``lira-hw sim``, the main job, end to end on a short course with small experts."""
+
+from __future__ import annotations
+
+import json
+
+from lira_hw.cli import main
+from lira_hw.logs import Log
+
+
+def test_the_simulated_session_writes_its_summary_plot_logs_and_policies(tmp_path, bus_config, policy_dir):
+    out = tmp_path / "run"
+    summary_file = tmp_path / "summary.json"
+    argv = [
+        "sim",
+        "--out",
+        str(out),
+        "--policies",
+        str(policy_dir),
+        "--laps",
+        "1",
+        "--json",
+        str(summary_file),
+        "--set",
+        f"bus.port={bus_config['bus']['port']}",
+        "--set",
+        "sim.length=12",
+    ]
+    code = main(argv)
+    summary = json.loads(summary_file.read_text())
+    assert code == (0 if summary["success"] else 1)
+    for key in ("success", "collisions", "labels_human", "labels_expert", "queries", "rms_distance_m"):
+        assert key in summary
+    assert summary["teaching_laps"] == 1
+    assert summary["labels_human"] + summary["labels_expert"] > 0
+    assert (out / "trajectory.png").stat().st_size > 10_000
+    teach_log = Log(out / "lap1_teach.mcap")
+    decisions = [m for _, m in teach_log.messages(["decision"])]
+    labelled = [d for d in decisions if d.labelled]
+    assert sum(d.label_source == "human" for d in labelled) == summary["labels_human"]
+    assert len(labelled) - summary["labels_human"] == summary["labels_expert"]
+    assert (out / "policies" / "manifest.json").exists()
