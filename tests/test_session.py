@@ -26,9 +26,8 @@ def test_the_simulated_session_writes_its_summary_plot_logs_and_policies(tmp_pat
         "--set",
         "sim.length=12",
     ]
-    code = main(argv)
+    assert main(argv) == 0
     summary = json.loads(summary_file.read_text())
-    assert code == (0 if summary["success"] else 1)
     for key in ("success", "collisions", "labels_human", "labels_expert", "queries", "rms_distance_m"):
         assert key in summary
     assert summary["teaching_laps"] == 1

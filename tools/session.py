@@ -148,6 +148,7 @@ def teach(
                     progress=lambda done_m, total, t=task: bar.update(t, completed=done_m, total=total),
                 )
                 bar.update(task, description=f"{name}: {'ok' if lap.success else 'failed'}")
+                bar.stop_task(task)
                 done.append(lap)
             if done[-1].success:
                 break
@@ -155,7 +156,7 @@ def teach(
 
 
 def run(args: argparse.Namespace, config: Config) -> int:
-    """The whole session; 0 when the taught novice drove the course alone without a collision."""
+    """The whole session; 0 once it ran (whether the novice made it is in the summary and ``--json``)."""
     from lira_hw.learning.policy_set import save_policy_set
     from tools.expert_training import table
     from tools.plots import plot_laps
@@ -215,7 +216,7 @@ def run(args: argparse.Namespace, config: Config) -> int:
     console.print(_table(summary))
     if args.json:
         Path(args.json).write_text(json.dumps(summary, indent=2) + "\n")
-    return 0 if summary["success"] else 1
+    return 0
 
 
 def _table(summary: dict[str, Any]) -> Table:
