@@ -42,7 +42,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--quick", action="store_true", help="a short course (25 m) for a first look")
     parser.add_argument("--seed", type=int, help="course layout seed (default: sim.seed)")
-    parser.add_argument("--laps", type=int, default=3, help="teaching laps at most (default: 3)")
+    parser.add_argument("--laps", type=int, default=8, help="teaching laps at most (default: 8)")
     parser.add_argument("--retrain", action="store_true", help="train the experts even if some are stored")
     parser.add_argument("--no-record", action="store_true", help="do not write MCAP logs")
     parser.add_argument("--json", metavar="FILE", help="write the summary as JSON")
