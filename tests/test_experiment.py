@@ -101,11 +101,15 @@ def test_a_run_kept_under_other_settings_is_not_reused(tmp_path):
     assert experiment.settings_key(base) != experiment.settings_key(base.with_overrides({"sim.length": 25.0}))
     job = experiment.Job("lira", 3, {}, str(tmp_path), 3, (1000,), False, key="new")
     assert experiment.kept_result(job) is None
-    job.path.parent.mkdir(parents=True)
-    job.path.write_text(json.dumps({"key": "old", "strategy": "lira", "seed": 3}))
+    (tmp_path / "runs" / "lira-seed3" / "policies").mkdir(parents=True)
+    lap = {"seed": 1000, "success": True}
+    kept = {"key": "new", "strategy": "lira", "seed": 3, "heldout": [lap, {"seed": 1001}]}
+    job.path.write_text(json.dumps(kept | {"key": "old"}))
     assert experiment.kept_result(job) is None
-    job.path.write_text(json.dumps({"key": "new", "strategy": "lira", "seed": 3}))
-    assert experiment.kept_result(job) == {"key": "new", "strategy": "lira", "seed": 3}
+    job.path.write_text(json.dumps(kept))
+    assert experiment.kept_result(job) == kept | {"heldout": [lap]}  # only the held-out seeds asked for
+    job.path.write_text(json.dumps(kept | {"heldout": []}))  # taught, but a held-out lap still to drive
+    assert experiment.kept_result(job) is None
     job.path.write_text('{"key": "new", "strat')  # a torn file is recomputed, not a crash
     assert experiment.kept_result(job) is None
 

@@ -16,10 +16,12 @@ from __future__ import annotations
 
 import argparse
 import csv
+import faulthandler
 import hashlib
 import json
 import os
 import shutil
+import signal
 import socket
 import statistics
 import time
@@ -63,7 +65,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--strategies", nargs="+", choices=STRATEGIES, default=list(STRATEGIES), help="strategies to compare"
     )
     parser.add_argument("--heldout", type=int, default=2, help="held-out course seeds per learned policy")
-    parser.add_argument("--laps", type=int, default=5, help="teaching laps per run at most (default 5)")
+    parser.add_argument("--laps", type=int, default=8, help="teaching laps per run at most (default 8)")
     parser.add_argument(
         "--workers", type=int, default=min(2, os.cpu_count() or 1), help="worker processes (1: in this one)"
     )
@@ -123,36 +125,60 @@ def run_job(job: Job) -> dict[str, Any]:
 
 
 def _run_job(job: Job) -> dict[str, Any]:
+    """Teach (unless a kept run has the teaching part), then drive the held-out seeds not yet driven.
+
+    The teaching result is kept before the held-out laps, and after each of them, so an interrupted
+    run redoes only what is missing; held-out laps reload the learned novice from its policy set.
+    """
+    from lira_hw.learning.policy_set import load_policy_set
+    from lira_hw.learning.strategy import NoviceAlone
+    from tools.laps import run_lap
+
+    config = _private_bus(Config(job.sections)).with_overrides({"sim.seed": job.seed})
+    run_dir = Path(job.out) / "runs" / f"{job.strategy}-seed{job.seed}"
+    run_dir.mkdir(parents=True, exist_ok=True)
+    with open(run_dir / "progress.log", "a") as log:
+        faulthandler.register(signal.SIGUSR1, file=log, all_threads=True)  # kill -USR1: where it hangs
+        try:
+            result = _kept(job, partial=True) or _teach_run(job, config, run_dir, log)
+            driven = {h["seed"]: h for h in result["heldout"]}
+            policies = load_policy_set(run_dir / "policies", config)
+            for seed in job.heldout:
+                if seed in driven:
+                    continue
+                print(f"held-out seed {seed}: novice alone", file=log, flush=True)
+                lap = run_lap(
+                    config.with_overrides({"sim.seed": seed}),
+                    NoviceAlone(policies.experts, policies.novice, config),
+                    teaching=False,
+                )
+                driven[seed] = _lap_result(lap, seed)
+                result["heldout"] = list(driven.values())
+                _write_json(job.path, result)
+                print(f"held-out seed {seed}: {driven[seed]}", file=log, flush=True)
+        finally:
+            faulthandler.unregister(signal.SIGUSR1)
+    return result | {"heldout": [driven[s] for s in job.heldout]}
+
+
+def _teach_run(job: Job, config: Config, run_dir: Path, log: Any) -> dict[str, Any]:
+    """The teaching part of a run: taught until the novice drives alone; kept, with the novice."""
     from lira_hw.learning.policy_set import load_policy_set, save_policy_set
-    from tools.laps import NoviceAlone, run_lap
     from tools.session import Session, teach
 
     started = time.monotonic()
-    config = _private_bus(Config(job.sections)).with_overrides({"sim.seed": job.seed})
-    out = Path(job.out)
-    run_dir = out / "runs" / f"{job.strategy}-seed{job.seed}"
-    run_dir.mkdir(parents=True, exist_ok=True)
-    experts = load_policy_set(out / "experts", config).experts
-    with open(run_dir / "progress.log", "w") as log:
-        laps, strategy = teach(
-            config,
-            experts,
-            job.strategy,
-            run_dir,
-            laps=job.laps,
-            record=job.record,
-            console=Console(file=log, width=100),
-        )
+    experts = load_policy_set(Path(job.out) / "experts", config).experts
+    laps, strategy = teach(
+        config,
+        experts,
+        job.strategy,
+        run_dir,
+        laps=job.laps,
+        record=job.record,
+        console=Console(file=log, width=100),
+    )
     save_policy_set(run_dir / "policies", experts, strategy.novice, config)
     summary = Session(laps=laps).summary(job.strategy)
-    heldout = []
-    for seed in job.heldout:
-        lap = run_lap(
-            config.with_overrides({"sim.seed": seed}),
-            NoviceAlone(experts, strategy.novice, config),
-            teaching=False,
-        )
-        heldout.append(_lap_result(lap, seed))
     final = next(lap for lap in reversed(laps) if not lap.teaching)
     result = {
         "key": job.key,
@@ -160,7 +186,7 @@ def _run_job(job: Job) -> dict[str, Any]:
         "seed": job.seed,
         **{k: v for k, v in summary.items() if k not in ("strategy", "files", "expert_labels_table1")},
         "novice_points": int(strategy.novice.size),
-        "heldout": heldout,
+        "heldout": [],
         "final_lap": lap_to_json(final),
         "wall_time_s": round(time.monotonic() - started, 1),
     }
@@ -216,13 +242,26 @@ def _write_json(path: Path, data: Any) -> None:
     os.replace(tmp, path)
 
 
-def kept_result(job: Job) -> dict[str, Any] | None:
-    """The finished run kept for ``job`` under the same settings, or None."""
+def _kept(job: Job, *, partial: bool = False) -> dict[str, Any] | None:
+    """The run kept for ``job`` under the same settings: complete (every held-out seed driven), or
+    with ``partial`` at least its teaching part; else None."""
     try:
         data = json.loads(job.path.read_text())
     except (OSError, ValueError):
         return None
-    return data if data.get("key") == job.key else None
+    if data.get("key") != job.key or not (Path(job.out) / "runs" / job.path.stem / "policies").is_dir():
+        return None
+    if partial:
+        return data
+    driven = {h["seed"]: h for h in data["heldout"]}
+    if not all(s in driven for s in job.heldout):
+        return None
+    return data | {"heldout": [driven[s] for s in job.heldout]}
+
+
+def kept_result(job: Job) -> dict[str, Any] | None:
+    """The finished run kept for ``job`` (taught and driven on all its held-out seeds), or None."""
+    return _kept(job)
 
 
 def _train_expert_job(sensor: str, sections: dict[str, dict[str, Any]], where: str) -> Any:
@@ -283,7 +322,7 @@ def run(args: argparse.Namespace, config: Config) -> int:
         with console.status("experts: loading, or training both by demonstration (minutes)"):
             experts = experts_ready(config, out, retrain=args.retrain, pool=pool, say=console.print)
         console.print(f"experts ready after {time.monotonic() - started:.0f} s")
-        key = settings_key(config, laps=args.laps, heldout=heldout, experts=_experts_key(out))
+        key = settings_key(config, laps=args.laps, experts=_experts_key(out))
         sections = {s: dict(v) for s, v in config.items()}
         jobs = [
             Job(s, seed, sections, str(out), args.laps, heldout, args.record, key)
