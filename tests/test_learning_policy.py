@@ -44,11 +44,15 @@ def test_experts_follow_their_demonstrations_on_unseen_views(demos, experts):
 
 
 def test_novice_starts_empty_with_the_experts_hyperparameters(experts, demos):
-    novice = make_novice(experts, CONFIG)
+    uncapped = CONFIG.with_overrides({"learning.novice_lengthscale_cap": 0.0})
+    novice = make_novice(experts, uncapped)
     assert novice.size == 0 and novice.sensors == ("lidar", "camera")
-    np.testing.assert_array_equal(
-        novice.gp.hyper.lengthscales, np.concatenate([e.gp.hyper.lengthscales for e in experts])
-    )
+    expert_ls = np.concatenate([e.gp.hyper.lengthscales for e in experts])
+    np.testing.assert_array_equal(novice.gp.hyper.lengthscales, expert_ls)
+    capped = make_novice(experts, CONFIG).gp.hyper.lengthscales
+    spread = np.concatenate([e.gp.inputs.std(axis=0) for e in experts])
+    cap = CONFIG["learning"]["novice_lengthscale_cap"]
+    np.testing.assert_allclose(capped, np.minimum(expert_ls, cap * spread))
     first = novice.predict({s: demos[s][0][0] for s in demos})
     assert first.variance == 1.0 and np.all(first.action == 0)
 
