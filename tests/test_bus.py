@@ -6,20 +6,11 @@ import threading
 import time
 
 import pytest
+from conftest import wait_for
 from test_msgs_roundtrip import SAMPLES, assert_same
 
 from lira_hw import bus, msgs
 from lira_hw.errors import LiraError
-
-
-def wait_until(predicate, timeout: float = 5.0) -> bool:
-    """Poll ``predicate`` until it is true or ``timeout`` passes."""
-    deadline = time.monotonic() + timeout
-    while not predicate():
-        if time.monotonic() > deadline:
-            return False
-        time.sleep(0.01)
-    return True
 
 
 @pytest.fixture
@@ -32,7 +23,7 @@ def test_every_topic_travels_between_sessions(two_sessions) -> None:
     a, b = two_sessions
     latest = {name: b.latest(name) for name in bus.TOPICS}
     publishers = {name: a.publisher(name) for name in bus.TOPICS}
-    assert all(wait_until(lambda p=p: p.matched) for p in publishers.values())
+    assert all(wait_for(lambda p=p: p.matched) for p in publishers.values())
     for name, msg in SAMPLES.items():
         publishers[name].put(msg)
     for name, msg in SAMPLES.items():
@@ -48,12 +39,12 @@ def test_malformed_payload_is_dropped_and_counted(two_sessions) -> None:
     got: list = []
     b.subscribe("cmd_vel", got.append)
     publisher = a.publisher("cmd_vel")
-    assert wait_until(lambda: publisher.matched)
+    assert wait_for(lambda: publisher.matched)
     for junk in (b"", b"\x00\x01\x00\x00abc", msgs.encode(SAMPLES["odom"])):
         publisher.put_raw(junk)
     publisher.put(SAMPLES["cmd_vel"])
-    assert wait_until(lambda: len(got) == 1)
-    assert wait_until(lambda: b.malformed["cmd_vel"] == 3)
+    assert wait_for(lambda: len(got) == 1)
+    assert wait_for(lambda: b.malformed["cmd_vel"] == 3)
     assert b.received["cmd_vel"] == 1
     assert msgs.msg_to_twist(got[0]) == msgs.msg_to_twist(SAMPLES["cmd_vel"])
 
@@ -71,7 +62,7 @@ def test_latest_wait_newer_than_and_age(two_sessions) -> None:
     latest = b.latest("clock")
     assert latest.get() is None and latest.age() == float("inf")
     publisher = a.publisher("clock")
-    assert wait_until(lambda: publisher.matched)
+    assert wait_for(lambda: publisher.matched)
     publisher.put(msgs.clock_msg(1.0))
     assert msgs.stamp_of(latest.wait(5.0)) == pytest.approx(1.0)
     assert latest.wait(0.05, newer_than=1.5) is None  # only the old one so far
@@ -84,10 +75,10 @@ def test_presence_appears_and_withdraws(two_sessions) -> None:
     a, b = two_sessions
     lidar = a.presence("lidar")
     a.presence("camera")
-    assert wait_until(lambda: b.alive() == {"lidar", "camera"})
+    assert wait_for(lambda: b.alive() == {"lidar", "camera"})
     lidar.withdraw()
     lidar.withdraw()  # idempotent
-    assert wait_until(lambda: b.alive() == {"camera"})
+    assert wait_for(lambda: b.alive() == {"camera"})
 
 
 def test_robots_do_not_hear_each_other(bus_config) -> None:
@@ -96,7 +87,7 @@ def test_robots_do_not_hear_each_other(bus_config) -> None:
         mine = a.latest("cmd_vel")
         theirs = b.publisher("cmd_vel")
         ours = a.publisher("cmd_vel")
-        assert wait_until(lambda: ours.matched)
+        assert wait_for(lambda: ours.matched)
         theirs.put(SAMPLES["cmd_vel"])
         ours.put(msgs.twist_to_msg(msgs.msg_to_twist(SAMPLES["cmd_vel"])))
         assert mine.wait(5.0) is not None
@@ -108,11 +99,11 @@ def test_every_topic_drops_garbage_and_still_delivers(two_sessions) -> None:
     a, b = two_sessions
     latest = {name: b.latest(name) for name in bus.TOPICS}
     publishers = {name: a.publisher(name) for name in bus.TOPICS}
-    assert all(wait_until(lambda p=p: p.matched) for p in publishers.values())
+    assert all(wait_for(lambda p=p: p.matched) for p in publishers.values())
     junk = (b"\xde\xad\xbe\xef", b"\x00\x01\x00\x00" + b"\xff" * 200, b"\x00\x01\x00\x00" + b"\x00" * 200)
     for name, publisher in publishers.items():
         for payload in junk:
             publisher.put_raw(payload)
         publisher.put(SAMPLES[name])
-    assert wait_until(lambda: all(latest[name].count == 1 for name in bus.TOPICS))
-    assert wait_until(lambda: all(b.malformed[name] == len(junk) for name in bus.TOPICS))
+    assert wait_for(lambda: all(latest[name].count == 1 for name in bus.TOPICS))
+    assert wait_for(lambda: all(b.malformed[name] == len(junk) for name in bus.TOPICS))

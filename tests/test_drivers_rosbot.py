@@ -8,6 +8,7 @@ import tty
 
 import pytest
 import serial
+from conftest import wait_for
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -21,16 +22,6 @@ FAST = {"pose": 50.0, "velocity": 50.0, "battery": 20.0, "range": 20.0, "imu": 2
 CMD_VEL_FRAME = bytes.fromhex(
     "FF FE 30 00 CF 65 00 9A 99 99 99 99 99 C9 3F" + "00" * 32 + "00 00 00 00 00 00 E0 3F DC"
 )
-
-
-def wait_for(predicate, timeout: float = 3.0) -> bool:
-    """Poll until ``predicate()`` holds; False after ``timeout`` s."""
-    deadline = time.monotonic() + timeout
-    while not predicate():
-        if time.monotonic() > deadline:
-            return False
-        time.sleep(0.01)
-    return True
 
 
 @pytest.fixture

@@ -7,6 +7,7 @@ import time
 
 import numpy as np
 import pytest
+from conftest import wait_for
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -28,16 +29,6 @@ from sim.emulators.sources import SyntheticRoom
 
 ROOM = SyntheticRoom()
 REVS = 6
-
-
-def wait_for(predicate, timeout: float = 3.0) -> bool:
-    """Poll until ``predicate()`` holds; False after ``timeout`` s."""
-    deadline = time.monotonic() + timeout
-    while not predicate():
-        if time.monotonic() > deadline:
-            return False
-        time.sleep(0.01)
-    return True
 
 
 def decode_scans(data: bytes, decoder, chunk: int = 997) -> list:

@@ -13,6 +13,7 @@ import time
 
 import numpy as np
 import pytest
+from conftest import wait_for
 
 from lira_hw import bus, msgs
 from lira_hw.gamepad_profile import get_profile
@@ -20,15 +21,6 @@ from lira_hw.interfaces import Frame, GamepadState, Scan
 from lira_hw.learning.policy_set import load_policy_set
 from lira_hw.learning.strategy import make_strategy
 from lira_hw.nodes.teach import TeachNode
-
-
-def _wait(predicate, timeout=5.0):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.01)
-    return False
 
 
 class Rig:
@@ -43,7 +35,7 @@ class Rig:
         self.decisions = peer.latest("decision")
         self.cmd = peer.latest("cmd_vel")
         self.sensor_latest = self.node.sensors
-        assert _wait(lambda: all(p.matched for p in self.pubs.values()))
+        assert wait_for(lambda: all(p.matched for p in self.pubs.values()))
 
     def sensors(self, t):
         seen = {name: latest.count for name, latest in self.sensor_latest.items()}
@@ -52,13 +44,13 @@ class Rig:
         image = np.full((32, 32), 200, np.uint8)
         image[:, 14:18] = 20
         self.pubs["image"].put(msgs.frame_to_image(Frame(t, image)))
-        assert _wait(lambda: all(self.sensor_latest[n].count > seen[n] for n in seen))
+        assert wait_for(lambda: all(self.sensor_latest[n].count > seen[n] for n in seen))
 
     def joy(self, t, deadman, linear=0.0):
         axes, buttons = self.profile.encode(GamepadState(t, linear=linear, deadman=deadman))
         count = self.node.joy.count
         self.pubs["joy"].put(msgs.joy_to_msg(t, axes, buttons))
-        assert _wait(lambda: self.node.joy.count > count)
+        assert wait_for(lambda: self.node.joy.count > count)
 
 
 @pytest.fixture
@@ -73,7 +65,7 @@ def test_missing_sensors_command_zero_and_say_why(rig):
     assert tick.decision is None
     assert tick.command.is_zero()
     assert "scan none yet" in tick.reason and "image none yet" in tick.reason
-    assert _wait(lambda: rig.decisions.get() is not None)
+    assert wait_for(lambda: rig.decisions.get() is not None)
     assert "scan none yet" in rig.decisions.get()[0].reason
     assert msgs.msg_to_twist(rig.cmd.wait(2.0)).is_zero()
 
@@ -120,12 +112,12 @@ def test_ticks_follow_the_sim_clock(bus_config, policy_dir):
         stop = threading.Event()
         thread = threading.Thread(target=rig.node.run, args=(stop,), daemon=True)
         thread.start()
-        assert _wait(lambda: clock.matched)
+        assert wait_for(lambda: clock.matched)
         for k in range(5):
             t = 100.0 + 0.2 * k
             rig.sensors(t)
             clock.put(msgs.clock_msg(t))
-            assert _wait(lambda k=k: len(stamps) > k)
+            assert wait_for(lambda k=k: len(stamps) > k)
         stop.set()
         thread.join(5)
     assert stamps == pytest.approx([100.0, 100.2, 100.4, 100.6, 100.8])
@@ -142,14 +134,21 @@ def _cli(*args, config_args):
 
 def test_killing_the_teach_node_stops_the_robot_within_cmd_timeout(bus_config, policy_dir):
     """Driver node (mock base) and teach node as processes; the teach node dies while driving."""
-    sets = ["--set", f"bus.port={bus_config['bus']['port']}", "--set", f"robot.name={bus_config['robot']['name']}"]
+    sets = [
+        "--set",
+        f"bus.port={bus_config['bus']['port']}",
+        "--set",
+        f"robot.name={bus_config['robot']['name']}",
+    ]
     driver = _cli("up", "--backend", "mock", config_args=[*sets, "--set", "gamepad.enabled=false"])
     teach = None
     try:
         with bus.open_session(bus_config) as peer:
             odom = peer.latest("odom")
             assert odom.wait(20.0) is not None
-            teach = _cli("teach", "--policies", str(policy_dir), config_args=[*sets, "--set", "teach.clock=wall"])
+            teach = _cli(
+                "teach", "--policies", str(policy_dir), config_args=[*sets, "--set", "teach.clock=wall"]
+            )
             joy = peer.publisher("joy")
             profile = get_profile(bus_config["gamepad"]["profile"])
 
@@ -158,12 +157,14 @@ def test_killing_the_teach_node_stops_the_robot_within_cmd_timeout(bus_config, p
                 joy.put(msgs.joy_to_msg(time.time(), axes, buttons))
                 return msgs.msg_to_odometry(odom.get()[0]).linear > 0.1
 
-            assert _wait(moving, timeout=60.0), "the teach node never drove the base"
+            assert wait_for(moving, timeout=60.0), "the teach node never drove the base"
             teach.send_signal(signal.SIGKILL)
             killed = time.time()
             teach.wait(5)
             cmd_timeout = bus_config["base"]["cmd_timeout"]
-            assert _wait(lambda: msgs.msg_to_odometry(odom.get()[0]).linear == 0.0, timeout=cmd_timeout + 2.0)
+            assert wait_for(
+                lambda: msgs.msg_to_odometry(odom.get()[0]).linear == 0.0, timeout=cmd_timeout + 2.0
+            )
             stopped_at = msgs.stamp_of(odom.get()[0])
             # The odometry that first shows the stop is stamped by the driver node; one odom period of slack.
             assert stopped_at - killed < cmd_timeout + 1.0 / bus_config["base"]["rate"] + 0.1
