@@ -55,7 +55,7 @@ class Hyperparameters:
 
 
 def fit_hyperparameters(
-    X: np.ndarray, Y: np.ndarray, *, seed: int = 0, max_points: int = 1000, maxiter: int = 300
+    X: np.ndarray, Y: np.ndarray, *, seed: int = 0, max_points: int = 500, maxiter: int = 300
 ) -> Hyperparameters:
     """Maximise GPflow's GPR marginal likelihood (ARD SE kernel, L-BFGS-B) over all columns of Y.
 
