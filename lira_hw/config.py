@@ -162,6 +162,11 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "lidar_range_min": Key(0.15, "shortest range of the simulated LiDAR [m]", positive),
     },
     "teacher": {
+        "demo_length": Key(
+            15.0,
+            "an expert's first demonstration covers this much of its world [m] (0: all of it)",
+            non_negative,
+        ),
         "speed": Key(0.2, "the scripted teacher's cruise speed [m/s]", positive),
         "lookahead": Key(0.45, "pure-pursuit lookahead along the planned path [m]", positive),
         "clearance": Key(0.2, "gap the teacher keeps between the robot's side and an obstacle [m]", positive),

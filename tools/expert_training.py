@@ -1,11 +1,12 @@
 """Train a single-sensor expert by demonstration, in-process on the simulated world (paper Sec. IV-A).
 
-Round 0: the demonstrator drives a lap and every tick is a label (behavioural cloning), with small
-seeded perturbations of the executed command so the demonstrations also show how to recover; the
-encoder and the GP hyperparameters are fitted on them. Then the expert drives on its own while the
-demonstrator watches; wherever it takes over, those ticks are labels added to the expert's GP (its
-encoder and hyperparameters stay). Training stops when the expert covers a whole lap without a
-takeover or a collision: that is "drives the world on its own". The label count is Table I.
+Round 0: the demonstrator drives ``teacher.demo_length`` metres and every tick is a label
+(behavioural cloning), with small seeded perturbations of the executed command so the
+demonstrations also show how to recover; the encoder and the GP hyperparameters are fitted on
+them. Then the expert drives on its own while the demonstrator watches; wherever it takes over,
+those ticks are labels added to the expert's GP (its encoder and hyperparameters stay). Training
+stops when the expert covers a whole lap without a takeover or a collision: that is "drives the
+world on its own". The label count is the paper's Table I.
 """
 
 from __future__ import annotations
@@ -234,9 +235,10 @@ def _drive_round(
 ) -> RoundLap:
     """One lap: the demonstrator drives (no expert yet) or watches the expert and takes over."""
     lap, travelled = RoundLap(), 0.0
+    demo_length = float(config["teacher"]["demo_length"]) or math.inf
     for _ in range(_lap_ticks(world, config)):
         truth = world.ground_truth()
-        if truth.done:
+        if truth.done or (expert is None and truth.progress >= demo_length):
             break
         desired = demo.desired(truth)
         view = views(world, config)[sensor]

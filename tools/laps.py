@@ -26,6 +26,8 @@ from lira_hw.learning.strategy import NoviceAlone as NoviceAlone  # re-exported 
 from lira_hw.learning.strategy import Strategy
 from lira_hw.nodes.teach import TeachNode, Tick
 
+STALL = 20.0  # [s] of sim time without progress after which a lap alone has failed
+
 
 @dataclass(frozen=True)
 class TickRecord:
@@ -125,7 +127,7 @@ def run_lap(
     with bus.open_session(config) as session:
         truth = session.latest("ground_truth")
         node = TeachNode(session, config, strategy)
-        node.on_tick = _keeper(lap, truth, progress)
+        node.on_tick = _keeper(lap, truth, progress, give_up=None if teaching else stop.set)
         recorder = _recorder(session, record)
         thread = sim.start(max_ticks=limit)
         watcher = threading.Thread(target=lambda: (thread.join(), stop.set()), daemon=True)
@@ -151,15 +153,27 @@ def _tick_limit(length: float, config: Config) -> int:
 
 
 def _keeper(
-    lap: Lap, truth: bus.Latest, progress: Callable[[float, float], None] | None
+    lap: Lap,
+    truth: bus.Latest,
+    progress: Callable[[float, float], None] | None,
+    give_up: Callable[[], None] | None = None,
 ) -> Callable[[Tick], None]:
-    """The teach node's per-tick hook: pair the decision with the ground truth of its moment."""
+    """The teach node's per-tick hook: pair the decision with the ground truth of its moment.
+
+    With ``give_up``, a lap that has failed already ends early: at the first collision, or when the
+    robot made no progress along the course for ``STALL`` seconds of sim time.
+    """
+    best = [-math.inf, -math.inf]  # progress, and the sim time it was reached
 
     def keep(tick: Tick) -> None:
         value = truth.get()
         if value is None:
             return
         gt = value[0]
+        if gt.progress > best[0] + 0.05:
+            best[:] = [gt.progress, tick.stamp]
+        if give_up is not None and (gt.collisions > 0 or tick.stamp - best[1] > STALL):
+            give_up()
         d = tick.decision
         lap.ticks.append(
             TickRecord(
