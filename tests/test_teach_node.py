@@ -171,7 +171,7 @@ def test_killing_the_teach_node_stops_the_robot_within_cmd_timeout(bus_config, p
     finally:
         for proc in (teach, driver):
             if proc is not None and proc.poll() is None:
-                proc.send_signal(signal.SIGTERM)  # SIGINT may be ignored when the suite runs in the background
+                proc.send_signal(signal.SIGTERM)  # a suite run in the background ignores SIGINT
                 try:
                     proc.wait(10)
                 except subprocess.TimeoutExpired:
