@@ -19,6 +19,7 @@ import csv
 import faulthandler
 import hashlib
 import json
+import math
 import os
 import shutil
 import signal
@@ -217,6 +218,12 @@ def lap_to_json(lap: Any) -> dict[str, Any]:
         "fields": list(fields),
         "ticks": [[getattr(t, f) for f in fields] for t in lap.ticks],
     }
+
+
+def max_distance(lap: Mapping[str, Any]) -> float:
+    """How far a kept lap got from the centre line [m]: a lap can finish after leaving the course."""
+    i = lap["fields"].index("distance")
+    return max((abs(t[i]) for t in lap["ticks"]), default=math.nan)
 
 
 def lap_from_json(data: Mapping[str, Any]) -> Any:
@@ -459,6 +466,7 @@ def table2(groups: Mapping[str, Sequence[Mapping[str, Any]]]) -> list[list[str]]
                 _fmt3(_stats(r["rms_distance_m"] for r in runs), 3),
                 _fmt3(PAPER_TABLE2.get(s)),
                 f"{ok}/{len(runs)}",
+                f"{max(max_distance(r['final_lap']) for r in runs):.2f}" if runs else "n/a",
             ]
         )
     return rows
@@ -505,7 +513,13 @@ def _markdown(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
 
 
 T1_HEADER = ("Expert", "trained in", "labels (ours)", "labels (paper, sim)", "drives its world alone")
-T2_HEADER = ("Distance to the centre [m]", "ours min / mean / max", "paper min / mean / max", "drove alone")
+T2_HEADER = (
+    "Distance to the centre [m]",
+    "ours min / mean / max",
+    "paper min / mean / max",
+    "drove alone",
+    "farthest off the line [m]",
+)
 F6_HEADER = (
     "Strategy",
     "human labels per seed",
@@ -568,6 +582,7 @@ CSV_FIELDS = (
     "finished",
     "success",
     "rms_distance_m",
+    "max_distance_m",
     "teaching_laps",
     "novice_points",
     "wall_time_s",
@@ -586,6 +601,7 @@ def _csv_rows(runs: Sequence[Mapping[str, Any]]) -> Iterable[dict[str, Any]]:
             "labels_expert_total": r["labels_expert"],
             "finished": r["final_lap"]["finished"],
             "rms_distance_m": f"{r['rms_distance_m']:.4f}",
+            "max_distance_m": f"{max_distance(r['final_lap']):.4f}",
             **{k: r[k] for k in CSV_FIELDS if k in r and k not in ("seed", "strategy", "rms_distance_m")},
         }
     for r in runs:
