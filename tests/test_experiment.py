@@ -72,7 +72,7 @@ def test_experiment_writes_the_tables_and_resumes_without_recomputing(bus_config
     verdict = "yes" if human[0] < human[1] else "no"
     assert f"Does LIRA need fewer human labels than No Expert? **{verdict}**" in md
     rms = runs["lira-seed0"]["rms_distance_m"]
-    assert f"{rms:.3f} / {rms:.3f} / {rms:.3f}" in md
+    assert f"{rms:.3f} / {rms:.3f} / {rms:.3f}" in md  # the all-runs column, and the other if it drove alone
 
     with open(out / "results.csv") as f:
         rows = list(csv.DictReader(f))

@@ -463,9 +463,10 @@ def table2(groups: Mapping[str, Sequence[Mapping[str, Any]]]) -> list[list[str]]
         rows.append(
             [
                 PAPER_NAMES.get(s, s),
-                _fmt3(_stats(r["rms_distance_m"] for r in runs), 3),
+                _fmt3(_stats(r["rms_distance_m"] for r in runs if r["success"]), 3),
                 _fmt3(PAPER_TABLE2.get(s)),
                 f"{ok}/{len(runs)}",
+                _fmt3(_stats(r["rms_distance_m"] for r in runs), 3),
                 f"{max(max_distance(r['final_lap']) for r in runs):.2f}" if runs else "n/a",
             ]
         )
@@ -515,9 +516,10 @@ def _markdown(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
 T1_HEADER = ("Expert", "trained in", "labels (ours)", "labels (paper, sim)", "drives its world alone")
 T2_HEADER = (
     "Distance to the centre [m]",
-    "ours min / mean / max",
+    "ours min / mean / max (runs that drove alone)",
     "paper min / mean / max",
     "drove alone",
+    "all runs min / mean / max (an unfinished lap is RMS over the part driven)",
     "farthest off the line [m]",
 )
 F6_HEADER = (
