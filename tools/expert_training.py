@@ -62,9 +62,10 @@ def _lap_ticks(world, config: Config) -> int:
 class Avoider:
     """The LiDAR expert's demonstrator (paper: "drive straight or steer away from the obstacle").
 
-    Purely reactive, so that what it does is a function of what a LiDAR sees: straight ahead when
-    the corridor in front is clear, else away from the nearest obstacle in it, harder the closer it
-    is. While the expert drives, it takes over (for ``hold`` ticks) when an obstacle is in the
+    Reactive, so that what it does near obstacles is a function of what a LiDAR sees: away from the
+    nearest obstacle in the corridor ahead, harder the closer it is; with the corridor clear it
+    heads along the forest again (gently: the LiDAR cannot see that, so it must not dominate the
+    labels, but it keeps the demonstration among the obstacles). While the expert drives, it takes over (for ``hold`` ticks) when an obstacle is in the
     corridor and the expert steers the wrong way, when it crawls, or when it gets too close to one.
     """
 
@@ -76,6 +77,10 @@ class Avoider:
         self.margin = float(config["teacher"]["clearance"])
         self.lookahead, self.hold = lookahead, hold
         self.takeovers, self._left = 0, 0
+
+    def _heading(self, truth) -> float:
+        """The forest's direction where the robot is."""
+        return float(self.world.spec.line.heading_at(truth.progress))
 
     def _threat(self, truth) -> tuple[float, float] | None:
         """(forward, left) of the nearest obstacle in the corridor ahead, robot frame [m]."""
@@ -97,7 +102,10 @@ class Avoider:
         """Straight on, or away from the obstacle ahead (to the left when it is dead ahead or right)."""
         threat = self._threat(truth)
         if threat is None:
-            return Twist(self.speed, 0.0)
+            off = math.atan2(
+                math.sin(truth.yaw - self._heading(truth)), math.cos(truth.yaw - self._heading(truth))
+            )
+            return Twist(self.speed, float(np.clip(-0.8 * off, -0.3, 0.3)) * self.max_angular)
         fx, fy = threat
         urgency = min(1.0, max(0.0, 1.0 - fx / self.lookahead) + 0.3)
         away = -1.0 if fy > 0 else 1.0
