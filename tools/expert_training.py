@@ -65,8 +65,9 @@ class Avoider:
     Reactive, so that what it does near obstacles is a function of what a LiDAR sees: away from the
     nearest obstacle in the corridor ahead, harder the closer it is; with the corridor clear it
     heads along the forest again (gently: the LiDAR cannot see that, so it must not dominate the
-    labels, but it keeps the demonstration among the obstacles). While the expert drives, it takes over (for ``hold`` ticks) when an obstacle is in the
-    corridor and the expert steers the wrong way, when it crawls, or when it gets too close to one.
+    labels, but it keeps the demonstration among the obstacles). While the expert drives, it takes
+    over (for ``hold`` ticks) when an obstacle is in the corridor and the expert steers the wrong
+    way, when it crawls, or when it gets too close to one.
     """
 
     def __init__(self, world, config: Config, *, lookahead: float = 1.4, hold: int = 5) -> None:
