@@ -15,6 +15,10 @@ class ConfigError(LiraError, ValueError):
         self.key = key
         self.reason = reason
 
+    def __reduce__(self) -> tuple[type, tuple[str, str]]:
+        # Rebuilt from key and reason, so the error survives a trip between processes.
+        return (ConfigError, (self.key, self.reason))
+
 
 class DriverNotAvailable(LiraError, ImportError):
     """A backend or device class cannot be imported; the message names the extra to install."""

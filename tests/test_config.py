@@ -75,3 +75,16 @@ def test_printed_config_reloads_to_the_same_config(tmp_path, capsys) -> None:
     assert {s: dict(v) for s, v in got.items()} == {s: dict(v) for s, v in want.items()}
     assert got["bus"]["connect"] == ["tcp/10.0.0.2:7447"]
     assert set(tomllib.loads(text)) == set(config_mod.SCHEMA)
+
+
+def test_a_config_error_survives_pickling_between_processes() -> None:
+    import pickle
+
+    from lira_hw.errors import ConfigError
+
+    error = pickle.loads(pickle.dumps(ConfigError("sim.length", "must be >= 6")))
+    assert (error.key, error.reason, str(error)) == (
+        "sim.length",
+        "must be >= 6",
+        str(ConfigError("sim.length", "must be >= 6")),
+    )

@@ -27,6 +27,9 @@ from lira_hw.learning.strategy import Strategy
 from lira_hw.nodes.teach import TeachNode, Tick
 
 STALL = 20.0  # [s] of sim time without progress after which a lap alone has failed
+# [m] from the centre line beyond which the robot has left the course: passing an obstacle takes
+# about 0.5 m (half the obstacle, half the robot and the teacher's clearance).
+OFF_COURSE = 0.75
 
 
 @dataclass(frozen=True)
@@ -57,8 +60,13 @@ class Lap:
 
     @property
     def success(self) -> bool:
-        """The course was finished without a collision."""
-        return self.finished and self.collisions == 0
+        """The course was finished without a collision and without ever leaving it."""
+        return self.finished and self.collisions == 0 and self.max_distance <= OFF_COURSE
+
+    @property
+    def max_distance(self) -> float:
+        """Farthest the robot was from the centre line [m]."""
+        return max((abs(t.distance) for t in self.ticks), default=0.0)
 
     @property
     def rms_distance(self) -> float:
@@ -160,8 +168,8 @@ def _keeper(
 ) -> Callable[[Tick], None]:
     """The teach node's per-tick hook: pair the decision with the ground truth of its moment.
 
-    With ``give_up``, a lap that has failed already ends early: at the first collision, or when the
-    robot made no progress along the course for ``STALL`` seconds of sim time.
+    With ``give_up``, a lap that has failed already ends early: at the first collision, when the
+    robot left the course, or when it made no progress along it for ``STALL`` seconds of sim time.
     """
     best = [-math.inf, -math.inf]  # progress, and the sim time it was reached
 
@@ -172,7 +180,8 @@ def _keeper(
         gt = value[0]
         if gt.progress > best[0] + 0.05:
             best[:] = [gt.progress, tick.stamp]
-        if give_up is not None and (gt.collisions > 0 or tick.stamp - best[1] > STALL):
+        failed = gt.collisions > 0 or abs(gt.distance) > OFF_COURSE or tick.stamp - best[1] > STALL
+        if give_up is not None and failed:
             give_up()
         d = tick.decision
         lap.ticks.append(
