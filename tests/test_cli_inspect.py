@@ -7,7 +7,7 @@ import threading
 
 import numpy as np
 import pytest
-from test_bus import wait_until
+from conftest import wait_for
 from test_msgs_roundtrip import SAMPLES
 
 from lira_hw import bus, cli, msgs
@@ -82,7 +82,7 @@ def test_pub_sends_the_command_then_a_zero_twist(bus_config) -> None:
         session.subscribe("cmd_vel", lambda m: got.append(msgs.msg_to_twist(m)))
         args = ["pub", "cmd_vel", "--linear", "0.1", "--angular", "-0.4", "--rate", "20", "--duration", "0.3"]
         assert cli.main([*args, *bus_args(bus_config)]) == 0
-        assert wait_until(lambda: got and got[-1] == Twist())
+        assert wait_for(lambda: got and got[-1] == Twist())
     assert got[0] == Twist(0.1, -0.4) and len(got) >= 4
     assert all(t == Twist(0.1, -0.4) for t in got[:-1])
 

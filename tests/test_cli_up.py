@@ -8,8 +8,8 @@ import signal
 import subprocess
 
 import pytest
+from conftest import wait_for
 from mcap.reader import make_reader
-from test_bus import wait_until
 from test_driver_node_process import bus_args, lira_hw
 
 from lira_hw import cli, msgs
@@ -57,7 +57,7 @@ def test_up_record_writes_the_topics_and_the_final_stop(bus_config, tmp_path) ->
         "up", "--backend", "mock", "--record", str(path), *only_base, *bus_args(bus_config),
         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
     )  # fmt: skip
-    assert wait_until(lambda: path.exists() and path.stat().st_size > 0, timeout=30)
+    assert wait_for(lambda: path.exists() and path.stat().st_size > 0, timeout=30)
     pub = lira_hw(
         "pub",
         "cmd_vel",

@@ -9,7 +9,7 @@ import threading
 import cv2
 import numpy as np
 import pytest
-from test_bus import wait_until
+from conftest import wait_for
 
 from lira_hw import backends, bus, msgs
 from lira_hw.errors import DeviceError, DriverNotAvailable
@@ -27,13 +27,13 @@ def node_and_peer(bus_config):
         bus.open_session(bus_config) as peer,
         DriverNode(bus_config, "mock", node_session, kinds=("base",)) as node,
     ):
-        assert wait_until(lambda: "base" in node.devices)
+        assert wait_for(lambda: "base" in node.devices)
         yield node, peer
 
 
 def command_publisher(peer: bus.Session) -> bus.Publisher:
     publisher = peer.publisher("cmd_vel")
-    assert wait_until(lambda: publisher.matched)
+    assert wait_for(lambda: publisher.matched)
     return publisher
 
 
@@ -42,13 +42,11 @@ def test_cmd_vel_drives_the_base_and_odom_reports_it(node_and_peer) -> None:
     odom = peer.latest("odom")
     command_publisher(peer).put(msgs.twist_to_msg(Twist(0.1, 0.5)))
     base = node.devices["base"]
-    assert wait_until(lambda: base.last == Twist(0.1, 0.5))
-    assert wait_until(
-        lambda: (m := odom.get()) is not None and m[0].twist.twist.linear.x == pytest.approx(0.1)
-    )
+    assert wait_for(lambda: base.last == Twist(0.1, 0.5))
+    assert wait_for(lambda: (m := odom.get()) is not None and m[0].twist.twist.linear.x == pytest.approx(0.1))
     battery = peer.latest("battery").wait(5.0)
     assert battery is not None and battery.voltage == pytest.approx(12.1)
-    assert wait_until(lambda: peer.alive() == {"base"})
+    assert wait_for(lambda: peer.alive() == {"base"})
 
 
 def test_base_stops_within_cmd_timeout_after_the_last_command(node_and_peer) -> None:
@@ -58,7 +56,7 @@ def test_base_stops_within_cmd_timeout_after_the_last_command(node_and_peer) -> 
     for _ in range(6):  # 20 Hz for 0.3 s, then silence
         publisher.put(msgs.twist_to_msg(Twist(0.15, -0.3)))
         threading.Event().wait(0.05)
-    assert wait_until(lambda: base.commands and base.commands[-1].twist.is_zero(), timeout=3.0)
+    assert wait_for(lambda: base.commands and base.commands[-1].twist.is_zero(), timeout=3.0)
     moving = [c for c in base.commands if not c.twist.is_zero()]
     assert len(moving) == 6
     stop_delay = base.commands[-1].time - moving[-1].time
@@ -74,15 +72,15 @@ def test_malformed_commands_are_dropped_and_counted_and_the_node_keeps_answering
     junk = (b"", b"\xff" * 3, b"\x00\x01\x00\x00" + b"\x00" * 7, msgs.encode(msgs.clock_msg(1.0)))
     for name in ("cmd_vel", "leds"):
         publisher = peer.publisher(name)
-        assert wait_until(lambda p=publisher: p.matched)
+        assert wait_for(lambda p=publisher: p.matched)
         for payload in junk:
             publisher.put_raw(payload)
-    assert wait_until(lambda: node.session.malformed["cmd_vel"] == 4 and node.session.malformed["leds"] == 4)
+    assert wait_for(lambda: node.session.malformed["cmd_vel"] == 4 and node.session.malformed["leds"] == 4)
     assert base.commands == [] and base.indications == []
     command_publisher(peer).put(msgs.twist_to_msg(Twist(0.05, 0.25)))
     leds = peer.publisher("leds")
     leds.put(msgs.bool_msg(True))
-    assert wait_until(lambda: base.last == Twist(0.05, 0.25) and base.indications == [True])
+    assert wait_for(lambda: base.last == Twist(0.05, 0.25) and base.indications == [True])
     assert node.session.received["cmd_vel"] == 1 and node.session.received["leds"] == 1
 
 
@@ -143,10 +141,10 @@ def test_failing_device_is_reopened_with_backoff_and_presence_follows_it(
             caplog.at_level(logging.WARNING),
             DriverNode(bus_config, "flaky", node_session, kinds=("lidar",)) as node,
         ):
-            assert wait_until(lambda: node.status["lidar"].opens == 2 and scans.count >= 8, timeout=10.0)
+            assert wait_for(lambda: node.status["lidar"].opens == 2 and scans.count >= 8, timeout=10.0)
             status = node.status["lidar"]
             assert status.failures == 2 and status.state == "up"
-            assert wait_until(lambda: events == ["PUT", "DELETE", "PUT"])
+            assert wait_for(lambda: events == ["PUT", "DELETE", "PUT"])
         assert node.status["lidar"].state == "closed"
     assert "lidar read failed (1 so far): DeviceError: unplugged; reopening in 0.5 s" in caplog.text
     assert (
@@ -172,7 +170,7 @@ def test_camera_publishes_jpeg_and_the_policy_view(bus_config) -> None:
         view_msg, jpeg_msg = view.wait(5.0), jpeg.wait(5.0)
         assert joy.wait(5.0) is not None
         node.devices["gamepad"].press("deadman")
-        assert wait_until(lambda: joy.get()[0].buttons[0] == 1)
+        assert wait_for(lambda: joy.get()[0].buttons[0] == 1)
     small = msgs.image_to_frame(view_msg)
     assert small.image.shape == (32, 32) and view_msg.encoding == "mono8"
     full = msgs.compressed_to_frame(jpeg_msg)

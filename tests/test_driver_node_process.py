@@ -13,7 +13,7 @@ import time
 from pathlib import Path
 
 import pytest
-from test_bus import wait_until
+from conftest import wait_for
 
 from lira_hw import bus, msgs
 from lira_hw.interfaces import Twist
@@ -88,7 +88,7 @@ def test_signal_stops_the_base_with_a_zero_twist_and_exits(bus_config, sig) -> N
         commander = threading.Thread(target=command, daemon=True)
         commander.start()
         try:
-            assert wait_until(lambda: odoms and odoms[-1].twist.twist.linear.x == pytest.approx(0.1), 30.0)
+            assert wait_for(lambda: odoms and odoms[-1].twist.twist.linear.x == pytest.approx(0.1), 30.0)
             signalled = time.monotonic()
             node.send_signal(sig)
             node.wait(timeout=10)
