@@ -5,6 +5,7 @@ from __future__ import annotations
 import time
 
 import numpy as np
+from conftest import wait_for
 
 from lira_hw import bus, msgs
 from lira_hw.interfaces import Twist
@@ -30,6 +31,7 @@ def test_driver_node_carries_hw_scans_odometry_and_cmd_vel(bus_config):
                 cmd.put(msgs.twist_to_msg(Twist(0.15, 0.0)))
                 time.sleep(0.05)
         assert any(t[1:] == (0.15, 0.0) for t in fw.twists)
-        assert (fw.twists[-1][1:] == (0.0, 0.0) and emu.pwm == 0) or emu.scanning is None
+        # The emulators read the driver's last bytes on their own threads: give them a moment.
+        assert wait_for(lambda: (fw.twists[-1][1:] == (0.0, 0.0) and emu.pwm == 0) or emu.scanning is None)
     finite = np.isfinite(truth)
     assert np.allclose(scan.ranges[finite], truth[finite], atol=1e-3)

@@ -35,7 +35,8 @@ class Rig:
         self.decisions = peer.latest("decision")
         self.cmd = peer.latest("cmd_vel")
         self.sensor_latest = self.node.sensors
-        assert wait_for(lambda: all(p.matched for p in self.pubs.values()))
+        node_pubs = (self.node._cmd, self.node._decision)  # a put before matching reaches nobody
+        assert wait_for(lambda: all(p.matched for p in (*self.pubs.values(), *node_pubs)))
 
     def sensors(self, t):
         seen = {name: latest.count for name, latest in self.sensor_latest.items()}
