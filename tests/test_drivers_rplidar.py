@@ -148,22 +148,26 @@ def test_capsule_decoder_resyncs_after_garbage(at, junk):
     ("model", "mode", "tol_mm"), [("a1", "standard", 0.125), ("a2", "express", 0.5), ("a3", "dense", 0.5)]
 )
 def test_driver_scans_match_the_emulator(model, mode, tol_mm):
-    with (
-        RPLidarEmulator(ROOM, model=model, scan_hz=25) as emu,
-        RPLidar(emu.port, mode=mode, timeout=0.3) as lidar,
-    ):
-        scans = [lidar.read(2.0) for _ in range(3)]
-        for scan in scans:
-            assert_matches_room(scan, tol_mm)
-            assert scan.angle_min == -math.pi and len(scan.ranges) == 360
-        assert lidar.info.model == {"a1": 0x18, "a2": 0x28, "a3": 0x31}[model]
-        assert lidar.health == ("Good", 0)
-        if model == "a1":
-            assert not lidar.link.modem_control  # DTR on a pty: ENOTTY, carried on
-            assert all(cmd != 0xF0 for cmd, _ in emu.commands)
-        else:
-            assert (0xF0, b"\x94\x02") in emu.commands  # PWM 660 started the motor
-    assert emu.commands[-1] == (0x25, b"") or emu.pwm == 0 or model == "a1"
+    with RPLidarEmulator(ROOM, model=model, scan_hz=25) as emu:
+        with RPLidar(emu.port, mode=mode, timeout=0.3) as lidar:
+            _check_scans(lidar, emu, model, tol_mm)
+        # The emulator reads the driver's last bytes on its own thread: give it a moment.
+        assert wait_for(lambda: emu.commands[-1] == (0x25, b"") or emu.pwm == 0 or model == "a1")
+
+
+def _check_scans(lidar, emu, model, tol_mm):
+    """Scans match the room; info, health and motor start are what the model does."""
+    scans = [lidar.read(2.0) for _ in range(3)]
+    for scan in scans:
+        assert_matches_room(scan, tol_mm)
+        assert scan.angle_min == -math.pi and len(scan.ranges) == 360
+    assert lidar.info.model == {"a1": 0x18, "a2": 0x28, "a3": 0x31}[model]
+    assert lidar.health == ("Good", 0)
+    if model == "a1":
+        assert not lidar.link.modem_control  # DTR on a pty: ENOTTY, carried on
+        assert all(cmd != 0xF0 for cmd, _ in emu.commands)
+    else:
+        assert (0xF0, b"\x94\x02") in emu.commands  # PWM 660 started the motor
 
 
 def test_close_stops_scan_and_motor():
