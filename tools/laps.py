@@ -22,7 +22,6 @@ import numpy as np
 
 from lira_hw import bus
 from lira_hw.config import Config
-from lira_hw.learning.strategy import NoviceAlone as NoviceAlone  # re-exported for tools.experiment
 from lira_hw.learning.strategy import Strategy
 from lira_hw.nodes.teach import TeachNode, Tick
 
