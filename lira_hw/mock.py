@@ -12,6 +12,7 @@ import math
 import queue
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -113,7 +114,7 @@ class _FedDevice:
         self._next = time.monotonic()
         self.reads = 0
 
-    def take(self, timeout: float | None, make: callable) -> object:  # type: ignore[valid-type]
+    def take(self, timeout: float | None, make: Callable[[], object]) -> object:
         try:
             item = self._queue.get(timeout=0 if self._synthetic else timeout)
         except queue.Empty:

@@ -79,16 +79,6 @@ class Lap:
         return Counter(t.label_source for t in self.ticks if t.label_source)
 
     @property
-    def human_labels(self) -> int:
-        """Labels given by the human."""
-        return self.labels["human"]
-
-    @property
-    def expert_labels(self) -> int:
-        """Labels given by the experts (one of them, or their average)."""
-        return sum(n for source, n in self.labels.items() if source != "human")
-
-    @property
     def query_ticks(self) -> int:
         """Ticks on which the robot was asking."""
         return sum(t.queried for t in self.ticks)
