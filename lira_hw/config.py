@@ -112,7 +112,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "theta": Key(0.4, "a policy is confident where its normalised variance is below this", unit_interval),
         "max_points": Key(2000, "cap on the novice's data size", positive),
         "novice_lengthscale_cap": Key(
-            1.0, "cap on the novice's lengthscales, in units of each latent's spread (0: none)", non_negative
+            3.0, "cap on the novice's lengthscales, in units of each latent's spread (0: none)", non_negative
         ),
         "slowdown": Key(0.3, "command scale while the robot asks the human", unit_interval),
         "agree_tol": Key(
@@ -160,6 +160,10 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "lidar_beams": Key(130, "beams of the simulated LiDAR", positive),
         "lidar_fov_deg": Key(130.0, "field of view of the simulated LiDAR, centred ahead [deg]", positive),
         "lidar_range_min": Key(0.15, "shortest range of the simulated LiDAR [m]", positive),
+        "camera_pitch_deg": Key(
+            40.0, "the simulated camera looks down at the floor this steeply [deg]", positive
+        ),
+        "camera_fov_deg": Key(75.0, "field of view of the simulated camera [deg]", positive),
     },
     "teacher": {
         "demo_length": Key(

@@ -54,13 +54,17 @@ class LidarSpec:
 
 @dataclass(frozen=True)
 class CameraSpec:
-    """A small camera at the front of the body looking down at the floor ahead."""
+    """A small camera at the front of the body looking down at the floor ahead.
+
+    Wide and shallow enough that the line stays in view while the robot passes an obstacle on it:
+    a view with neither the line nor an obstacle in it says nothing about which way to turn.
+    """
 
     size: int = 32
     height: float = 0.20
     forward: float = 0.10
-    pitch: float = math.radians(50.0)
-    fov_deg: float = 60.0
+    pitch: float = math.radians(40.0)
+    fov_deg: float = 75.0
 
 
 @dataclass(frozen=True)
@@ -160,7 +164,11 @@ class SimWorld:
                 range_min=sim["lidar_range_min"],
                 range_max=config["lidar"]["range_max"],
             ),
-            camera=CameraSpec(size=config["observation"]["image_size"]),
+            camera=CameraSpec(
+                size=config["observation"]["image_size"],
+                pitch=math.radians(sim["camera_pitch_deg"]),
+                fov_deg=sim["camera_fov_deg"],
+            ),
             odom_noise=sim["odom_noise"],
         )
 

@@ -56,11 +56,12 @@ def test_lidar_sees_obstacles_but_not_the_painted_line():
 def test_camera_is_dark_on_the_line_and_light_elsewhere():
     with SimWorld(make_world("paper-course", 0)) as world, SimCamera(world) as camera:
         on_line = camera.read().image
-        world.set_pose(1.5, 0.8, 0.0)  # on the straight lead-in, 0.8 m left of the line
+        world.set_pose(1.5, 0.8, math.pi / 2)  # 0.8 m left of the lead-in, facing away from it
         off_line = camera.read().image
     assert on_line.shape == (32, 32) and on_line.dtype == np.uint8
-    centre, edges = on_line[:, 14:18], np.hstack([on_line[:, :6], on_line[:, -6:]])
-    assert centre.max() < 40
+    near, edges = on_line[16:, 14:18], np.hstack([on_line[:, :6], on_line[:, -6:]])
+    assert near.max() < 40  # the line fills the middle of the near half ...
+    assert (on_line[:, 12:20] < 40).any(axis=1).all()  # ... and runs through every row
     assert edges.min() > 180
     assert off_line.min() > 180
 

@@ -155,7 +155,9 @@ def make_novice(experts: Sequence[GPPolicy], config: Mapping[str, Any]) -> GPPol
     makes a latent the expert's action does not depend on nearly flat, which is right for the
     expert's prediction but wrong for the novice's confidence: the novice must notice a new
     situation in any latent (an obstacle the camera expert never saw), or it is confident where it
-    has never been. The signal and noise variances are the experts' means (in units of the limits).
+    has never been. Too short a cap (1) is as bad the other way: in 16 latents every view is new, so
+    the novice stays unsure and its mean falls to zero. The signal and noise variances are the
+    experts' means (in units of the limits).
     """
     if not experts:
         raise ValueError("the novice needs at least one expert")
