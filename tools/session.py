@@ -164,11 +164,10 @@ def run(args: argparse.Namespace, config: Config) -> int:
     console = Console()
     started = time.monotonic()
     overrides: dict[str, Any] = {"sim.world": "paper-course", **(QUICK if args.quick else {})}
-    if args.seed is not None:
-        overrides["sim.seed"] = args.seed
     if args.gui:
         overrides["sim.gui"] = True
-    config = config.with_overrides(overrides)
+    trained = config.with_overrides(overrides)  # experts: their worlds' layout does not follow --seed
+    config = trained if args.seed is None else trained.with_overrides({"sim.seed": args.seed})
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     policies = Path(args.policies) if args.policies else out / "experts"
@@ -177,7 +176,7 @@ def run(args: argparse.Namespace, config: Config) -> int:
 
     console.rule("experts")
     experts, session.expert_reports = load_or_train_experts(
-        config,
+        trained,
         policies,
         retrain=args.retrain,
         say=console.print,
