@@ -130,6 +130,14 @@ def test_split_by_size_gives_numbered_files_that_read_back_as_one_log(bus_config
     assert counts == {"/scan": 40, "/odom": 40}
 
 
+def test_wait_written_waits_for_the_last_messages_in_flight(bus_config, tmp_path):
+    with bus.open_session(bus_config) as s, Recorder(s, tmp_path / "tail.mcap", topics=["scan"]) as rec:
+        publish(s, ["scan"], 3)
+        assert rec.wait_written({"scan": 3}, timeout=5.0)
+        assert not rec.wait_written({"scan": 4}, timeout=0.2)  # a fourth never comes
+    assert len(list(Log(tmp_path / "tail.mcap").raw())) == 3
+
+
 def test_malformed_messages_are_counted_and_not_written(bus_config, tmp_path):
     path = tmp_path / "bad.mcap"
     with bus.open_session(bus_config) as s, Recorder(s, path, topics=["scan", "joy"]) as rec:

@@ -135,6 +135,7 @@ def run_lap(
             stop.set()
             thread.join(timeout=10)
             if recorder is not None:
+                recorder.wait_written({"decision": node.ticks, "cmd_vel": node.ticks + 1}, timeout=2.0)
                 recorder.close()
         lap.stale_ticks = node.stale_ticks
     final = sim.truth

@@ -16,7 +16,7 @@ import queue
 import threading
 import time
 from collections import Counter
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
@@ -183,6 +183,18 @@ class Recorder:
             self._thread.join()
         if self.error is not None:
             raise LiraError(f"recording to {self.path} failed: {self.error}") from self.error
+
+    def wait_written(self, counts: Mapping[str, int], timeout: float) -> bool:
+        """Wait until at least ``counts[topic]`` messages of each topic are written; False on timeout.
+
+        Close only drains what has arrived: a run's last messages may still be in flight on the bus.
+        """
+        deadline = time.monotonic() + timeout
+        while any(self.stats.written[topic] < n for topic, n in counts.items()):
+            if time.monotonic() > deadline:
+                return False
+            time.sleep(0.01)
+        return True
 
     def __enter__(self) -> Self:
         return self.start()
