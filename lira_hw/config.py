@@ -109,7 +109,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "image_size": Key(32, "side of the policy's square grayscale image [px]", positive),
     },
     "learning": {
-        "theta": Key(0.4, "a policy is confident where its normalised variance is below this", unit_interval),
+        "theta": Key(0.2, "a policy is confident where its normalised variance is below this", unit_interval),
         "max_points": Key(2000, "cap on the novice's data size", positive),
         "novice_lengthscale_cap": Key(
             3.0, "cap on the novice's lengthscales, in units of each latent's spread (0: none)", non_negative

@@ -100,7 +100,11 @@ def test_one_confident_expert_acts_and_labels_the_novice(lira):
 def test_far_more_confident_expert_wins_over_a_doubtful_one(lira):
     camera = lira.experts["camera"]
     # Just past the camera's data it is still "confident" (s < theta) but far less than the LiDAR.
-    xc = next(x for x in np.linspace(1.0, 1.5, 501) if 0.3 < camera.predict({"camera": [x]}).variance < THETA)
+    xc = next(
+        x
+        for x in np.linspace(1.0, 1.5, 501)
+        if 0.75 * THETA < camera.predict({"camera": [x]}).variance < THETA
+    )
     d = lira.decide(obs(0.5, xc), human())
     assert d.policy_variance[2] < THETA and d.policy_variance[1] < 0.01
     assert d.source == "expert:lidar" and not d.queried, d.reason
