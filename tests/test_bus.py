@@ -101,9 +101,9 @@ def test_every_topic_drops_garbage_and_still_delivers(two_sessions) -> None:
     publishers = {name: a.publisher(name) for name in bus.TOPICS}
     assert all(wait_for(lambda p=p: p.matched) for p in publishers.values())
     junk = (b"\xde\xad\xbe\xef", b"\x00\x01\x00\x00" + b"\xff" * 200, b"\x00\x01\x00\x00" + b"\x00" * 200)
-    for name, publisher in publishers.items():
+    for name, publisher in publishers.items():  # a topic at a time: no burst of 76 to queue at once
         for payload in junk:
             publisher.put_raw(payload)
         publisher.put(SAMPLES[name])
-    assert wait_for(lambda: all(latest[name].count == 1 for name in bus.TOPICS))
+        assert wait_for(lambda name=name: latest[name].count == 1), name
     assert wait_for(lambda: all(b.malformed[name] == len(junk) for name in bus.TOPICS))
