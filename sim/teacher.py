@@ -216,14 +216,13 @@ def plan_offsets(
             trial = _merge(offset, bump)
             gap = _min_gap(s, trial, placed, robot)
             steep = round(float(np.max(np.abs(np.diff(trial)))) / (s[1] - s[0]), 1)
-            options.append(
-                (gap >= params.clearance - 0.01, -steep, round(gap, 3), -abs(target), target, trial, bump)
-            )
-        options.sort(key=lambda o: o[:5], reverse=True)
-        offset = options[0][5]
+            rank = (gap >= params.clearance - 0.01, -steep, round(gap, 3), -abs(target), target)
+            options.append((rank, target, trial, bump))
+        options.sort(key=lambda o: o[0], reverse=True)
+        (_, target, offset, bump), (_, _, _, other_bump) = options
         reach = plateau + params.ramp
-        side = math.copysign(1.0, options[0][4] - d_o)
-        chosen.append((options[0][6], options[1][6], s_o - reach, s_o + reach, d_o, side))
+        side = math.copysign(1.0, target - d_o)
+        chosen.append((bump, other_bump, s_o - reach, s_o + reach, d_o, side))
     swerves = []
     for i, (bump, other_bump, start, end, d_o, side) in enumerate(chosen):
         other = np.zeros_like(s)

@@ -19,7 +19,6 @@ import csv
 import faulthandler
 import hashlib
 import json
-import math
 import os
 import shutil
 import signal
@@ -218,12 +217,6 @@ def lap_to_json(lap: Any) -> dict[str, Any]:
         "fields": list(fields),
         "ticks": [[getattr(t, f) for f in fields] for t in lap.ticks],
     }
-
-
-def max_distance(lap: Mapping[str, Any]) -> float:
-    """How far a kept lap got from the centre line [m]: a lap can finish after leaving the course."""
-    i = lap["fields"].index("distance")
-    return max((abs(t[i]) for t in lap["ticks"]), default=math.nan)
 
 
 def lap_from_json(data: Mapping[str, Any]) -> Any:
@@ -467,7 +460,7 @@ def table2(groups: Mapping[str, Sequence[Mapping[str, Any]]]) -> list[list[str]]
                 _fmt3(PAPER_TABLE2.get(s)),
                 f"{ok}/{len(runs)}",
                 _fmt3(_stats(r["rms_distance_m"] for r in runs), 3),
-                f"{max(max_distance(r['final_lap']) for r in runs):.2f}" if runs else "n/a",
+                f"{max(lap_from_json(r['final_lap']).max_distance for r in runs):.2f}" if runs else "n/a",
             ]
         )
     return rows
@@ -603,7 +596,7 @@ def _csv_rows(runs: Sequence[Mapping[str, Any]]) -> Iterable[dict[str, Any]]:
             "labels_expert_total": r["labels_expert"],
             "finished": r["final_lap"]["finished"],
             "rms_distance_m": f"{r['rms_distance_m']:.4f}",
-            "max_distance_m": f"{max_distance(r['final_lap']):.4f}",
+            "max_distance_m": f"{lap_from_json(r['final_lap']).max_distance:.4f}",
             **{k: r[k] for k in CSV_FIELDS if k in r and k not in ("seed", "strategy", "rms_distance_m")},
         }
     for r in runs:

@@ -25,6 +25,7 @@ from lira_hw.config import Config
 from lira_hw.interfaces import Twist
 from lira_hw.learning.observation import camera_view, lidar_view
 from lira_hw.learning.policy import GPPolicy, encode_views, train_expert
+from sim.teacher import wrap
 
 LOG = logging.getLogger(__name__)
 SENSOR_WORLDS = {"lidar": "forest", "camera": "line"}
@@ -103,9 +104,7 @@ class Avoider:
         """Straight on, or away from the obstacle ahead (to the left when it is dead ahead or right)."""
         threat = self._threat(truth)
         if threat is None:
-            off = math.atan2(
-                math.sin(truth.yaw - self._heading(truth)), math.cos(truth.yaw - self._heading(truth))
-            )
+            off = wrap(truth.yaw - self._heading(truth))
             return Twist(self.speed, float(np.clip(-0.8 * off, -0.3, 0.3)) * self.max_angular)
         fx, fy = threat
         urgency = min(1.0, max(0.0, 1.0 - fx / self.lookahead) + 0.3)
