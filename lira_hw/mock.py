@@ -19,6 +19,7 @@ import numpy as np
 
 from lira_hw.config import Config
 from lira_hw.errors import DeviceTimeout
+from lira_hw.geometry import unicycle, wrap_angle
 from lira_hw.interfaces import (
     Base,
     Camera,
@@ -76,15 +77,8 @@ class MockBase(Base):
         if self._pose_time is not None:
             dt = now - self._pose_time
             p, cmd = self._pose, self.commands[-1].twist if self.commands else Twist()
-            yaw = p.yaw + cmd.angular * dt
-            self._pose = Odometry(
-                stamp=now,
-                x=p.x + cmd.linear * math.cos(p.yaw) * dt,
-                y=p.y + cmd.linear * math.sin(p.yaw) * dt,
-                yaw=math.atan2(math.sin(yaw), math.cos(yaw)),
-                linear=cmd.linear,
-                angular=cmd.angular,
-            )
+            x, y, yaw = unicycle(p.x, p.y, p.yaw, cmd.linear, cmd.angular, dt)
+            self._pose = Odometry(now, x, y, wrap_angle(yaw), cmd.linear, cmd.angular)
         self._pose_time = now
 
     def _odometry(self) -> Odometry:

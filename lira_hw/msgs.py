@@ -14,6 +14,7 @@ import numpy as np
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from lira_hw.errors import ProtocolError
+from lira_hw.geometry import quaternion_of_yaw, yaw_of_quaternion
 from lira_hw.interfaces import Frame, Imu, Odometry, Range, Scan, Twist
 
 DECISION_MSG = """\
@@ -218,12 +219,9 @@ def compressed_to_frame(msg: Any) -> Frame:
     return Frame(seconds(msg.header.stamp), img, msg.header.frame_id)
 
 
-def _quaternion_of_yaw(yaw: float) -> Any:
-    return T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=math.sin(yaw / 2), w=math.cos(yaw / 2))
-
-
-def _yaw_of_quaternion(q: Any) -> float:
-    return math.atan2(2 * (q.w * q.z + q.x * q.y), 1 - 2 * (q.y * q.y + q.z * q.z))
+def _quaternion(q: tuple[float, float, float, float]) -> Any:
+    x, y, z, w = q
+    return T["geometry_msgs/msg/Quaternion"](x=float(x), y=float(y), z=float(z), w=float(w))
 
 
 def _vector3(x: float = 0.0, y: float = 0.0, z: float = 0.0) -> Any:
@@ -247,7 +245,7 @@ def odometry_to_msg(odom: Odometry) -> Any:
     """``nav_msgs/Odometry`` of an ``Odometry``."""
     pose = T["geometry_msgs/msg/Pose"](
         position=T["geometry_msgs/msg/Point"](x=float(odom.x), y=float(odom.y), z=0.0),
-        orientation=_quaternion_of_yaw(odom.yaw),
+        orientation=_quaternion(quaternion_of_yaw(odom.yaw)),
     )
     twist = T["geometry_msgs/msg/Twist"](linear=_vector3(odom.linear), angular=_vector3(z=odom.angular))
     covariance = np.zeros(36, dtype=np.float64)
@@ -262,11 +260,12 @@ def odometry_to_msg(odom: Odometry) -> Any:
 def msg_to_odometry(msg: Any) -> Odometry:
     """An ``Odometry`` of a ``nav_msgs/Odometry``."""
     p, t = msg.pose.pose, msg.twist.twist
+    q = p.orientation
     return Odometry(
         stamp=seconds(msg.header.stamp),
         x=float(p.position.x),
         y=float(p.position.y),
-        yaw=_yaw_of_quaternion(p.orientation),
+        yaw=yaw_of_quaternion(q.x, q.y, q.z, q.w),
         linear=float(t.linear.x),
         angular=float(t.angular.z),
         frame_id=msg.header.frame_id,
@@ -323,11 +322,10 @@ def range_to_msg(reading: Range) -> Any:
 
 def imu_to_msg(imu: Imu) -> Any:
     """``sensor_msgs/Imu`` of an ``Imu`` (covariances unknown: zero)."""
-    x, y, z, w = imu.orientation
     zeros = np.zeros(9, dtype=np.float64)
     return T["sensor_msgs/msg/Imu"](
         header=header(imu.stamp, imu.frame_id),
-        orientation=T["geometry_msgs/msg/Quaternion"](x=float(x), y=float(y), z=float(z), w=float(w)),
+        orientation=_quaternion(imu.orientation),
         orientation_covariance=zeros,
         angular_velocity=_vector3(*imu.angular_velocity),
         angular_velocity_covariance=zeros.copy(),

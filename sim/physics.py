@@ -22,6 +22,7 @@ import numpy as np
 
 from lira_hw.config import Config
 from lira_hw.errors import DeviceError, DriverNotAvailable
+from lira_hw.geometry import unicycle, wrap_angle
 from lira_hw.interfaces import Frame, Odometry, Scan, Twist
 from sim.world import Obstacle, WorldSpec, world_from_config
 
@@ -360,7 +361,7 @@ class SimWorld:
     def odometry(self) -> Odometry:
         """Wheel odometry (with the configured relative noise) in the odom frame, from the start pose."""
         x, y, yaw, v, w = self._odom
-        return Odometry(self.clock(), x, y, math.atan2(math.sin(yaw), math.cos(yaw)), v, w)
+        return Odometry(self.clock(), x, y, wrap_angle(yaw), v, w)
 
     def clearance(self) -> float:
         """Gap between the body and the nearest obstacle [m] (inf without obstacles within 3 m)."""
@@ -380,7 +381,7 @@ class SimWorld:
                 seed=spec.seed,
                 x=self._x,
                 y=self._y,
-                yaw=math.atan2(math.sin(self._yaw), math.cos(self._yaw)),
+                yaw=wrap_angle(self._yaw),
                 distance=proj.distance,
                 progress=proj.progress,
                 course_length=spec.length,
@@ -418,15 +419,6 @@ class SimWorld:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
-
-
-def unicycle(x: float, y: float, yaw: float, v: float, w: float, dt: float) -> tuple[float, float, float]:
-    """The exact pose after driving ``v``, ``w`` for ``dt`` (an arc, or a straight when w = 0)."""
-    if abs(w) < 1e-9:
-        return x + v * dt * math.cos(yaw), y + v * dt * math.sin(yaw), yaw
-    yaw2 = yaw + w * dt
-    r = v / w
-    return x + r * (math.sin(yaw2) - math.sin(yaw)), y - r * (math.cos(yaw2) - math.cos(yaw)), yaw2
 
 
 def ribbon(spec: WorldSpec, z: float) -> tuple[list[list[float]], list[int]]:

@@ -34,6 +34,7 @@ from drivers.rosbot.rosserial import (
 from drivers.serial_link import SerialLink
 from lira_hw.config import Config
 from lira_hw.errors import DeviceError
+from lira_hw.geometry import yaw_of_quaternion
 from lira_hw.interfaces import Base, Imu, Odometry, Range, Twist
 
 log = logging.getLogger(__name__)
@@ -50,11 +51,6 @@ class TopicInfo:
     msgtype: str
     md5: str
     buffer_size: int
-
-
-def yaw_of(qx: float, qy: float, qz: float, qw: float) -> float:
-    """Yaw [rad] of a quaternion."""
-    return math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
 
 
 class RosbotBase(Base):
@@ -336,7 +332,8 @@ class RosbotBase(Base):
             if name == "pose" and typ == "geometry_msgs/PoseStamped":
                 p, q = m["pose"]["position"], m["pose"]["orientation"]
                 lin, ang = self._velocity
-                self._pose = Odometry(stamp, p["x"], p["y"], yaw_of(q["x"], q["y"], q["z"], q["w"]), lin, ang)
+                yaw = yaw_of_quaternion(q["x"], q["y"], q["z"], q["w"])
+                self._pose = Odometry(stamp, p["x"], p["y"], yaw, lin, ang)
             elif name == "velocity" and typ == "geometry_msgs/Twist":
                 self._velocity = (m["linear"]["x"], m["angular"]["z"])
                 if self._pose is not None:

@@ -28,6 +28,7 @@ from drivers.rosbot.rosserial import (
     FrameParser,
     encode_frame,
 )
+from lira_hw.geometry import quaternion_of_yaw, unicycle, wrap_angle
 from sim.emulators.pty_device import PtyDevice
 from sim.emulators.sources import BaseSource, SyntheticRoom
 
@@ -235,12 +236,8 @@ class RosbotFirmware(PtyDevice):
             self.target = (0.0, 0.0)
         self.source.step(dt, *self.target)
         v, w = self.source.velocity()
-        x, y, yaw = self.odom
-        self.odom = [
-            x + v * math.cos(yaw) * dt,
-            y + v * math.sin(yaw) * dt,
-            math.atan2(math.sin(yaw + w * dt), math.cos(yaw + w * dt)),
-        ]
+        x, y, yaw = unicycle(*self.odom, v, w, dt)
+        self.odom = [x, y, wrap_angle(yaw)]
         for i, side in enumerate((-1, 1, -1, 1)):
             self.wheels[i] += (v + side * w * ROBOT_WIDTH / 2) / WHEEL_RADIUS * dt
         if not self.configured:
@@ -260,7 +257,7 @@ class RosbotFirmware(PtyDevice):
     def _send(self, topic: str, v: float, w: float) -> None:
         x, y, yaw = self.odom
         if topic == "pose":
-            q = {"z": math.sin(yaw / 2), "w": math.cos(yaw / 2)}
+            q = dict(zip("xyzw", quaternion_of_yaw(yaw), strict=True))
             self._publish(
                 "pose",
                 {"header": self._header("odom"), "pose": {"position": {"x": x, "y": y}, "orientation": q}},
@@ -291,7 +288,7 @@ class RosbotFirmware(PtyDevice):
                     },
                 )
         elif topic == "imu":
-            q = {"z": math.sin(yaw / 2), "w": math.cos(yaw / 2)}
+            q = dict(zip("xyzw", quaternion_of_yaw(yaw), strict=True))
             self._publish(
                 "imu",
                 {

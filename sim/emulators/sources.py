@@ -12,6 +12,8 @@ from typing import Protocol
 
 import numpy as np
 
+from lira_hw.geometry import unicycle, wrap_angle
+
 
 class RangeSource(Protocol):
     """What the lidar sees."""
@@ -81,13 +83,11 @@ class SyntheticRoom:
 
     def step(self, dt: float, linear: float, angular: float) -> None:
         """Unicycle motion, stopped by the walls."""
-        yaw = self.yaw + angular * dt
-        x = self.x + linear * math.cos(self.yaw) * dt
-        y = self.y + linear * math.sin(self.yaw) * dt
+        x, y, yaw = unicycle(self.x, self.y, self.yaw, linear, angular, dt)
         margin = 0.15
         if abs(x) < self.half[0] - margin and abs(y) < self.half[1] - margin:
             self.x, self.y = x, y
-        self.yaw = math.atan2(math.sin(yaw), math.cos(yaw))
+        self.yaw = wrap_angle(yaw)
         self._v = (linear, angular)
         self.voltage = max(10.5, self.voltage - 1e-5 * dt)
 
