@@ -16,15 +16,29 @@ from types import MappingProxyType
 from typing import Any
 
 from lira_hw.errors import ConfigError
+from lira_hw.gamepad_profile import PROFILES
 
 
 @dataclass(frozen=True)
 class Key:
-    """A config key: its default, a one-line meaning, and an optional check returning a reason or None."""
+    """A config key: its default, a one-line meaning, an optional check returning a reason or None,
+    and, for a key that names one of a fixed set, the choices (declared here once; checked, shown in
+    ``lira-hw config`` and offered to the command line by ``choices()``)."""
 
     default: Any
     help: str
     check: Callable[[Any], str | None] | None = None
+    choices: tuple[str, ...] = ()
+
+    def reason(self, value: Any) -> str | None:
+        """Why ``value`` is refused, or None."""
+        if self.choices and value not in self.choices:
+            return f"must be one of {', '.join(self.choices)}"
+        return self.check(value) if self.check else None
+
+    def describe(self) -> str:
+        """The help line, with the choices where the key has them."""
+        return f"{self.help} ({' | '.join(self.choices)})" if self.choices else self.help
 
 
 def positive(value: float) -> str | None:
@@ -39,19 +53,12 @@ def unit_interval(value: float) -> str | None:
     return None if 0 <= value <= 1 else "must be in [0, 1]"
 
 
-def one_of(*choices: str) -> Callable[[Any], str | None]:
-    def check(value: str) -> str | None:
-        return None if value in choices else f"must be one of {', '.join(choices)}"
-
-    return check
-
-
 SCHEMA: dict[str, dict[str, Key]] = {
     "robot": {
         "name": Key("rosbot", "robot name: the bus keys are lira/<name>/<topic>"),
     },
     "bus": {
-        "mode": Key("peer", "zenoh mode", one_of("peer", "client", "router")),
+        "mode": Key("peer", "zenoh mode", choices=("peer", "client", "router")),
         "port": Key(7447, "loopback rendezvous port that local lira-hw processes share", positive),
         "listen": Key([], "extra endpoints to listen on, e.g. tcp/0.0.0.0:7447 to teach from a laptop"),
         "connect": Key([], "endpoints to connect to (another robot, a laptop, a zenoh router)"),
@@ -76,8 +83,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "enabled": Key(True, "open the lidar"),
         "port": Key("/dev/ttyRPLIDAR", "serial port of the RPLiDAR"),
         "baudrate": Key(115200, "115200 for A1/A2M8, 256000 for A2M12/A3", positive),
-        "model": Key("auto", "auto, a1, a2 or a3", one_of("auto", "a1", "a2", "a3")),
-        "mode": Key("standard", "scan mode", one_of("standard", "express", "dense")),
+        "model": Key("auto", "RPLiDAR model; auto asks the device", choices=("auto", "a1", "a2", "a3")),
+        "mode": Key("standard", "scan mode", choices=("standard", "express", "dense")),
         "range_max": Key(12.0, "longest valid range [m]", positive),
         "beams": Key(360, "evenly spaced angles per revolution (a bin with no sample is inf)", positive),
         "pwm": Key(660, "motor PWM for A2/A3 (SET_MOTOR_PWM, 0-1023)", positive),
@@ -94,7 +101,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
     },
     "gamepad": {
         "enabled": Key(True, "open the gamepad"),
-        "profile": Key("f710-d", "button and axis layout: f710-d, f710-x or xbox"),
+        "profile": Key("f710-d", "button and axis layout", choices=tuple(PROFILES)),
         "index": Key(0, "joystick index", non_negative),
         "deadzone": Key(0.05, "stick deadzone", unit_interval),
         "timeout": Key(
@@ -130,17 +137,19 @@ SCHEMA: dict[str, dict[str, Key]] = {
     },
     "teach": {
         "rate": Key(5.0, "decision rate [Hz]", positive),
-        "strategy": Key("lira", "lira, no-expert or averaging", one_of("lira", "no-expert", "averaging")),
+        "strategy": Key(
+            "lira", "what decides when the novice is unsure", choices=("lira", "no-expert", "averaging")
+        ),
         "stale_after": Key(0.5, "never drive on a sensor older than this [s]", positive),
         "policies": Key("policies", "directory of the policy set"),
         "clock": Key(
             "auto",
-            "tick on the sim's clock topic (sim), the wall clock (wall), or whichever is there (auto)",
-            one_of("auto", "sim", "wall"),
+            "tick on the sim's clock topic, the wall clock, or whichever is there",
+            choices=("auto", "sim", "wall"),
         ),
     },
     "sim": {
-        "world": Key("paper-course", "line, forest or paper-course"),
+        "world": Key("paper-course", "world layout", choices=("line", "forest", "paper-course")),
         "seed": Key(0, "world layout seed", non_negative),
         "lockstep": Key(True, "step only when the tick's cmd_vel came (else follow the wall clock)"),
         "step_timeout": Key(1.0, "in lockstep, step anyway after this long without cmd_vel [s]", positive),
@@ -190,7 +199,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
         ),
     },
     "record": {
-        "compression": Key("lz4", "chunk compression", one_of("lz4", "zstd", "none")),
+        "compression": Key("lz4", "chunk compression", choices=("lz4", "zstd", "none")),
         "chunk_size": Key(1 << 20, "chunk size [bytes]", positive),
         "dir": Key("logs", "directory for recordings"),
         "chunk_time": Key(1.0, "close a chunk at least this often (bounds what a crash loses) [s]", positive),
@@ -234,7 +243,7 @@ class Config(Mapping[str, Mapping[str, Any]]):
         for section, values in self._sections.items():
             lines.append(f"[{section}]")
             for key, value in values.items():
-                lines.append(f"{key} = {_toml_value(value)}  # {SCHEMA[section][key].help}")
+                lines.append(f"{key} = {_toml_value(value)}  # {SCHEMA[section][key].describe()}")
             lines.append("")
         return "\n".join(lines)
 
@@ -261,6 +270,12 @@ def load(path: str | Path | None = None, overrides: Iterable[str] = ()) -> Confi
             flat.update({f"{section}.{key}": value for key, value in values.items()})
         config = config.with_overrides(flat)
     return config.with_overrides(dict(parse_override(text) for text in overrides))
+
+
+def choices(dotted: str) -> tuple[str, ...]:
+    """The values ``section.key`` may take (for a command line's ``choices=``); () for a free key."""
+    section, key = _split(dotted)
+    return SCHEMA[section][key].choices
 
 
 def parse_override(text: str) -> tuple[str, Any]:
@@ -294,7 +309,7 @@ def _checked(dotted: str, value: Any) -> Any:
         value = str(value)  # a camera index written as a number
     if not isinstance(value, expected) or (expected is int and isinstance(value, bool)):
         raise ConfigError(dotted, f"must be {expected.__name__}, got {type(value).__name__} {value!r}")
-    reason = spec.check(value) if spec.check else None
+    reason = spec.reason(value)
     if reason:
         raise ConfigError(dotted, f"{reason}, got {value!r}")
     return value

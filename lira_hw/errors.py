@@ -32,6 +32,10 @@ class DeviceTimeout(DeviceError, TimeoutError):
     """A device did not answer in time."""
 
 
+class DeviceLost(DeviceError):
+    """The link to a device went away (a pulled cable, a closed port); reopening may bring it back."""
+
+
 class DeviceClosed(LiraError, RuntimeError):
     """A method was called on a device that was already closed."""
 
@@ -42,3 +46,15 @@ class ProtocolError(LiraError, ValueError):
 
 class PolicyError(LiraError, ValueError):
     """A policy directory is missing, broken or was written by an incompatible version."""
+
+
+class LogNotFound(LiraError, FileNotFoundError):
+    """There is no MCAP log at the path given."""
+
+
+class RelearnError(LiraError, ValueError):
+    """A log holds nothing to relearn from, or the logs and expert sets do not make a policy set."""
+
+
+class ExperimentError(LiraError, RuntimeError):
+    """A run of the experiment failed; the message names the run and the cause (picklable, one arg)."""

@@ -243,6 +243,13 @@ class Base(Device):
         clock: Clock = wall_clock,
         watchdog_thread: bool = True,
     ) -> None:
+        for name, value in (
+            ("max_linear", max_linear),
+            ("max_angular", max_angular),
+            ("cmd_timeout", cmd_timeout),
+        ):
+            if not value > 0:  # NaN too: a base without a limit or a watchdog is refused
+                raise ValueError(f"{type(self).__name__}: {name} must be > 0, got {value!r}")
         self.max_linear = float(max_linear)
         self.max_angular = float(max_angular)
         self.cmd_timeout = float(cmd_timeout)

@@ -24,13 +24,9 @@ from mcap.records import Channel, Chunk, Message, Schema
 from mcap.stream_reader import StreamReader, breakup_chunk
 
 from lira_hw import msgs
-from lira_hw.errors import LiraError, ProtocolError
+from lira_hw.errors import LogNotFound, ProtocolError
 
 PathLike = str | Path
-
-
-class LogNotFound(LiraError, FileNotFoundError):
-    """There is no MCAP log at the path given."""
 
 
 # What a torn tail can raise inside the mcap reader: short reads, bad lengths, broken compressed

@@ -24,6 +24,12 @@ from lira_hw.errors import ConfigError
         ("learning.theta=1.5", "learning.theta", "must be in [0, 1]"),
         ("camera.enabled=3", "camera.enabled", "must be bool"),
         ("base.rate", "base.rate", "section.key=value"),
+        ("gamepad.profile=nope", "gamepad.profile", "must be one of f710-d, f710-x, xbox"),
+        ("sim.world=nowhere", "sim.world", "must be one of line, forest, paper-course"),
+        ("teach.strategy=guess", "teach.strategy", "must be one of lira, no-expert, averaging"),
+        ("lidar.model=a9", "lidar.model", "must be one of auto, a1, a2, a3"),
+        ("base.max_linear=0", "base.max_linear", "must be > 0"),
+        ("base.max_angular=-1", "base.max_angular", "must be > 0"),
     ],
 )
 def test_bad_override_is_refused_naming_the_key(override: str, key: str, reason: str) -> None:
@@ -88,3 +94,20 @@ def test_a_config_error_survives_pickling_between_processes() -> None:
         "must be >= 6",
         str(ConfigError("sim.length", "must be >= 6")),
     )
+
+
+def test_each_choice_list_is_the_one_its_registry_knows() -> None:
+    """A key's choices are declared once, in the schema; the registries that serve them agree."""
+    from lira_hw.gamepad_profile import PROFILES
+    from lira_hw.learning.strategy import STRATEGIES
+    from sim.world import WORLDS
+
+    assert config_mod.choices("gamepad.profile") == tuple(PROFILES)
+    assert set(config_mod.choices("teach.strategy")) == set(STRATEGIES)
+    assert config_mod.choices("sim.world") == tuple(WORLDS)
+    assert config_mod.choices("robot.name") == ()
+
+
+def test_printed_config_lists_the_choices_of_a_key(capsys) -> None:
+    assert cli.main(["config"]) == 0
+    assert 'profile = "f710-d"  # button and axis layout (f710-d | f710-x | xbox)' in capsys.readouterr().out

@@ -37,7 +37,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from rich.table import Table
 
 from lira_hw.config import Config
-from lira_hw.errors import LiraError
+from lira_hw.errors import ExperimentError, LiraError
 
 STRATEGIES = ("no-expert", "averaging", "lira")
 QUICK = {"sim.length": 25.0}
@@ -105,10 +105,6 @@ def _private_bus(config: Config) -> Config:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     return config.with_overrides({"bus.port": port, "robot.name": f"experiment{os.getpid()}"})
-
-
-class ExperimentError(LiraError, RuntimeError):
-    """A run of the experiment failed; the message names the run and the cause (picklable, one arg)."""
 
 
 def _in_worker(what: str, fn: Callable[..., Any], *args: Any) -> Any:

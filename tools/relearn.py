@@ -25,7 +25,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from lira_hw import msgs
-from lira_hw.errors import LiraError, ProtocolError
+from lira_hw.errors import ProtocolError, RelearnError
 from lira_hw.learning.observation import camera_view, lidar_view
 from lira_hw.logs import Log, PathLike
 from lira_hw.nodes.teach import SENSORS
@@ -34,10 +34,6 @@ if TYPE_CHECKING:
     from lira_hw.learning.policy_set import PolicySet
 
 DEMONSTRATION = "demonstration"  # the strategy of ticks written by expert training
-
-
-class RelearnError(LiraError, ValueError):
-    """A log holds nothing to relearn from, or the logs and expert sets do not make a policy set."""
 
 
 # ---------------------------------------------------------------------------------------------

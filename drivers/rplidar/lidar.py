@@ -43,7 +43,7 @@ from drivers.rplidar.protocol import (
 from drivers.rplidar.scan import ScanAssembler
 from drivers.serial_link import SerialLink
 from lira_hw.config import Config
-from lira_hw.errors import DeviceClosed, DeviceError, DeviceTimeout, ProtocolError
+from lira_hw.errors import DeviceClosed, DeviceError, DeviceLost, DeviceTimeout, ProtocolError
 from lira_hw.interfaces import Clock, Lidar, Scan, wall_clock
 
 log = logging.getLogger(__name__)
@@ -159,7 +159,7 @@ class RPLidar(Lidar):
                 self.counts["reopens"] += 1
             try:
                 leftover = self._start()
-            except (TimeoutError, ProtocolError, ValueError, struct.error) as exc:
+            except (DeviceError, ProtocolError, ValueError, struct.error) as exc:
                 if self.link.is_open:
                     log.warning("RPLiDAR start failed: %s; retrying in %.1f s", exc, retry)
                     self._reader_stop.wait(retry)
@@ -210,7 +210,7 @@ class RPLidar(Lidar):
                     == TYPE_DENSE_CAPSULE
                 ):
                     return mode
-        except (TimeoutError, IndexError, struct.error):
+        except (DeviceTimeout, IndexError, struct.error):
             pass
         log.warning("RPLiDAR has no dense scan mode; using legacy express capsules")
         return None
@@ -234,13 +234,13 @@ class RPLidar(Lidar):
         """Stop, flush, send ``req`` and return the answer's payload (or, for a stream, what followed)."""
         self._stop_and_flush()
         if not self.link.write(req):
-            raise TimeoutError("port lost")
+            raise DeviceLost(f"RPLiDAR: {self.link.last_error or 'port lost'}")
         buf = bytearray()
         deadline = time.monotonic() + self.answer_timeout
         while time.monotonic() < deadline and not self._reader_stop.is_set():
             data = self.link.read(4096)
             if not self.link.is_open:
-                raise TimeoutError("port lost")
+                raise DeviceLost(f"RPLiDAR: {self.link.last_error or 'port lost'}")
             buf += data
             found = find_descriptor(buf, dtype)
             if found is not None:
@@ -251,7 +251,7 @@ class RPLidar(Lidar):
                 if len(buf) >= end + desc.length:
                     return bytes(buf[end : end + desc.length])
         self.counts["no_answer"] += 1
-        raise TimeoutError(f"no answer of type {dtype:#04x} to {req.hex(' ')} within {self.answer_timeout} s")
+        raise DeviceTimeout(f"no answer of type {dtype:#04x} to {req.hex(' ')} in {self.answer_timeout} s")
 
     def _stream(self, leftover: bytes) -> None:
         decoder = self._decoder

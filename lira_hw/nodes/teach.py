@@ -21,6 +21,7 @@ from typing import Any
 
 from lira_hw import bus, msgs
 from lira_hw.config import Config
+from lira_hw.config import choices as config_choices
 from lira_hw.gamepad_profile import get_profile
 from lira_hw.interfaces import Twist
 from lira_hw.learning.observation import camera_view, lidar_view
@@ -179,7 +180,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``lira-hw teach``."""
     parser.add_argument("--policies", metavar="DIR", help="policy set (default: teach.policies)")
     parser.add_argument(
-        "--strategy", choices=("lira", "no-expert", "averaging"), help="default: teach.strategy"
+        "--strategy", choices=config_choices("teach.strategy"), help="default: teach.strategy"
     )
     parser.add_argument("--save", metavar="DIR", help="write the taught policy set here on exit")
     parser.add_argument(
