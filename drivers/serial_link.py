@@ -1,6 +1,8 @@
 """A serial port that survives being unplugged: reads and writes never raise, it reopens with backoff.
 
-Shared by the ROSbot and RPLiDAR drivers. Modem-control lines (DTR) may be missing (a pty, some
+Shared by the ROSbot and RPLiDAR drivers. ``port`` is a device path or any pyserial URL:
+``spy:///dev/ttyROSBOT`` dumps the traffic to stderr, ``socket://host:port`` and ``rfc2217://host:port``
+reach a remote port, ``loop://`` echoes. Modem-control lines (DTR) may be missing (a pty, some
 USB adapters answer ENOTTY): that is reported once as "no modem control" and otherwise ignored.
 """
 
@@ -55,11 +57,12 @@ class SerialLink:
         now = time.monotonic()
         if now < self._next_try:
             return False
-        ser = serial.Serial()
-        ser.port, ser.baudrate, ser.timeout, ser.write_timeout = self.port, self.baudrate, self.timeout, 1.0
-        if self.initial_dtr is not None:
-            ser.dtr = self.initial_dtr  # applied during open; pyserial ignores ENOTTY there
         try:
+            ser = serial.serial_for_url(
+                self.port, self.baudrate, timeout=self.timeout, write_timeout=1.0, do_not_open=True
+            )
+            if self.initial_dtr is not None:
+                ser.dtr = self.initial_dtr  # applied during open; pyserial ignores ENOTTY there
             ser.open()
         except (serial.SerialException, OSError, ValueError) as exc:
             self._failed(f"cannot open {self.port}: {exc}")

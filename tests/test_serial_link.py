@@ -1,0 +1,31 @@
+"""Serial ports by pyserial URL: ``loop://`` echoes and ``spy://`` dumps a driver's real traffic."""
+
+from __future__ import annotations
+
+from drivers.rosbot import RosbotBase
+from drivers.rosbot.rosserial import REQUEST_TOPICS
+from drivers.serial_link import SerialLink
+from sim.emulators.rosbot_firmware import RosbotFirmware
+
+
+def test_a_loop_url_echoes_what_is_written() -> None:
+    link = SerialLink("loop://", 115200, timeout=0.05)
+    assert link.open()
+    try:
+        assert link.write(b"\xff\xfe hello")
+        assert link.read(64) == b"\xff\xfe hello"
+    finally:
+        link.close()
+
+
+def test_a_spy_url_dumps_the_rosserial_handshake(tmp_path) -> None:
+    dump = tmp_path / "traffic.txt"
+    with RosbotFirmware() as fw, RosbotBase(f"spy://{fw.port}?file={dump}") as base:
+        assert base.wait_connected(3.0)
+        base.drive(0.1, 0.0)
+    lines = dump.read_text().splitlines()
+    tx = [line for line in lines if " TX " in line]
+    rx = [line for line in lines if " RX " in line and "<empty>" not in line]
+    assert tx and rx
+    request = " ".join(f"{b:02X}" for b in REQUEST_TOPICS)
+    assert request in tx[0]  # the first bytes the host sends: the topics request
