@@ -1,59 +1,83 @@
 """Backend registry: a backend name maps each device kind to a ``module:Class`` imported lazily.
 
-The onboard driver node imports only what the chosen backend needs, so it never pulls in TensorFlow
-or PyBullet, and a missing optional dependency becomes one ``DriverNotAvailable`` naming the extra.
-Every device class offers ``from_config(config, **kwargs)``.
+Backends are found through the entry-point group ``lira_hw.backends`` (as python-can's
+``can.interface`` and gpiozero's ``gpiozero_pin_factories``): an entry ``<backend>.<kind> =
+"module:Class"`` offers a device, ``<backend>.node = "module:function"`` a node that runs the backend
+instead of the driver node (the simulator, which also owns the clock). This package registers ``hw``
+and ``sim`` in its pyproject.toml; a third-party backend installs as a package with its own entries.
+The core knows only its ``mock`` backend. The onboard driver node imports only what the chosen
+backend needs, so it never pulls in TensorFlow or PyBullet, and a missing optional dependency becomes
+one ``DriverNotAvailable`` naming the extra. Every device class offers ``from_config(config, **kwargs)``.
 """
 
 from __future__ import annotations
 
 import importlib
+from collections.abc import Callable
+from importlib.metadata import entry_points
 from typing import Any
 
 from lira_hw.config import Config
 from lira_hw.errors import DriverNotAvailable
 from lira_hw.interfaces import Device
 
-BACKENDS: dict[str, dict[str, str]] = {
-    "mock": {
-        "base": "lira_hw.mock:MockBase",
-        "lidar": "lira_hw.mock:MockLidar",
-        "camera": "lira_hw.mock:MockCamera",
-        "gamepad": "lira_hw.mock:MockGamepad",
-    },
-    "hw": {
-        "base": "drivers.rosbot:RosbotBase",
-        "lidar": "drivers.rplidar:RPLidar",
-        "camera": "drivers.camera:OpenCVCamera",
-        "gamepad": "drivers.gamepad:PygameGamepad",
-    },
-    "sim": {
-        "base": "sim.devices:SimBase",
-        "lidar": "sim.devices:SimLidar",
-        "camera": "sim.devices:SimCamera",
-        "gamepad": "sim.teacher:TeacherGamepad",
-    },
-}
-
-# The pip extra that brings what a backend needs.
-EXTRAS: dict[str, str] = {"hw": "hw", "sim": "sim"}
+ENTRY_POINT_GROUP = "lira_hw.backends"
+NODE = "node"  # the entry of a backend that runs as its own node
 
 
-def device_class(backend: str, kind: str) -> type[Device]:
-    """The class that implements ``kind`` for ``backend``, imported now."""
+def _registered() -> tuple[dict[str, dict[str, str]], dict[str, str]]:
+    """Every backend's ``{kind: "module:Class"}`` from the installed entry points, and the pip
+    requirement that brings each backend's dependencies (``lira-hw[hw]``) where its package has one."""
+    backends: dict[str, dict[str, str]] = {
+        "mock": {
+            "base": "lira_hw.mock:MockBase",
+            "lidar": "lira_hw.mock:MockLidar",
+            "camera": "lira_hw.mock:MockCamera",
+            "gamepad": "lira_hw.mock:MockGamepad",
+        }
+    }
+    extras: dict[str, str] = {}
+    for ep in entry_points(group=ENTRY_POINT_GROUP):
+        backend, _, kind = ep.name.partition(".")
+        backends.setdefault(backend, {})[kind] = ep.value
+        dist = ep.dist
+        if dist is not None and backend in (dist.metadata.get_all("Provides-Extra") or ()):
+            extras[backend] = f"{dist.name}[{backend}]"
+    return backends, extras
+
+
+BACKENDS, EXTRAS = _registered()
+
+
+def names() -> tuple[str, ...]:
+    """The names of every registered backend (for ``--backend`` choices)."""
+    return tuple(sorted(BACKENDS))
+
+
+def _load(backend: str, kind: str) -> Any:
     try:
         target = BACKENDS[backend][kind]
     except KeyError:
-        known = ", ".join(BACKENDS)
+        known = ", ".join(sorted(BACKENDS))
         raise DriverNotAvailable(f"no {kind} in backend {backend!r} (backends: {known})") from None
-    module_name, _, class_name = target.partition(":")
+    module_name, _, attr = target.partition(":")
     try:
         module = importlib.import_module(module_name)
     except ImportError as exc:
         extra = EXTRAS.get(backend)
-        hint = f"; install it with: pip install 'lira-hw[{extra}]'" if extra else ""
+        hint = f"; install it with: pip install '{extra}'" if extra else ""
         raise DriverNotAvailable(f"{backend} {kind} needs {exc.name or exc}{hint}") from None
-    return getattr(module, class_name)
+    return getattr(module, attr)
+
+
+def device_class(backend: str, kind: str) -> type[Device]:
+    """The class that implements ``kind`` for ``backend``, imported now."""
+    return _load(backend, kind)
+
+
+def node_runner(backend: str) -> Callable[..., int] | None:
+    """The function that runs ``backend`` as its own node instead of the driver node, or None."""
+    return _load(backend, NODE) if NODE in BACKENDS.get(backend, {}) else None
 
 
 def open_device(backend: str, kind: str, config: Config, **kwargs: Any) -> Device:

@@ -21,8 +21,8 @@ from lira_hw.backends import open_device
 from lira_hw.config import Config
 from lira_hw.gamepad_profile import GamepadProfile, get_profile
 from lira_hw.interfaces import Gamepad, Twist
-from sim.devices import SimBase, SimCamera, SimLidar
-from sim.physics import GroundTruth, SimWorld
+from sim.devices import SimBase, SimCamera, SimLidar, acquire_world, release_world
+from sim.physics import GroundTruth
 from sim.teacher import TeacherGamepad
 
 LOG = logging.getLogger(__name__)
@@ -87,7 +87,8 @@ class SimNode:
         self.stop_event = stop or threading.Event()
         self.lockstep = bool(config["sim"]["lockstep"])
         self.step_timeout = float(config["sim"]["step_timeout"])
-        self.world = SimWorld.from_config(config)
+        self.world = acquire_world(config, stepper=False)  # the robot's world; this node steps it
+        self._holds_world = True
         self.base = SimBase.from_config(config, world=self.world)
         self.lidar = SimLidar(self.world)
         self.camera = SimCamera(self.world)
@@ -221,7 +222,9 @@ class SimNode:
         for device in (self.base, getattr(self, "lidar", None), getattr(self, "camera", None), self.gamepad):
             if device is not None:
                 device.close()
-        self.world.close()
+        if self._holds_world:
+            self._holds_world = False
+            release_world(self.world)
 
     def __enter__(self) -> SimNode:
         return self

@@ -10,9 +10,11 @@ tick (130 rays, one 32x32 TinyRenderer image, the substeps) at a couple of milli
 from __future__ import annotations
 
 import contextlib
+import functools
 import math
 import os
 import sys
+import threading
 from collections.abc import Callable
 from dataclasses import dataclass
 from types import ModuleType
@@ -92,6 +94,18 @@ class GroundTruth:
     clearance: float = math.inf
 
 
+def _serialised(method: Callable[..., Any]) -> Callable[..., Any]:
+    """Run ``method`` under the world's lock: PyBullet is not thread-safe, and one world may be read
+    by several device threads while another steps it."""
+
+    @functools.wraps(method)
+    def locked(self: SimWorld, *args: Any, **kwargs: Any) -> Any:
+        with self.lock:
+            return method(self, *args, **kwargs)
+
+    return locked
+
+
 def import_pybullet() -> ModuleType:
     """``pybullet``, or ``DriverNotAvailable`` naming the extra that brings it."""
     try:
@@ -108,6 +122,7 @@ class SimWorld:
 
     ``command`` is the twist the wheels execute; devices read ``scan()``, ``image()`` and
     ``odometry()``, which are computed once per state and cached. ``clock()`` is the sim time.
+    Every method that touches PyBullet holds ``lock``, so device threads may share one world.
     Hooks added with ``on_substep`` run before every substep (the base's watchdog).
     """
 
@@ -139,6 +154,7 @@ class SimWorld:
         self._in_contact = False
         self.collisions = 0
         self._cache: dict[str, Any] = {}
+        self.lock = threading.RLock()
         self._p = import_pybullet()
         self._closed = False
         self._cid = self._connect(gui)
@@ -244,6 +260,7 @@ class SimWorld:
         """Call ``hook()`` before every substep (a base's watchdog on the sim clock)."""
         self._hooks.append(hook)
 
+    @_serialised
     def step(self, substeps: int | None = None) -> None:
         """Advance one control period (or ``substeps`` substeps): the wheels execute ``command``.
 
@@ -294,6 +311,7 @@ class SimWorld:
 
     # -- sensors
 
+    @_serialised
     def scan(self) -> Scan:
         """The LiDAR's scan of the current state: a miss is inf, hits lie in [range_min, range_max]."""
         if "scan" not in self._cache:
@@ -314,6 +332,7 @@ class SimWorld:
             )
         return self._cache["scan"]
 
+    @_serialised
     def cast(self, x: float, y: float, z: float, angles: np.ndarray, near: float, far: float) -> np.ndarray:
         """Horizontal ray lengths from (x, y, z) along world ``angles``; inf: nothing in [near, far]."""
         angles = np.asarray(angles, dtype=np.float64)
@@ -331,6 +350,7 @@ class SimWorld:
         """The body's true pose (x, y, yaw)."""
         return self._x, self._y, self._yaw
 
+    @_serialised
     def image(self) -> Frame:
         """The floor camera's mono8 image of the current state: dark on the line and obstacles."""
         if "image" not in self._cache:
@@ -358,11 +378,13 @@ class SimWorld:
             self._cache["image"] = Frame(self.clock(), gray.astype(np.uint8))
         return self._cache["image"]
 
+    @_serialised
     def odometry(self) -> Odometry:
         """Wheel odometry (with the configured relative noise) in the odom frame, from the start pose."""
         x, y, yaw, v, w = self._odom
         return Odometry(self.clock(), x, y, wrap_angle(yaw), v, w)
 
+    @_serialised
     def clearance(self) -> float:
         """Gap between the body and the nearest obstacle [m] (inf without obstacles within 3 m)."""
         if self._obstacles < 0:
@@ -370,6 +392,7 @@ class SimWorld:
         pts = self._p.getClosestPoints(self._robot, self._obstacles, 3.0, physicsClientId=self._cid)
         return max(0.0, min((pt[8] for pt in pts), default=math.inf))
 
+    @_serialised
     def ground_truth(self) -> GroundTruth:
         """The true state now (cached until the next step)."""
         if "truth" not in self._cache:
@@ -392,6 +415,7 @@ class SimWorld:
             )
         return self._cache["truth"]
 
+    @_serialised
     def set_pose(self, x: float, y: float, yaw: float) -> None:
         """Put the robot somewhere (tests, scenarios); collisions are not checked for the jump."""
         self._x, self._y, self._yaw = float(x), float(y), float(yaw)
@@ -399,6 +423,7 @@ class SimWorld:
         self._place_robot()
         self._cache.clear()
 
+    @_serialised
     def indicate(self, querying: bool) -> None:
         """Show a query in the GUI: the body turns blue while the robot asks the human."""
         if self.gui:
@@ -407,6 +432,12 @@ class SimWorld:
 
     # -- lifecycle
 
+    @property
+    def closed(self) -> bool:
+        """True once ``close()`` was called: the devices on this world have lost it."""
+        return self._closed
+
+    @_serialised
     def close(self) -> None:
         """Disconnect from PyBullet; idempotent."""
         if not self._closed:

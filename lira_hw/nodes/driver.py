@@ -5,8 +5,8 @@ One thread per enabled device reads it and publishes at its rate (lidar -> ``sca
 ``battery``, ``range/*``, ``imu``). ``cmd_vel`` and ``leds`` go to the base, whose own watchdog stops
 it when commands stop. A failing device is closed, counted, logged and reopened with exponential
 backoff while the others go on; its presence token is withdrawn while it is down. On exit the base
-gets a zero twist and every device and the session are closed. ``--backend sim`` hands over to the
-simulator's node instead.
+gets a zero twist and every device and the session are closed. A backend that registers a node
+(``--backend sim``: the simulator, which also publishes the clock) runs that node instead.
 """
 
 from __future__ import annotations
@@ -23,7 +23,8 @@ from collections.abc import Callable, Iterator
 from typing import Any
 
 from lira_hw import bus, msgs
-from lira_hw.backends import device_class, open_device
+from lira_hw.backends import device_class, node_runner, open_device
+from lira_hw.backends import names as backend_names
 from lira_hw.config import Config
 from lira_hw.errors import DeviceClosed, DeviceError, DriverNotAvailable
 from lira_hw.gamepad_profile import get_profile
@@ -306,7 +307,7 @@ def _require_opencv() -> None:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """``up --backend NAME`` with the simulator's flags and ``--record``."""
-    parser.add_argument("--backend", choices=("hw", "mock", "sim"), default="hw", help="device backend")
+    parser.add_argument("--backend", choices=backend_names(), default="hw", help="device backend")
     parser.add_argument("--world", help="sim: world name (sim.world)")
     parser.add_argument("--seed", type=int, help="sim: world seed (sim.seed)")
     step = parser.add_mutually_exclusive_group()
@@ -338,18 +339,13 @@ def sim_overrides(args: argparse.Namespace) -> dict[str, Any]:
 
 def run(args: argparse.Namespace, config: Config) -> int:
     """Run the driver node until Ctrl-C or SIGTERM."""
-    if args.backend == "sim":
+    runner = node_runner(args.backend)
+    if runner is not None:  # a backend that is its own node (the simulator publishes the clock too)
         config = config.with_overrides(sim_overrides(args))
-        try:
-            sim_node = importlib.import_module("sim.node")
-        except ImportError as exc:
-            raise DriverNotAvailable(
-                f"the sim backend needs {exc.name or exc}; install it with: pip install 'lira-hw[sim]'"
-            ) from None
         with contextlib.ExitStack() as stack:
-            if args.record is not None:  # the simulator opens its own session: record from another
+            if args.record is not None:  # that node opens its own session: record from another
                 _start_recorder(stack, stack.enter_context(bus.open_session(config)), args.record)
-            return int(sim_node.run_node(config, gamepad=args.gamepad) or 0)
+            return int(runner(config, gamepad=args.gamepad) or 0)
     with contextlib.ExitStack() as stack:
         session = stack.enter_context(bus.open_session(config))
         if args.record is not None:
