@@ -2,9 +2,15 @@
 
 Keys are ``lira/<robot>/<topic>``; payloads are CDR-encoded ROS 2 messages (see ``lira_hw.msgs``).
 By default a session is a peer that listens on loopback only with multicast scouting off: the first
-``lira-hw`` process on a machine binds the rendezvous port ``bus.port``, later ones connect to it and
-gossip finds the rest, so local processes meet with no setup and nothing outside the machine can
-reach them. Always use a session as a context manager: an unclosed zenoh session hangs at exit.
+``lira-hw`` process on a machine binds the rendezvous port ``bus.port`` (and ``bus.listen``), later
+ones connect to it and gossip finds the rest, so local processes meet with no setup and nothing
+outside the machine can reach them; remote access is mutual TLS (``lira_hw.tls``). A connection that
+is refused ends the process with the likely reason. Always use a session as a context manager: an
+unclosed zenoh session hangs at exit.
+
+Commands (``cmd_vel``, ``leds``) carry their sender's time base as an attachment; a hardware driver
+subscribes with ``wall_clock_only`` and drops what a simulated process sent. A simulated session gets
+a bus of its own (``isolate``). ``claim`` makes a second driver or teach node of one robot refuse.
 """
 
 from __future__ import annotations
@@ -12,6 +18,8 @@ from __future__ import annotations
 import contextlib
 import json
 import logging
+import os
+import socket
 import threading
 import time
 from collections import Counter
@@ -21,8 +29,8 @@ from typing import Any, Self
 
 import zenoh
 
-from lira_hw import msgs
-from lira_hw.config import Config
+from lira_hw import msgs, tls
+from lira_hw.config import Config, defaults
 from lira_hw.errors import ConfigError, LiraError, ProtocolError
 
 LOG = logging.getLogger(__name__)
@@ -36,9 +44,10 @@ class Topic:
     priority: zenoh.Priority = field(default_factory=lambda: zenoh.Priority.DATA)
     block: bool = False  # BLOCK instead of DROP when the link is congested: for what must not be lost
     express: bool = False
+    command: bool = False  # carries its sender's time base; a hardware driver obeys only wall-clock ones
 
 
-_COMMAND = {"priority": zenoh.Priority.REAL_TIME, "block": True, "express": True}
+_COMMAND = {"priority": zenoh.Priority.REAL_TIME, "block": True, "express": True, "command": True}
 _RECORD = {"priority": zenoh.Priority.DATA, "block": True}
 
 TOPICS: dict[str, Topic] = {
@@ -69,23 +78,68 @@ def topic(name: str) -> Topic:
         raise LiraError(f"unknown topic {name!r}; known: {', '.join(TOPICS)}") from None
 
 
+CLOCK_WALL = b"lira:clock=wall"  # attachment of a command sent on the wall clock
+CLOCK_SIM = b"lira:clock=sim"  # ... and of one sent by a process on simulated time
+CONNECT_TIMEOUT_MS = 3000  # a connect endpoint that does not answer by then ends the process
+
+
+class BusError(LiraError, ConnectionError):
+    """The session could not join the bus, or the bus already has the node being started."""
+
+
 def zenoh_config(config: Config, *, listen_rendezvous: bool) -> zenoh.Config:
-    """The zenoh config of a session from ``[bus]``: loopback rendezvous plus configured endpoints."""
+    """The zenoh config of a session from ``[bus]``: loopback rendezvous plus configured endpoints.
+
+    Only the process holding the rendezvous listens on ``bus.listen``; every process connects to
+    ``bus.connect`` itself, and gives up after ``CONNECT_TIMEOUT_MS`` rather than retrying in silence.
+    """
     bus = config["bus"]
     rendezvous = f"tcp/127.0.0.1:{bus['port']}"
-    listen = [rendezvous if listen_rendezvous else "tcp/127.0.0.1:0", *bus["listen"]]
+    listen = [rendezvous, *bus["listen"]] if listen_rendezvous else ["tcp/127.0.0.1:0"]
     connect = [*([] if listen_rendezvous else [rendezvous]), *bus["connect"]]
     zc = zenoh.Config()
     try:
         zc.insert_json5("mode", json.dumps(bus["mode"]))
         zc.insert_json5("listen/endpoints", json.dumps(listen))
         zc.insert_json5("connect/endpoints", json.dumps(connect))
+        zc.insert_json5("connect/timeout_ms", str(CONNECT_TIMEOUT_MS))
+        zc.insert_json5("connect/exit_on_failure", "true")
         zc.insert_json5("scouting/multicast/enabled", json.dumps(bool(bus["multicast_scouting"])))
         zc.insert_json5("scouting/gossip/enabled", "true")
         zc.insert_json5("transport/shared_memory/enabled", json.dumps(bool(bus["shared_memory"])))
+        tls.insert(zc, bus, listen)
     except zenoh.ZError as exc:
         raise ConfigError("bus", f"zenoh refused the config: {exc}") from None
     return zc
+
+
+def free_port() -> int:
+    """A TCP port on loopback that nothing listens on right now."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def isolate(config: Config, *, join: bool = False) -> tuple[Config, str]:
+    """A simulation's config, and the line that says where it runs: on simulated time always, and on a
+    bus of its own (a free loopback port, a robot name of its own, no remote endpoints) unless ``join``.
+    """
+    config = config.with_overrides({"bus.simulated": True})
+    if join:
+        return config, (
+            f"simulation joins the bus of robot {config['robot']['name']!r} (port {config['bus']['port']}); "
+            "its commands are marked simulated, so no hardware driver obeys them"
+        )
+    private = {f"bus.{key}": value for key, value in defaults()["bus"].items()}
+    robot = f"sim{os.getpid()}"
+    config = config.with_overrides(
+        {**private, "bus.port": free_port(), "bus.simulated": True, "robot.name": robot}
+    )
+    return config, (
+        f"simulation on a bus of its own: robot {robot!r}, loopback port {config['bus']['port']} "
+        f"(join it with --set bus.port={config['bus']['port']} --set robot.name={robot}; "
+        "--join runs on the configured bus instead)"
+    )
 
 
 class Latest:
@@ -129,11 +183,15 @@ class Latest:
 
 
 class Publisher:
-    """Publishes messages of one topic with the topic's QoS; counts what it sent."""
+    """Publishes messages of one topic with the topic's QoS; counts what it sent.
 
-    def __init__(self, session: zenoh.Session, key: str, spec: Topic) -> None:
+    A command says whether it was sent on simulated time: ``simulated`` by default, per ``put`` too.
+    """
+
+    def __init__(self, session: zenoh.Session, key: str, spec: Topic, *, simulated: bool = False) -> None:
         self.key = key
         self.spec = spec
+        self.simulated = simulated
         self.sent = 0
         self._pub = session.declare_publisher(
             key,
@@ -143,16 +201,19 @@ class Publisher:
             express=spec.express,
         )
 
-    def put(self, msg: Any) -> None:
+    def put(self, msg: Any, *, simulated: bool | None = None) -> None:
         """Encode and send ``msg``; ``ValueError`` when it is not of the topic's type."""
         if msg.__msgtype__ != self.spec.msgtype:
             raise ValueError(f"{self.key} carries {self.spec.msgtype}, not {msg.__msgtype__}")
-        self._pub.put(msgs.encode(msg))
-        self.sent += 1
+        self.put_raw(msgs.encode(msg), simulated=simulated)
 
-    def put_raw(self, payload: bytes) -> None:
+    def put_raw(self, payload: bytes, *, simulated: bool | None = None) -> None:
         """Send already-encoded CDR bytes (replay)."""
-        self._pub.put(payload)
+        if self.spec.command:
+            sim = self.simulated if simulated is None else simulated
+            self._pub.put(payload, attachment=CLOCK_SIM if sim else CLOCK_WALL)
+        else:
+            self._pub.put(payload)
         self.sent += 1
 
     @property
@@ -178,22 +239,43 @@ class Presence:
 
 
 class Session:
-    """A zenoh session bound to one robot's keys. Use it with ``with``."""
+    """A zenoh session bound to one robot's keys. Use it with ``with``.
+
+    ``BusError`` with the likely reason when a connect endpoint refuses it; ``ConfigError`` when
+    ``[bus]`` would expose the robot (see ``lira_hw.tls``).
+    """
 
     def __init__(self, config: Config) -> None:
         self.config = config
         self.robot = config["robot"]["name"]
         self.prefix = f"lira/{self.robot}"
+        self.simulated = bool(config["bus"]["simulated"])
         self.received: Counter[str] = Counter()
         self.malformed: Counter[str] = Counter()
+        self.refused: Counter[str] = Counter()  # commands dropped for their time base
         self._lock = threading.Lock()
         self._tokens: list[Any] = []
         self._subscribers: list[Any] = []
+        tls.check(config["bus"], self.robot)
+        self._z = self._open()
+
+    def _open(self) -> zenoh.Session:
         try:
-            self._z = zenoh.open(zenoh_config(config, listen_rendezvous=True))
+            return zenoh.open(zenoh_config(self.config, listen_rendezvous=True))
+        except zenoh.ZError as exc:
+            if "listener" not in str(exc):
+                raise self._refused() from None
+        try:  # another process holds the rendezvous port: join it
+            return zenoh.open(zenoh_config(self.config, listen_rendezvous=False))
         except zenoh.ZError:
-            # Another process holds the rendezvous port: join it.
-            self._z = zenoh.open(zenoh_config(config, listen_rendezvous=False))
+            raise self._refused() from None
+
+    def _refused(self) -> BusError:
+        bus = self.config["bus"]
+        reasons = [f"{e}: {tls.why_refused(e, bus)}" for e in bus["connect"]]
+        if not reasons:
+            reasons = [f"the rendezvous on loopback port {bus['port']} refused this process"]
+        return BusError("cannot join the bus: " + "; ".join(reasons))
 
     # -- keys
 
@@ -209,16 +291,29 @@ class Session:
 
     def publisher(self, name: str) -> Publisher:
         """A publisher for topic ``name`` with its QoS."""
-        return Publisher(self._z, self.key(name), topic(name))
+        return Publisher(self._z, self.key(name), topic(name), simulated=self.simulated)
 
-    def subscribe(self, name: str, callback: Callable[[Any], None]) -> None:
+    def subscribe(self, name: str, callback: Callable[[Any], None], *, wall_clock_only: bool = False) -> None:
         """Call ``callback(msg)`` for each well-formed message of ``name``; malformed ones are counted.
 
+        With ``wall_clock_only`` a command not marked as sent on the wall clock (by a simulated process,
+        or by something that does not say) is dropped, counted in ``refused`` and logged once.
         The callback runs on a zenoh thread: keep it tiny (store, set an event) or it slows the session.
         """
         spec = topic(name)
 
         def on_sample(sample: zenoh.Sample) -> None:
+            if wall_clock_only and not _on_wall_clock(sample):
+                with self._lock:
+                    self.refused[name] += 1
+                    first = self.refused[name] == 1
+                if first:
+                    LOG.warning(
+                        "ignoring %s from a process on simulated time (or one that does not say): a "
+                        "simulation shares this bus; only wall-clock commands drive this robot",
+                        name,
+                    )
+                return
             try:
                 msg = msgs.decode(sample.payload.to_bytes(), spec.msgtype)
             except ProtocolError as exc:
@@ -259,6 +354,44 @@ class Session:
         prefix = self.key("alive/")
         return {str(r.ok.key_expr)[len(prefix) :] for r in replies if r.ok is not None}
 
+    def claim(self, role: str) -> Presence:
+        """Be the one ``role`` node (driver, teach) of this robot on this bus, or ``BusError`` naming the
+        one that runs. Of two started at once, the later one refuses.
+        """
+        me = f"{time.time_ns()}_{os.getpid()}@{_key_safe(socket.gethostname())}"
+        token = Presence(self, self._z.liveliness().declare_token(self.key(f"node/{role}/{me}")))
+        self._tokens.append(token)
+        prefix = self.key(f"node/{role}/")
+        replies = self._z.liveliness().get(self.key(f"node/{role}/*"), timeout=1.0)
+        holders = sorted({str(r.ok.key_expr)[len(prefix) :] for r in replies if r.ok is not None} - {me})
+        first = min(holders, key=lambda h: int(h.split("_")[0]), default=None)
+        if first is not None and int(first.split("_")[0]) <= int(me.split("_")[0]):
+            token.withdraw()
+            started, _, who = first.partition("_")
+            pid, _, host = who.partition("@")
+            since = time.strftime("%H:%M:%S", time.localtime(int(started) / 1e9))
+            raise BusError(
+                f"a {role} node already runs for robot {self.robot!r} on this bus: pid {pid} on {host}, "
+                f"started {since}; stop it first (or use another robot.name / bus.port)"
+            )
+        return token
+
+    def nodes(self, timeout: float = 0.5) -> dict[str, list[str]]:
+        """The claimed nodes of this robot: ``{role: ["pid P on HOST", ...]}``."""
+        replies = self._z.liveliness().get(self.key("node/**"), timeout=timeout)
+        prefix = self.key("node/")
+        found: dict[str, list[str]] = {}
+        for r in replies:
+            if r.ok is not None:
+                role, _, ident = str(r.ok.key_expr)[len(prefix) :].partition("/")
+                pid, _, host = ident.partition("_")[2].partition("@")
+                found.setdefault(role, []).append(f"pid {pid} on {host}")
+        return found
+
+    def peers(self) -> list[str]:
+        """Who this session is linked to: a certificate's name on a TLS link, else the link's address."""
+        return sorted({link.auth_identifier or str(link.dst) for link in self._z.info.links()})
+
     @property
     def zenoh(self) -> zenoh.Session:
         """The underlying zenoh session, for what this wrapper does not cover."""
@@ -281,3 +414,13 @@ class Session:
 def open_session(config: Config) -> Session:
     """Open a session as ``[bus]`` says; use it with ``with``."""
     return Session(config)
+
+
+def _on_wall_clock(sample: zenoh.Sample) -> bool:
+    attachment = sample.attachment
+    return attachment is not None and attachment.to_bytes() == CLOCK_WALL
+
+
+def _key_safe(text: str) -> str:
+    """``text`` with what a key expression cannot hold replaced by ``-``."""
+    return "".join(c if c.isalnum() or c in "-._" else "-" for c in text) or "host"

@@ -13,6 +13,7 @@ import logging
 import os
 import signal
 import sys
+from collections.abc import Callable
 from types import FrameType
 
 from lira_hw import config as config_mod
@@ -33,7 +34,18 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "topics": ("lira_hw.nodes.inspect_topics", "list live topics with rates and device presence"),
     "probe": ("drivers.probe", "find and identify the robot's devices"),
     "bench": ("tools.bench", "benchmarks: bus, sim, learn, drivers, record"),
+    "keys": ("lira_hw.keys", "make the certificates of a keyed bus: a CA, robots, teachers, observers"),
     "config": ("lira_hw.cli", "print the effective config"),
+}
+
+# Commands that simulate (when the test holds), and whether they may --join the configured bus. They
+# run on simulated time, on a bus of their own by default, so no hardware driver obeys them.
+SIMULATED: dict[str, tuple[Callable[[argparse.Namespace], bool], bool]] = {
+    "sim": (lambda args: True, True),
+    "up": (lambda args: args.backend == "sim", True),
+    "experiment": (lambda args: True, False),
+    "bench": (lambda args: True, False),
+    "teach": (lambda args: bool(args.train_expert), False),
 }
 
 
@@ -65,6 +77,10 @@ def build_parser(argv: list[str]) -> argparse.ArgumentParser:
         p = sub.add_parser(name, help=help_text, description=help_text, parents=[common])
         if name == chosen:
             importlib.import_module(module).add_arguments(p)
+            if SIMULATED.get(name, (None, False))[1]:
+                p.add_argument(
+                    "--join", action="store_true", help="simulate on the configured bus, not one of its own"
+                )
     return parser
 
 
@@ -105,6 +121,12 @@ def main(argv: list[str] | None = None) -> int:
             format="%(asctime)s %(levelname)s %(name)s: %(message)s",
         )
         config = config_mod.load(args.config, args.set)
+        simulated = SIMULATED.get(args.command)
+        if simulated is not None and simulated[0](args):
+            from lira_hw.bus import isolate
+
+            config, where = isolate(config, join=getattr(args, "join", False))
+            print(f"lira-hw: {where}", file=sys.stderr)
         return int(importlib.import_module(COMMANDS[args.command][0]).run(args, config) or 0)
     except LiraError as exc:
         print(f"lira-hw: error: {exc}", file=sys.stderr)

@@ -60,12 +60,17 @@ SCHEMA: dict[str, dict[str, Key]] = {
     "bus": {
         "mode": Key("peer", "zenoh mode", choices=("peer", "client", "router")),
         "port": Key(7447, "loopback rendezvous port that local lira-hw processes share", positive),
-        "listen": Key([], "extra endpoints to listen on, e.g. tcp/0.0.0.0:7447 to teach from a laptop"),
+        "listen": Key([], "extra endpoints to listen on, e.g. tls/0.0.0.0:7448 to teach from a laptop"),
         "connect": Key([], "endpoints to connect to (another robot, a laptop, a zenoh router)"),
         "multicast_scouting": Key(
             False, "find peers on the LAN by multicast (off: nothing outside reaches us)"
         ),
         "shared_memory": Key(False, "zenoh shared-memory transport for large local payloads"),
+        "tls_ca": Key("", "keyed bus: the certificate authority (lira-hw keys init); tls/ endpoints need it"),
+        "tls_cert": Key("", "keyed bus: this machine's certificate (lira-hw keys issue)"),
+        "tls_key": Key("", "keyed bus: the private key of tls_cert"),
+        "insecure": Key(False, "allow a non-loopback listen endpoint without TLS (anyone may drive)"),
+        "simulated": Key(False, "this process runs on simulated time: no hardware driver obeys its commands"),
     },
     "base": {
         "enabled": Key(True, "open the base"),

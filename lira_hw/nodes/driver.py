@@ -87,9 +87,9 @@ class DriverNode:
         self._publishers = {
             topic: session.publisher(topic) for kind in self.kinds for topic in TOPICS_OF[kind]
         }
-        if "base" in self.kinds:
-            session.subscribe("cmd_vel", self._on_cmd_vel)
-            session.subscribe("leds", self._on_leds)
+        if "base" in self.kinds:  # a real (or stand-in) base obeys no process on simulated time
+            session.subscribe("cmd_vel", self._on_cmd_vel, wall_clock_only=backend != "sim")
+            session.subscribe("leds", self._on_leds, wall_clock_only=backend != "sim")
         self._threads = [
             threading.Thread(target=self._supervise, args=(kind,), name=f"driver-{kind}", daemon=True)
             for kind in self.kinds
@@ -342,12 +342,15 @@ def run(args: argparse.Namespace, config: Config) -> int:
     runner = node_runner(args.backend)
     if runner is not None:  # a backend that is its own node (the simulator publishes the clock too)
         config = config.with_overrides(sim_overrides(args))
-        with contextlib.ExitStack() as stack:
-            if args.record is not None:  # that node opens its own session: record from another
-                _start_recorder(stack, stack.enter_context(bus.open_session(config)), args.record)
+        with contextlib.ExitStack() as stack:  # that node opens its own session: claim from another
+            session = stack.enter_context(bus.open_session(config))
+            session.claim("driver")
+            if args.record is not None:
+                _start_recorder(stack, session, args.record)
             return int(runner(config, gamepad=args.gamepad) or 0)
     with contextlib.ExitStack() as stack:
         session = stack.enter_context(bus.open_session(config))
+        session.claim("driver")
         if args.record is not None:
             _start_recorder(stack, session, args.record)
         node = stack.enter_context(DriverNode(config, args.backend, session))

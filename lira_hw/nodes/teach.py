@@ -72,25 +72,36 @@ class TeachNode:
             self.stale_ticks += 1
             result = Tick(stamp, None, Twist(), why)
             self._publish(
-                stamp, Twist(), msgs.decision_msg(stamp, strategy=self.strategy.name, reason=why), False
+                stamp,
+                Twist(),
+                msgs.decision_msg(stamp, strategy=self.strategy.name, reason=why),
+                False,
+                sim_time,
             )
         else:
             decision = self.strategy.decide(obs, self._human(stamp, sim_time))
             command = Twist(decision.linear, decision.angular)
             result = Tick(stamp, decision, command, decision.reason)
             self._publish(
-                stamp, command, msgs.decision_msg(stamp, **decision.to_msg_fields()), decision.queried
+                stamp,
+                command,
+                msgs.decision_msg(stamp, **decision.to_msg_fields()),
+                decision.queried,
+                sim_time,
             )
         self.ticks += 1
         if self.on_tick is not None:
             self.on_tick(result)
         return result
 
-    def _publish(self, stamp: float, command: Twist, decision: Any, queried: bool) -> None:
-        # cmd_vel first: in lockstep the simulator steps on it, and waits for the decision too.
-        self._cmd.put(msgs.twist_to_msg(command))
+    def _publish(self, stamp: float, command: Twist, decision: Any, queried: bool, sim_time: bool) -> None:
+        # cmd_vel first: in lockstep the simulator steps on it, and waits for the decision too. A
+        # tick on the sim's clock is simulated time: no hardware driver obeys what it sends (or its
+        # session's mark when that says simulated).
+        sim = sim_time or None
+        self._cmd.put(msgs.twist_to_msg(command), simulated=sim)
         self._decision.put(decision)
-        self._leds.put(msgs.bool_msg(queried))
+        self._leds.put(msgs.bool_msg(queried), simulated=sim)
 
     def _fresh(self, latest: bus.Latest, stamp: float, sim_time: bool) -> tuple[Any | None, str]:
         """The latest message if it is fresh at ``stamp``; else None and why."""
@@ -211,7 +222,7 @@ def run(args: argparse.Namespace, config: Config) -> int:
     )
     stop = threading.Event()
     with bus.open_session(config) as session:
-        session.presence("teach")
+        session.claim("teach")
         node = TeachNode(session, config, strategy)
         LOG.warning("teaching with %s on %s (Ctrl-C to stop)", strategy.name, session.prefix)
         with contextlib.suppress(KeyboardInterrupt):  # run() commands zero; save what was taught
