@@ -35,7 +35,8 @@ def test_sim_flags_map_onto_config_keys(bus_config) -> None:
 
 def test_up_backend_sim_runs_the_configured_world(bus_config) -> None:
     node = lira_hw(
-        "up", "--backend", "sim", "--world", "line", "--seed", "2", "--realtime", *bus_args(bus_config),
+        "up", "--backend", "sim", "--join", "--world", "line", "--seed", "2", "--realtime",
+        *bus_args(bus_config),
         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
     )  # fmt: skip
     try:

@@ -2,7 +2,8 @@
 
 Listens to every key of the robot for ``--duration`` seconds, decodes each sample with its topic's
 type (so a malformed payload is counted, not shown), then prints a table, or one JSON object with
-``--json``. Device presence comes from the drivers' liveliness tokens.
+``--json``. Device presence comes from the drivers' liveliness tokens; the bus line says whether the
+bus is keyed, as whom, and who this process is linked to (by certificate name on a TLS link).
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ from typing import Any
 
 import zenoh
 
-from lira_hw import bus, msgs
+from lira_hw import bus, keys, msgs, tls
 from lira_hw.config import Config
 from lira_hw.errors import ProtocolError
 from lira_hw.nodes.rates import TopicRates
@@ -52,7 +53,7 @@ class TopicCensus:
         self.rates.tick(name)
 
     def report(self, alive: set[str]) -> dict[str, Any]:
-        """``{"topics": {name: {type, rate_hz, messages, malformed}}, "devices": [...]}``."""
+        """``{"topics": {name: {type, rate_hz, messages, malformed}}, "devices": [...], "bus": {...}}``."""
         with self._lock:
             malformed = dict(self.malformed)
         names = sorted(set(self.rates.topics()) | set(malformed))
@@ -65,7 +66,14 @@ class TopicCensus:
             }
             for name in names
         }
-        return {"topics": topics, "devices": sorted(alive)}
+        return {"topics": topics, "devices": sorted(alive), "bus": bus_status(self._session)}
+
+
+def bus_status(session: bus.Session) -> dict[str, Any]:
+    """Whether the bus is keyed, this process's certificate name, and the peers it is linked to."""
+    cfg = session.config["bus"]
+    name = keys.identity(keys.read_certificate(cfg["tls_cert"])).name if cfg["tls_cert"] else None
+    return {"keyed": tls.keyed(cfg), "certificate": name, "peers": session.peers()}
 
 
 def run(args: argparse.Namespace, config: Config) -> int:
@@ -90,4 +98,7 @@ def run(args: argparse.Namespace, config: Config) -> int:
     console = Console()
     console.print(table)
     console.print("devices alive: " + (", ".join(report["devices"]) or "none"))
+    state = report["bus"]
+    keyed = f"keyed (mutual TLS, as {state['certificate']!r})" if state["keyed"] else "open (no TLS)"
+    console.print(f"bus: {keyed}; linked to " + (", ".join(state["peers"]) or "nobody"))
     return 0
