@@ -81,6 +81,7 @@ def topic(name: str) -> Topic:
 CLOCK_WALL = b"lira:clock=wall"  # attachment of a command sent on the wall clock
 CLOCK_SIM = b"lira:clock=sim"  # ... and of one sent by a process on simulated time
 CONNECT_TIMEOUT_MS = 3000  # a connect endpoint that does not answer by then ends the process
+CLAIM_SETTLE = 1.0  # [s] a starting node watches for another of its kind before it goes on
 
 
 class BusError(LiraError, ConnectionError):
@@ -357,14 +358,29 @@ class Session:
     def claim(self, role: str) -> Presence:
         """Be the one ``role`` node (driver, teach) of this robot on this bus, or ``BusError`` naming the
         one that runs. Of two started at once, the later one refuses.
+
+        A fresh session may not yet know the others' tokens, so it watches for ``CLAIM_SETTLE`` s.
         """
         me = f"{time.time_ns()}_{os.getpid()}@{_key_safe(socket.gethostname())}"
         token = Presence(self, self._z.liveliness().declare_token(self.key(f"node/{role}/{me}")))
         self._tokens.append(token)
-        prefix = self.key(f"node/{role}/")
-        replies = self._z.liveliness().get(self.key(f"node/{role}/*"), timeout=1.0)
-        holders = sorted({str(r.ok.key_expr)[len(prefix) :] for r in replies if r.ok is not None} - {me})
-        first = min(holders, key=lambda h: int(h.split("_")[0]), default=None)
+        prefix, others, seen = self.key(f"node/{role}/"), set(), threading.Event()
+
+        def on_token(sample: zenoh.Sample) -> None:
+            name = str(sample.key_expr)[len(prefix) :]
+            if sample.kind == zenoh.SampleKind.PUT and name != me:
+                others.add(name)
+                seen.set()
+
+        watch = self._z.liveliness().declare_subscriber(prefix + "*", on_token, history=True)
+        try:
+            for reply in self._z.liveliness().get(prefix + "*", timeout=CLAIM_SETTLE):
+                if reply.ok is not None:
+                    on_token(reply.ok)
+            seen.wait(CLAIM_SETTLE)
+        finally:
+            watch.undeclare()
+        first = min(others, key=lambda h: int(h.split("_")[0]), default=None)
         if first is not None and int(first.split("_")[0]) <= int(me.split("_")[0]):
             token.withdraw()
             started, _, who = first.partition("_")
