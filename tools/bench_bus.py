@@ -6,6 +6,8 @@ messages, with the ``ros2msg`` schema from ``msgs.msgdef``, as a reference. Late
 port; this process publishes 130-beam scans at 10 Hz, then 640x480 JPEG images at 30 Hz, each
 restamped with the wall clock just before ``put`` (CDR encode included, JPEG encode not); the peer
 records receive time minus stamp after decoding, so the figure is what a subscriber of the bus sees.
+``--tls`` runs the latency part twice in one go, over tcp and then over mutual TLS (this process
+listening as a robot, the peer connecting with a teacher certificate of a throwaway CA).
 """
 
 from __future__ import annotations
@@ -15,16 +17,16 @@ import dataclasses
 import json
 import math
 import os
-import socket
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from lira_hw import bus, msgs
+from lira_hw import bus, keys, msgs
 from lira_hw.config import Config
 from lira_hw.interfaces import Frame, Odometry, Scan, Twist
 
@@ -37,6 +39,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of the bus benchmark."""
     parser.add_argument("--duration", type=float, default=5.0, help="seconds of publishing per latency run")
     parser.add_argument("--codec-repeat", type=int, default=300, help="encodes/decodes timed per type")
+    parser.add_argument(
+        "--tls", action="store_true", help="latency over tcp and over mutual TLS, side by side"
+    )
 
 
 # ---------------------------------------------------------------------------------------------
@@ -132,13 +137,6 @@ def bench_codec(repeat: int) -> dict[str, dict[str, Any]]:
 # Latency between two processes
 
 
-def free_port() -> int:
-    """A loopback TCP port nobody listens on now."""
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def echo_peer(config: Config) -> int:
     """The receiving side: record (receive time - stamp) per topic until stdin closes, print JSON."""
     latencies: dict[str, list[float]] = {topic: [] for topic in LATENCY_TOPICS}
@@ -170,10 +168,37 @@ def _publish_for(publisher: bus.Publisher, make: Any, rate: float, duration: flo
     return sent
 
 
-def bench_latency(config: Config, duration: float) -> dict[str, dict[str, float]]:
-    """p50/p99/max one-way latency [ms] and losses for scans at 10 Hz and JPEG images at 30 Hz."""
-    config = config.with_overrides({"bus.port": free_port(), "robot.name": f"bench{free_port()}"})
+def tls_overrides(pki: Path) -> tuple[dict[str, Any], list[str]]:
+    """Config of a robot listening on mutual TLS, and the peer's ``--set`` values as a teacher."""
+    keys.init_ca(pki)
+    keys.issue(pki, "bench-robot", "robot", ("127.0.0.1",))
+    keys.issue(pki, "bench-teacher", "teacher")
+    endpoint = f"tls/127.0.0.1:{bus.free_port()}"
+    robot = {
+        "bus.listen": [endpoint],
+        "bus.tls_ca": str(pki / "ca.crt"),
+        "bus.tls_cert": str(pki / "bench-robot.crt"),
+        "bus.tls_key": str(pki / "bench-robot.key"),
+    }
+    peer = [
+        f"bus.port={bus.free_port()}",  # a rendezvous of its own: it reaches us over TLS only
+        f'bus.connect=["{endpoint}"]',
+        f"bus.tls_ca={pki / 'ca.crt'}",
+        f"bus.tls_cert={pki / 'bench-teacher.crt'}",
+        f"bus.tls_key={pki / 'bench-teacher.key'}",
+    ]
+    return robot, peer
+
+
+def bench_latency(config: Config, duration: float, pki: Path | None = None) -> dict[str, dict[str, Any]]:
+    """p50/p99/max one-way latency [ms] and losses for scans at 10 Hz and JPEG images at 30 Hz; over
+    mutual TLS with throwaway keys made in ``pki`` when given, else over loopback tcp."""
+    config = config.with_overrides({"bus.port": bus.free_port(), "robot.name": f"bench{bus.free_port()}"})
     overrides = [f"bus.port={config['bus']['port']}", f"robot.name={config['robot']['name']}"]
+    if pki is not None:
+        robot, peer_keys = tls_overrides(pki)
+        config = config.with_overrides(robot)
+        overrides += peer_keys
     peer = subprocess.Popen(
         [sys.executable, "-m", "tools.bench_bus", "--echo-peer", *overrides],
         cwd=ROOT,
@@ -212,6 +237,7 @@ def bench_latency(config: Config, duration: float) -> dict[str, dict[str, float]
                 for topic, rate in LATENCY_TOPICS.items()
             }
             time.sleep(0.2)
+            links = session.peers()
         out, _ = peer.communicate(timeout=30)
     finally:
         if peer.poll() is None:
@@ -228,6 +254,8 @@ def bench_latency(config: Config, duration: float) -> dict[str, dict[str, float]
             "p99_ms": float(np.percentile(values, 99)) if values.size else math.nan,
             "max_ms": float(values.max()) if values.size else math.nan,
             "over_2ms": int((values > 2.0).sum()),
+            "link": "tls" if pki is not None else "tcp",
+            "peer_certificates": links if pki is not None else [],
         }
     return results
 
@@ -241,7 +269,14 @@ def run(args: argparse.Namespace, config: Config) -> int:
     codec = bench_codec(args.codec_repeat)
     load_before = os.getloadavg()[0]
     latency = bench_latency(config, args.duration)
-    scan, image = latency["scan"], latency["image/compressed"]
+    if args.tls:
+        with tempfile.TemporaryDirectory() as pki:
+            tls = bench_latency(config, args.duration, Path(pki))
+        latency = {f"{topic} tcp": row for topic, row in latency.items()}
+        latency |= {f"{topic} tls": row for topic, row in tls.items()}
+        latency = dict(sorted(latency.items()))
+    scan = latency.get("scan") or latency["scan tcp"]
+    image = latency.get("image/compressed") or latency["image/compressed tcp"]
     summary = {
         "scan_latency_p50_ms": scan["p50_ms"],
         "scan_latency_p99_ms": scan["p99_ms"],
@@ -257,6 +292,11 @@ def run(args: argparse.Namespace, config: Config) -> int:
         "codec": codec,
         "latency": latency,
     }
+    if args.tls:  # what mutual TLS adds to the median, per topic
+        summary["tls_added_p50_ms"] = {
+            topic: latency[f"{topic} tls"]["p50_ms"] - latency[f"{topic} tcp"]["p50_ms"]
+            for topic in LATENCY_TOPICS
+        }
     if args.json:
         print(json.dumps(summary))
         return 0
@@ -285,11 +325,13 @@ def run(args: argparse.Namespace, config: Config) -> int:
             "yes" if row["same_bytes_as_mcap_ros2"] else "NO",
         )
     lat = Table(title=f"publish -> receive between two processes, loopback ({args.duration:g} s each)")
-    for column in ("topic", "rate [Hz]", "sent", "received", "p50 [ms]", "p99 [ms]", "max [ms]", "> 2 ms"):
-        lat.add_column(column, justify="left" if column == "topic" else "right")
+    columns = ("topic", "link", "rate [Hz]", "sent", "received", "p50 [ms]", "p99 [ms]", "max [ms]", "> 2 ms")
+    for column in columns:
+        lat.add_column(column, justify="left" if column in ("topic", "link") else "right")
     for name, row in latency.items():
         lat.add_row(
-            name,
+            name.split()[0],
+            row["link"],
             f"{row['rate_hz']:g}",
             str(row["sent"]),
             str(row["received"]),
@@ -301,6 +343,8 @@ def run(args: argparse.Namespace, config: Config) -> int:
     console = Console()
     console.print(table)
     console.print(lat)
+    for topic, added in summary.get("tls_added_p50_ms", {}).items():
+        console.print(f"mutual TLS adds {added * 1e3:+.0f} us to the median latency of {topic}")
     load = summary["load_avg_1min"]
     console.print(f"load average {load[0]:.2f} -> {load[1]:.2f} on {summary['cpus']} CPUs")
     return 0
