@@ -2,6 +2,8 @@
 
 Try the real drivers without a robot, e.g. ``lira-hw probe`` or ``lira-hw up --backend hw`` with
 the ports it prints. The lidar and the base share one synthetic room, so driving changes the scan.
+The command line it prints puts that driver node on a bus of its own (a free loopback port, robot
+``emulated``), never on the bus of a robot this machine may be part of.
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ import tempfile
 import threading
 from pathlib import Path
 
+from lira_hw.bus import free_port
 from sim.emulators.rosbot_firmware import RosbotFirmware
 from sim.emulators.rplidar_device import MODELS, RPLidarEmulator
 from sim.emulators.sources import SyntheticRoom
@@ -36,7 +39,9 @@ def main(argv: list[str] | None = None) -> int:
     ):
         print(f"ROSbot firmware on {base_link}, RPLiDAR {args.lidar_model.upper()} on {lidar_link}")
         print(f"try: lira-hw probe {base_link} {lidar_link}")
-        print(f"     lira-hw --set base.port={base_link} --set lidar.port={lidar_link} up --backend hw")
+        own_bus = f"--set bus.port={free_port()} --set robot.name=emulated"  # never a real robot's bus
+        print(f"     lira-hw --set base.port={base_link} --set lidar.port={lidar_link} {own_bus} \\")
+        print("         up --backend hw    # a bus of its own: give teach, echo and pub the same --set")
         with contextlib.suppress(KeyboardInterrupt):
             done.wait()
     return 0
