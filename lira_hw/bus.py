@@ -264,18 +264,21 @@ class Session:
         try:
             return zenoh.open(zenoh_config(self.config, listen_rendezvous=True))
         except zenoh.ZError as exc:
-            if "listener" not in str(exc):
-                raise self._refused() from None
+            if "in use" not in str(exc):  # not the rendezvous port taken: a listener or a connection failed
+                raise self._refused(exc) from None
         try:  # another process holds the rendezvous port: join it
             return zenoh.open(zenoh_config(self.config, listen_rendezvous=False))
-        except zenoh.ZError:
-            raise self._refused() from None
+        except zenoh.ZError as exc:
+            raise self._refused(exc) from None
 
-    def _refused(self) -> BusError:
+    def _refused(self, exc: zenoh.ZError) -> BusError:
+        text = str(exc).split(" at /")[0]  # zenoh appends its source location
         bus = self.config["bus"]
+        if "listener" in text:
+            return BusError(f"cannot listen as bus.listen says: {text}")
         reasons = [f"{e}: {tls.why_refused(e, bus)}" for e in bus["connect"]]
         if not reasons:
-            reasons = [f"the rendezvous on loopback port {bus['port']} refused this process"]
+            reasons = [f"the rendezvous on loopback port {bus['port']} did not let this process in ({text})"]
         return BusError("cannot join the bus: " + "; ".join(reasons))
 
     # -- keys
