@@ -383,14 +383,13 @@ class Session:
             seen.wait(CLAIM_SETTLE)
         finally:
             watch.undeclare()
-        first = min(others, key=lambda h: int(h.split("_")[0]), default=None)
-        if first is not None and int(first.split("_")[0]) <= int(me.split("_")[0]):
+        first = min(others, key=lambda name: _claimant(name)[0], default=None)
+        if first is not None and _claimant(first)[0] <= _claimant(me)[0]:
             token.withdraw()
-            started, _, who = first.partition("_")
-            pid, _, host = who.partition("@")
-            since = time.strftime("%H:%M:%S", time.localtime(int(started) / 1e9))
+            started, who = _claimant(first)
+            since = time.strftime("%H:%M:%S", time.localtime(started / 1e9))
             raise BusError(
-                f"a {role} node already runs for robot {self.robot!r} on this bus: pid {pid} on {host}, "
+                f"a {role} node already runs for robot {self.robot!r} on this bus: {who}, "
                 f"started {since}; stop it first (or use another robot.name / bus.port)"
             )
         return token
@@ -402,9 +401,8 @@ class Session:
         found: dict[str, list[str]] = {}
         for r in replies:
             if r.ok is not None:
-                role, _, ident = str(r.ok.key_expr)[len(prefix) :].partition("/")
-                pid, _, host = ident.partition("_")[2].partition("@")
-                found.setdefault(role, []).append(f"pid {pid} on {host}")
+                role, _, name = str(r.ok.key_expr)[len(prefix) :].partition("/")
+                found.setdefault(role, []).append(_claimant(name)[1])
         return found
 
     def peers(self) -> list[str]:
@@ -438,6 +436,13 @@ def open_session(config: Config) -> Session:
 def _on_wall_clock(sample: zenoh.Sample) -> bool:
     attachment = sample.attachment
     return attachment is not None and attachment.to_bytes() == CLOCK_WALL
+
+
+def _claimant(name: str) -> tuple[int, str]:
+    """``"<start ns>_<pid>@<host>"`` of a claim token -> ``(start ns, "pid P on HOST")``."""
+    started, _, who = name.partition("_")
+    pid, _, host = who.partition("@")
+    return int(started) if started.isdigit() else 0, f"pid {pid} on {host}"
 
 
 def _key_safe(text: str) -> str:

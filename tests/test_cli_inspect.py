@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import threading
 
 import numpy as np
@@ -90,8 +91,11 @@ def test_pub_sends_the_command_then_a_zero_twist(bus_config) -> None:
 def test_topics_lists_rates_malformed_and_presence(bus_config, capsys) -> None:
     with bus.open_session(bus_config) as session, Repeater(session, "odom", SAMPLES["odom"], raw=b"\x00"):
         session.presence("base")
+        session.claim("driver")
         assert cli.main(["topics", "--json", "--duration", "1", *bus_args(bus_config)]) == 0
     report = json.loads(capsys.readouterr().out)
+    assert report["nodes"] == {"driver": [f"pid {os.getpid()} on {os.uname().nodename}"]}
+    assert report["bus"]["keyed"] is False and report["bus"]["certificate"] is None
     odom = report["topics"]["odom"]
     assert odom["type"] == "nav_msgs/msg/Odometry"
     assert odom["messages"] > 10 and odom["malformed"] > 10 and 10 < odom["rate_hz"] < 60

@@ -53,7 +53,8 @@ class TopicCensus:
         self.rates.tick(name)
 
     def report(self, alive: set[str]) -> dict[str, Any]:
-        """``{"topics": {name: {type, rate_hz, messages, malformed}}, "devices": [...], "bus": {...}}``."""
+        """``{"topics": {name: {type, rate_hz, messages, malformed}}, "devices": [...], "nodes": {role:
+        [who]}, "bus": {keyed, certificate, peers}}``."""
         with self._lock:
             malformed = dict(self.malformed)
         names = sorted(set(self.rates.topics()) | set(malformed))
@@ -66,7 +67,12 @@ class TopicCensus:
             }
             for name in names
         }
-        return {"topics": topics, "devices": sorted(alive), "bus": bus_status(self._session)}
+        return {
+            "topics": topics,
+            "devices": sorted(alive),
+            "nodes": self._session.nodes(),
+            "bus": bus_status(self._session),
+        }
 
 
 def bus_status(session: bus.Session) -> dict[str, Any]:
@@ -98,6 +104,8 @@ def run(args: argparse.Namespace, config: Config) -> int:
     console = Console()
     console.print(table)
     console.print("devices alive: " + (", ".join(report["devices"]) or "none"))
+    nodes = [f"{role} ({', '.join(who)})" for role, who in sorted(report["nodes"].items())]
+    console.print("nodes: " + (", ".join(nodes) or "none"))
     state = report["bus"]
     keyed = f"keyed (mutual TLS, as {state['certificate']!r})" if state["keyed"] else "open (no TLS)"
     console.print(f"bus: {keyed}; linked to " + (", ".join(state["peers"]) or "nobody"))
