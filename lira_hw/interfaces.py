@@ -7,18 +7,21 @@ the watchdog and the close logic; a backend implements only the private ``_open`
 
 from __future__ import annotations
 
+import logging
 import math
 import threading
 import time
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from enum import StrEnum
 from typing import ClassVar, Self
 
 import numpy as np
 
-from lira_hw.errors import DeviceClosed
+from lira_hw.errors import DeviceClosed, DeviceError, DeviceLost
 
+LOG = logging.getLogger(__name__)
 Clock = Callable[[], float]
 
 
@@ -142,14 +145,28 @@ class GamepadState:
 # Devices
 
 
+class DeviceState(StrEnum):
+    """Where a device is: what ``Device.state`` says and the driver node's status table shows."""
+
+    OPENING = "opening"  # being opened (the supervisor's state before a device exists)
+    CONNECTING = "connecting"  # open, but the device has not answered yet (a firmware handshake)
+    UP = "up"  # open and delivering
+    DOWN = "down"  # the link went away: every call raises ``DeviceLost``; close it and open it again
+    CLOSED = "closed"
+
+
 class Device(ABC):
     """Lifecycle shared by every device: open on construction, idempotent ``close()``, ``with``.
 
-    Backends must implement ``_open`` and ``_close`` and may override ``_probe``.
+    Backends must implement ``_open`` and ``_close``; they may override ``_make_safe`` (before close)
+    and ``_link_state`` (CONNECTING until the device answers), and call ``_lose(reason)`` when the
+    link goes away. A lost device never reopens itself: whoever owns it closes it and opens a new one
+    (the driver node's supervisor, with backoff), so there is one reconnect path.
     """
 
     kind: ClassVar[str] = "device"
     _closed: bool = True  # flipped only once the backend opened, so a failed open needs no close
+    _lost: str = ""  # why the link went away
 
     def __init__(self, *, clock: Clock = wall_clock) -> None:
         self.clock = clock
@@ -162,13 +179,30 @@ class Device(ABC):
         """True once ``close()`` was called."""
         return self._closed
 
+    @property
+    def lost(self) -> str:
+        """Why the link went away ("" while it is there)."""
+        return self._lost
+
+    @property
+    def state(self) -> DeviceState:
+        """CONNECTING, UP, DOWN (the link is lost) or CLOSED."""
+        if self._closed:
+            return DeviceState.CLOSED
+        if self._lost:
+            return DeviceState.DOWN
+        return self._link_state()
+
     def close(self) -> None:
-        """Leave the device safe and release it; calling it again does nothing."""
+        """Leave the device safe (where it can still be reached) and release it; again does nothing."""
         with self._lock:
             if self._closed:
                 return
             try:
-                self._make_safe()
+                if not self._lost:
+                    self._make_safe()
+            except DeviceError as exc:  # lost while closing: nothing more to reach
+                LOG.warning("%s: %s while making it safe", type(self).__name__, exc)
             finally:
                 self._closed = True
                 self._close()
@@ -176,6 +210,22 @@ class Device(ABC):
     def _check_open(self) -> None:
         if self._closed:
             raise DeviceClosed(f"{type(self).__name__} is closed")
+        if self._lost:
+            raise DeviceLost(self._lost)
+
+    def _lose(self, reason: str) -> None:
+        """The link went away: from now on every call raises ``DeviceLost(reason)``."""
+        if not self._lost and not self._closed:
+            LOG.warning("%s lost: %s", type(self).__name__, reason)
+            self._lost = reason
+            self._on_lost()
+
+    def _on_lost(self) -> None:
+        """Wake whoever waits for a reading, so it sees the loss at once."""
+
+    def _link_state(self) -> DeviceState:
+        """UP, or CONNECTING while an open device has not answered yet."""
+        return DeviceState.UP
 
     def _make_safe(self) -> None:
         """Put the hardware in a safe state before closing (zero twist, motor off)."""
@@ -280,9 +330,9 @@ class Base(Device):
         return cmd
 
     def stop(self) -> None:
-        """Command zero velocity now."""
+        """Command zero velocity now (a lost base cannot be reached: its firmware watchdog stops it)."""
         with self._lock:
-            if not self._closed:
+            if not self._closed and not self._lost:
                 self._drive(Twist())
                 self.last_command = Twist()
                 self._moving = False

@@ -2,8 +2,10 @@
 
 In the spirit of gpiozero's ``MockPin``: ``MockBase.commands`` keeps every timestamped command,
 ``MockLidar.feed()`` and ``MockCamera.feed()`` queue readings, ``MockGamepad.press("deadman")`` and
-``move(linear, angular)`` set what a person would do. With nothing fed, the lidar and camera make a
-plausible synthetic reading at their rate so that ``lira-hw up --backend mock`` shows live data.
+``move(linear, angular)`` set what a person would do, and ``unplug()`` pulls any device's cable (it is
+DOWN and every call raises ``DeviceLost``, as a real one whose port vanished). With nothing fed, the
+lidar and camera make a plausible synthetic reading at their rate so that ``lira-hw up --backend mock``
+shows live data.
 """
 
 from __future__ import annotations
@@ -35,6 +37,14 @@ from lira_hw.interfaces import (
 )
 
 
+class _Pluggable:
+    """``unplug()`` for a mock device: the link is gone until the device is opened anew."""
+
+    def unplug(self) -> None:
+        """Pull the cable."""
+        self._lose("unplugged")  # type: ignore[attr-defined]
+
+
 @dataclass(frozen=True)
 class Command:
     """One command the mock base received, with the time it arrived."""
@@ -43,7 +53,7 @@ class Command:
     twist: Twist
 
 
-class MockBase(Base):
+class MockBase(_Pluggable, Base):
     """A base that integrates its commands into odometry and keeps every command it got."""
 
     def __init__(self, *, battery_voltage: float = 12.1, **kwargs: object) -> None:
@@ -125,7 +135,7 @@ class _FedDevice:
         return item
 
 
-class MockLidar(Lidar):
+class MockLidar(_Pluggable, Lidar):
     """A lidar that returns fed scans, or a slowly changing synthetic room at ``rate`` Hz."""
 
     def __init__(
@@ -155,7 +165,7 @@ class MockLidar(Lidar):
         return Scan(t, -math.pi, 2 * math.pi / self.beams, ranges, np.full(self.beams, 47.0, np.float32))
 
 
-class MockCamera(Camera):
+class MockCamera(_Pluggable, Camera):
     """A camera that returns fed frames, or a moving gradient at ``rate`` Hz."""
 
     def __init__(
@@ -198,7 +208,7 @@ class MockCamera(Camera):
         return Frame(self.clock(), np.ascontiguousarray(np.stack([gray] * 3, axis=-1)))
 
 
-class MockGamepad(Gamepad):
+class MockGamepad(_Pluggable, Gamepad):
     """A gamepad a test can drive: ``press("deadman")``, ``move(0.5, 0.0)``, ``disconnect()``."""
 
     _NAMES = ("deadman", "long_term")

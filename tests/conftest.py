@@ -34,6 +34,11 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
+def bus_args(config: config_mod.Config) -> list[str]:
+    """The ``--set`` arguments that put a ``lira-hw`` command on ``config``'s private bus."""
+    return ["--set", f"bus.port={config['bus']['port']}", "--set", f"robot.name={config['robot']['name']}"]
+
+
 @pytest.fixture
 def bus_config(tmp_path) -> config_mod.Config:
     """The default config on a private rendezvous port and robot name, so parallel tests never cross."""

@@ -100,3 +100,4 @@ def test_topics_lists_rates_malformed_and_presence(bus_config, capsys) -> None:
     assert odom["type"] == "nav_msgs/msg/Odometry"
     assert odom["messages"] > 10 and odom["malformed"] > 10 and 10 < odom["rate_hz"] < 60
     assert report["devices"] == ["base"]
+    assert report["down"] == ["camera", "gamepad", "lidar"]  # enabled in the config, no presence

@@ -3,20 +3,23 @@ a failing device reopened while presence follows it, and the policy view."""
 
 from __future__ import annotations
 
+import json
 import logging
 import threading
+import time
 
 import cv2
 import numpy as np
 import pytest
-from conftest import wait_for
+from conftest import bus_args, wait_for
 
-from lira_hw import backends, bus, msgs
+from lira_hw import backends, bus, cli, msgs
 from lira_hw.errors import DeviceError, DriverNotAvailable
 from lira_hw.imaging import policy_view
 from lira_hw.interfaces import Imu, Range, Twist
 from lira_hw.mock import MockBase, MockLidar
 from lira_hw.nodes.driver import DriverNode
+from sim.emulators.rosbot_firmware import RosbotFirmware
 
 
 @pytest.fixture
@@ -191,3 +194,40 @@ def test_policy_view_is_area_averaged_grayscale() -> None:
     half = np.zeros((64, 64), np.uint8)
     half[:, 32:] = 200
     np.testing.assert_array_equal(policy_view(half, 2), [[0, 200], [0, 200]])
+
+
+def test_a_pulled_base_cable_is_down_at_once_and_up_again_when_plugged(bus_config, tmp_path, capsys) -> None:
+    """The CORE2 firmware emulator's pty closed and reopened under a driver node on the hw backend."""
+    link = tmp_path / "ttyROSBOT"
+    config = bus_config.with_overrides({"base.port": str(link)})
+    events: list[tuple[str, float]] = []
+    with (
+        RosbotFirmware(link=link) as fw,
+        bus.open_session(config) as node_session,
+        bus.open_session(config) as peer,
+    ):
+        peer.zenoh.liveliness().declare_subscriber(
+            peer.key("alive/base"),
+            lambda s: events.append((str(s.kind).rsplit(".", 1)[-1], time.monotonic())),
+            history=True,
+        )
+        odom = peer.latest("odom")
+        with DriverNode(config, "hw", node_session, kinds=("base",)) as node:
+            assert wait_for(lambda: [e for e, _ in events] == ["PUT"] and odom.count >= 5, timeout=10.0)
+            pulled = time.monotonic()
+            fw.unplug()
+            assert wait_for(lambda: [e for e, _ in events] == ["PUT", "DELETE"], timeout=10.0)
+            withdrawn = events[-1][1] - pulled
+            status = node.status["base"]
+            assert wait_for(lambda: status.failures == 1 and "read failed" in status.last_error)
+            count = odom.count
+            assert cli.main(["topics", "--json", "--duration", "1", *bus_args(config)]) == 0
+            report = json.loads(capsys.readouterr().out)
+            assert "base" not in report["devices"] and "base" in report["down"]
+            assert "odom" not in report["topics"] and "battery" not in report["topics"]
+            assert odom.count == count  # nothing published for a base that is gone: no stale odometry
+            fw.replug()
+            assert wait_for(lambda: [e for e, _ in events] == ["PUT", "DELETE", "PUT"], timeout=10.0)
+            assert wait_for(lambda: odom.count > count + 5)
+            assert status.state == "up" and status.opens >= 2
+    print(f"base presence withdrawn {withdrawn * 1000:.0f} ms after the cable was pulled")

@@ -15,6 +15,8 @@ from hypothesis import strategies as st
 from drivers.rosbot import RosbotBase
 from drivers.rosbot.messages import deserialize, serialize
 from drivers.rosbot.rosserial import REQUEST_TOPICS, TX_STOP, FrameParser, encode_frame
+from lira_hw.errors import DeviceError, DeviceLost
+from lira_hw.interfaces import DeviceState
 from sim.emulators.rosbot_firmware import RosbotFirmware
 from sim.emulators.sources import SyntheticRoom
 
@@ -219,22 +221,25 @@ def test_garbage_and_truncated_frames_never_break_the_link(chunks):
         assert fw.bad_ids == []
 
 
-def test_survives_an_unplug_and_comes_back(tmp_path):
+def test_an_unplug_is_reported_at_once_and_a_new_base_on_the_replugged_port_works(tmp_path):
     link = tmp_path / "ttyROSBOT"
-    with (
-        RosbotFirmware(rates=FAST, link=link) as fw,
-        RosbotBase(str(link), negotiate_retry=0.3, backoff=(0.05, 0.2)) as base,
-    ):
-        assert base.wait_connected(3.0)
-        fw.unplug()
-        assert wait_for(lambda: not base.connected)
-        base.drive(0.1, 0.0)  # while unplugged: dropped, not raised
-        time.sleep(0.3)
+    with RosbotFirmware(rates=FAST, link=link) as fw:
+        with RosbotBase(str(link), negotiate_retry=0.3) as base:
+            assert base.wait_connected(3.0) and base.state is DeviceState.UP
+            fw.unplug()
+            assert wait_for(lambda: base.state is DeviceState.DOWN)  # at once: the pty read fails
+            with pytest.raises(DeviceLost, match="read failed"):
+                base.odometry()
+            with pytest.raises(DeviceLost):
+                base.drive(0.1, 0.0)  # nothing is silently dropped: the caller learns the base is gone
+        assert base.state is DeviceState.CLOSED  # closing a lost base is fine
+        with pytest.raises(DeviceError, match="is the CORE2 connected"):
+            RosbotBase(str(link))  # still unplugged
         fw.replug()
-        assert wait_for(lambda: base.connected, timeout=4.0)
-        stamp = base.odometry().stamp
-        assert wait_for(lambda: base.odometry().stamp > stamp)
-        assert base.stats["reopens"] >= 1 and base.stats["port_failures"] >= 1
+        with RosbotBase(str(link), negotiate_retry=0.3) as again:
+            assert again.wait_connected(3.0)
+            stamp = again.odometry().stamp
+            assert wait_for(lambda: again.odometry().stamp > stamp)
 
 
 def test_close_sends_zero_then_tx_stop(firmware):

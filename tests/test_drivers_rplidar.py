@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 import pytest
@@ -24,6 +23,8 @@ from drivers.rplidar.protocol import (
     pwm_request,
 )
 from drivers.rplidar.scan import ScanAssembler
+from lira_hw.errors import DeviceLost
+from lira_hw.interfaces import DeviceState
 from sim.emulators.rplidar_device import RPLidarEmulator, ScanStream, banner
 from sim.emulators.sources import SyntheticRoom
 
@@ -232,15 +233,16 @@ def test_faults_on_the_wire_never_raise_and_scans_recover():
         run()
 
 
-def test_survives_an_unplug_and_comes_back(tmp_path):
+def test_an_unplug_is_reported_at_once_and_a_new_lidar_on_the_replugged_port_scans(tmp_path):
     link = tmp_path / "ttyRPLIDAR"
-    with (
-        RPLidarEmulator(ROOM, model="a2", scan_hz=25, link=link) as emu,
-        RPLidar(str(link), timeout=0.3, backoff=(0.05, 0.2)) as lidar,
-    ):
-        lidar.read(2.0)
-        emu.unplug()
-        time.sleep(0.3)
+    with RPLidarEmulator(ROOM, model="a2", scan_hz=25, link=link) as emu:
+        with RPLidar(str(link), timeout=0.3) as lidar:
+            lidar.read(2.0)
+            emu.unplug()
+            with pytest.raises(DeviceLost):  # not a timeout: the port is gone
+                while True:
+                    lidar.read(1.0)
+            assert lidar.state is DeviceState.DOWN
         emu.replug()
-        assert wait_for(lambda: lidar.stats["reopens"] >= 1, timeout=4.0)
-        assert_matches_room(lidar.read(3.0), 0.125)
+        with RPLidar(str(link), timeout=0.3) as again:
+            assert_matches_room(again.read(3.0), 0.125)

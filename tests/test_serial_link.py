@@ -2,20 +2,44 @@
 
 from __future__ import annotations
 
+import os
+
+import pytest
+
 from drivers.rosbot import RosbotBase
 from drivers.rosbot.rosserial import REQUEST_TOPICS
 from drivers.serial_link import SerialLink
+from lira_hw.errors import DeviceError, DeviceLost
 from sim.emulators.rosbot_firmware import RosbotFirmware
 
 
 def test_a_loop_url_echoes_what_is_written() -> None:
     link = SerialLink("loop://", 115200, timeout=0.05)
-    assert link.open()
+    link.open()
     try:
-        assert link.write(b"\xff\xfe hello")
+        link.write(b"\xff\xfe hello")
         assert link.read(64) == b"\xff\xfe hello"
     finally:
         link.close()
+
+
+def test_a_vanished_port_raises_device_lost_and_stays_closed() -> None:
+    master, slave = os.openpty()
+    link = SerialLink(os.ttyname(slave), 115200, timeout=0.05)
+    link.open()
+    os.close(master)  # the far end goes away, as a pulled cable
+    os.close(slave)
+    with pytest.raises(DeviceLost, match="read failed"):
+        while True:
+            link.read(64)
+    assert not link.is_open
+    with pytest.raises(DeviceLost, match="read failed"):
+        link.write(b"x")  # it never reopens by itself
+
+
+def test_a_port_that_is_not_there_is_a_device_error_naming_it() -> None:
+    with pytest.raises(DeviceError, match="cannot open /dev/nonexistent-lira"):
+        SerialLink("/dev/nonexistent-lira", 115200).open()
 
 
 def test_a_spy_url_dumps_the_rosserial_handshake(tmp_path) -> None:

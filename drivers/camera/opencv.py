@@ -1,12 +1,11 @@
 """OpenCVCamera: a grabber thread keeps the newest frame (no V4L2 queue lag), ``read`` returns it as rgb8.
 
-A video file is paced at ``rate`` and loops; a device that stops delivering is reopened with
-backoff, so an unplugged USB camera comes back by itself.
+A video file is paced at ``rate`` and loops; a device that stops delivering (an unplugged USB camera)
+is DOWN: ``read()`` raises ``DeviceLost`` and the driver node's supervisor opens it anew.
 """
 
 from __future__ import annotations
 
-import logging
 import threading
 import time
 from pathlib import Path
@@ -16,10 +15,8 @@ import cv2
 import numpy as np
 
 from lira_hw.config import Config
-from lira_hw.errors import DeviceClosed, DeviceError, DeviceTimeout
+from lira_hw.errors import DeviceError, DeviceTimeout
 from lira_hw.interfaces import Camera, Clock, Frame, wall_clock
-
-log = logging.getLogger(__name__)
 
 
 def open_capture(source: str, width: int, height: int, rate: float) -> cv2.VideoCapture | None:
@@ -46,7 +43,6 @@ class OpenCVCamera(Camera):
         height: int = 480,
         rate: float = 30.0,
         loop: bool = True,
-        backoff: tuple[float, float] = (0.2, 2.0),
         clock: Clock = wall_clock,
     ) -> None:
         self.source = str(source)
@@ -54,8 +50,7 @@ class OpenCVCamera(Camera):
         self.rate = float(rate)
         self.loop = loop
         self.is_file = Path(self.source).is_file()
-        self.backoff = backoff
-        self.counts = dict.fromkeys(("frames", "reopens", "failed_reads"), 0)
+        self.counts = dict.fromkeys(("frames", "failed_reads"), 0)
         self._cap: cv2.VideoCapture | None = None
         self._cond = threading.Condition()
         self._latest: Frame | None = None
@@ -90,36 +85,34 @@ class OpenCVCamera(Camera):
 
     def _read(self, timeout: float | None) -> Frame:
         with self._cond:
-            if not self._cond.wait_for(lambda: self._seq > self._read_seq or self._stop.is_set(), timeout):
+            if not self._cond.wait_for(self._news, timeout):
                 raise DeviceTimeout(f"no frame from camera {self.source!r} within {timeout} s")
-            if self._stop.is_set():
-                raise DeviceClosed("camera is closed")
+            self._check_open()
             self._read_seq = self._seq
             return self._latest  # type: ignore[return-value]
+
+    def _news(self) -> bool:
+        """A frame not read yet, or the end of the device (closed or lost)."""
+        return self._seq > self._read_seq or self._stop.is_set() or bool(self._lost)
+
+    def _on_lost(self) -> None:
+        with self._cond:
+            self._cond.notify_all()
 
     def _run(self) -> None:
         period = 1.0 / self.rate
         next_due = time.monotonic()
-        delay = self.backoff[0]
+        cap = self._cap
+        assert cap is not None
         while not self._stop.is_set():
-            cap = self._cap
-            ok, bgr = cap.read() if cap is not None else (False, None)
-            if not ok and self.is_file and self.loop and cap is not None:
+            ok, bgr = cap.read()
+            if not ok and self.is_file and self.loop:
                 cap.set(cv2.CAP_PROP_POS_FRAMES, 0)
                 ok, bgr = cap.read()
             if not ok:
                 self.counts["failed_reads"] += 1
-                if cap is not None:
-                    cap.release()
-                    log.warning("camera %r stopped delivering; reopening", self.source)
-                self._cap = None
-                if self._stop.wait(delay):
-                    break
-                delay = min(delay * 2, self.backoff[1])
-                self._cap = open_capture(self.source, *self.size, self.rate)
-                self.counts["reopens"] += self._cap is not None
-                continue
-            delay = self.backoff[0]
+                self._lose(f"camera {self.source!r} stopped delivering")
+                return
             if self.is_file:  # a file would read as fast as it decodes: pace it
                 next_due += period
                 wait = next_due - time.monotonic()

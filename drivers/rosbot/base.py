@@ -4,11 +4,14 @@ A reader thread negotiates topics (request topics, read TopicInfo, map ids by to
 answers time requests, decodes pose, velocity, battery, ranges, imu, buttons and joint_states into
 latest values, and renegotiates when the firmware stops asking for time. ``drive`` sends
 ``cmd_vel`` only on the id the firmware announced for it; the LEDs and odometry reset go through the
-firmware's ``config`` service. Garbage is skipped and counted; a vanished port is reopened.
+firmware's ``config`` service. Garbage is skipped and counted. The base is CONNECTING until the
+firmware announced ``cmd_vel`` (and again while it renegotiates) and DOWN once the port is gone:
+then every call raises ``DeviceLost`` and the driver node's supervisor opens it anew.
 """
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
 import struct
@@ -33,9 +36,10 @@ from drivers.rosbot.rosserial import (
 )
 from drivers.serial_link import SerialLink
 from lira_hw.config import Config
-from lira_hw.errors import DeviceError
+from lira_hw.errors import DeviceError, DeviceLost
 from lira_hw.geometry import yaw_of_quaternion
-from lira_hw.interfaces import Base, Imu, Odometry, Range, Twist
+from lira_hw.interfaces import Base, DeviceState, Imu, Odometry, Range, Twist
+from lira_hw.timing import wait_until
 
 log = logging.getLogger(__name__)
 
@@ -63,10 +67,9 @@ class RosbotBase(Base):
         *,
         sync_timeout: float = 5.0,
         negotiate_retry: float = 1.0,
-        backoff: tuple[float, float] = (0.2, 2.0),
         **base_kwargs: Any,
     ) -> None:
-        self.link = SerialLink(port, baudrate, timeout=0.02, backoff=backoff)
+        self.link = SerialLink(port, baudrate, timeout=0.02)
         self.parser = FrameParser()
         self.sync_timeout = sync_timeout
         self.negotiate_retry = negotiate_retry
@@ -79,7 +82,6 @@ class RosbotBase(Base):
                 "unknown_ids",
                 "dropped_commands",
                 "sent_commands",
-                "reopens",
             ),
             0,
         )
@@ -127,14 +129,13 @@ class RosbotBase(Base):
 
     @property
     def stats(self) -> dict[str, int]:
-        """Counters: frames, garbage bytes, bad frames, negotiations, reopens, dropped commands ..."""
+        """Counters: frames, garbage bytes, bad frames, negotiations, dropped commands ..."""
         p = self.parser
         return {
             "frames": p.frames,
             "garbage_bytes": p.garbage_bytes,
             "bad_frames": p.bad_frames,
             **self.counts,
-            "port_failures": self.link.failures,
         }
 
     def joint_states(self) -> tuple[float, dict[str, float]] | None:
@@ -144,12 +145,7 @@ class RosbotBase(Base):
 
     def wait_connected(self, timeout: float) -> bool:
         """Wait until the firmware announced its topics; False after ``timeout`` s."""
-        deadline = time.monotonic() + timeout
-        while not self.connected:
-            if time.monotonic() > deadline or self._closed:
-                return False
-            time.sleep(0.01)
-        return True
+        return wait_until(lambda: self.connected or self._closed or self._lost, timeout) and self.connected
 
     def configure(self, command: str, data: str = "", timeout: float = 1.0) -> tuple[str, int] | None:
         """Call the firmware's ``config`` service (e.g. ``"SLED", "2 1"``); (data, result) or None.
@@ -163,9 +159,11 @@ class RosbotBase(Base):
         payload = serialize("rosbot_ekf/ConfigurationRequest", {"command": command, "data": data})
         with self._config_cond:
             self._config_reply = None
-            if not self.link.write(encode_frame(info.topic_id, payload)) or timeout <= 0:
+            self.link.write(encode_frame(info.topic_id, payload))
+            if timeout <= 0:
                 return None
-            self._config_cond.wait_for(lambda: self._config_reply is not None, timeout)
+            self._config_cond.wait_for(lambda: self._config_reply is not None or self._lost, timeout)
+            self._check_open()
             return self._config_reply
 
     def reset_odometry(self, timeout: float = 1.0) -> bool:
@@ -176,10 +174,10 @@ class RosbotBase(Base):
     # --- Base -----------------------------------------------------------------------------
 
     def _open(self) -> None:
-        if not self.link.open():
-            raise DeviceError(
-                f"ROSbot base: {self.link.last_error} (is the CORE2 connected? try `lira-hw probe`)"
-            )
+        try:
+            self.link.open()
+        except DeviceError as exc:
+            raise DeviceError(f"ROSbot base: {exc} (is the CORE2 connected? try `lira-hw probe`)") from None
         self._reader = threading.Thread(target=self._run, name="rosbot-reader", daemon=True)
         self._reader.start()
 
@@ -187,21 +185,28 @@ class RosbotBase(Base):
         self._reader_stop.set()
         if self._reader is not None:
             self._reader.join(timeout=2.0)
-        self.link.write(TX_STOP)
+        with contextlib.suppress(DeviceError):  # a lost port has nobody to tell
+            self.link.write(TX_STOP)
         self.link.close()
+
+    def _link_state(self) -> DeviceState:
+        return DeviceState.UP if self.connected else DeviceState.CONNECTING
+
+    def _on_lost(self) -> None:
+        self._forget_topics()
+        with self._config_cond:
+            self._config_cond.notify_all()
 
     def _drive(self, cmd: Twist) -> None:
         info = self._out.get("cmd_vel")
         if info is None or info.msgtype != "geometry_msgs/Twist":
-            self.counts["dropped_commands"] += 1
+            self.counts["dropped_commands"] += 1  # still negotiating
             return
         payload = serialize(
             "geometry_msgs/Twist", {"linear": {"x": cmd.linear}, "angular": {"z": cmd.angular}}
         )
-        if self.link.write(encode_frame(info.topic_id, payload)):
-            self.counts["sent_commands"] += 1
-        else:
-            self.counts["dropped_commands"] += 1
+        self.link.write(encode_frame(info.topic_id, payload))
+        self.counts["sent_commands"] += 1
 
     def _odometry(self) -> Odometry:
         with self._state_lock:
@@ -230,6 +235,9 @@ class RosbotBase(Base):
         while not self._reader_stop.is_set():
             try:
                 self._serve()
+            except DeviceLost as exc:  # the port is gone: say so, and leave the reopening to the owner
+                self._lose(str(exc))
+                return
             except Exception:  # a bug must not end the reader: log it, renegotiate, go on
                 log.exception("ROSbot reader failed; renegotiating")
                 self.counts["bad_messages"] += 1
@@ -237,19 +245,8 @@ class RosbotBase(Base):
                 self._reader_stop.wait(0.1)
 
     def _serve(self) -> None:
-        was_open = False
+        self._negotiate(time.monotonic())
         while not self._reader_stop.is_set():
-            if not self.link.is_open:
-                if was_open:
-                    was_open = False
-                    self._forget_topics()
-                if not self.link.open():
-                    self._reader_stop.wait(0.05)
-                    continue
-                self.counts["reopens"] += 1
-            if not was_open:
-                was_open = True
-                self._negotiate(time.monotonic())
             data = self.link.read(4096)
             now = time.monotonic()
             for topic_id, payload in self.parser.feed(data) if data else ():

@@ -2,8 +2,9 @@
 
 Start-up (and every restart): stop and flush, GET_INFO, GET_HEALTH (RESET on a protection stop),
 motor on (DTR low on A1, SET_MOTOR_PWM on A2/A3), then SCAN or EXPRESS_SCAN (legacy or dense
-capsules). It restarts when no valid sample came for ``timeout`` s (a reset mid-stream, a stalled
-motor) and reopens the port after an unplug. A port without modem control (a pty) is fine.
+capsules). It restarts the scan when no valid sample came for ``timeout`` s (a reset mid-stream, a
+stalled motor); once the port is gone (an unplug) ``read()`` raises ``DeviceLost`` and the driver
+node's supervisor opens it anew. A port without modem control (a pty) is fine.
 """
 
 from __future__ import annotations
@@ -43,8 +44,9 @@ from drivers.rplidar.protocol import (
 from drivers.rplidar.scan import ScanAssembler
 from drivers.serial_link import SerialLink
 from lira_hw.config import Config
-from lira_hw.errors import DeviceClosed, DeviceError, DeviceLost, DeviceTimeout, ProtocolError
+from lira_hw.errors import DeviceError, DeviceLost, DeviceTimeout, ProtocolError
 from lira_hw.interfaces import Clock, Lidar, Scan, wall_clock
+from lira_hw.timing import Backoff, Deadline
 
 log = logging.getLogger(__name__)
 
@@ -67,12 +69,11 @@ class RPLidar(Lidar):
         spinup: float = 3.0,
         answer_timeout: float = 1.0,
         settle: float = 0.01,
-        backoff: tuple[float, float] = (0.2, 2.0),
         clock: Clock = wall_clock,
     ) -> None:
         if mode not in ("standard", "express", "dense"):
             raise ValueError(f"mode must be standard, express or dense, got {mode!r}")
-        self.link = SerialLink(port, baudrate, timeout=0.02, dtr=False, backoff=backoff)
+        self.link = SerialLink(port, baudrate, timeout=0.02, dtr=False)
         self.model, self.mode, self.pwm = model, mode, pwm
         self.timeout, self.spinup = timeout, spinup
         self.answer_timeout, self.settle = answer_timeout, settle
@@ -81,9 +82,7 @@ class RPLidar(Lidar):
         )
         self.info: DeviceInfo | None = None
         self.health: tuple[str, int] | None = None
-        self.counts: dict[str, int] = dict.fromkeys(
-            ("scans", "restarts", "resets", "reopens", "no_answer"), 0
-        )
+        self.counts: dict[str, int] = dict.fromkeys(("scans", "restarts", "resets", "no_answer"), 0)
         self._skipped = 0
         self._decoder: StandardDecoder | CapsuleDecoder | None = None
         self._family = ""
@@ -110,64 +109,77 @@ class RPLidar(Lidar):
 
     @property
     def stats(self) -> dict[str, int]:
-        """Counters: scans, restarts, resets, reopens, skipped bytes, short revolutions."""
+        """Counters: scans, restarts, resets, skipped bytes, short revolutions."""
         return {
             **self.counts,
             "skipped_bytes": self.skipped_bytes,
             "short_revolutions": self.assembler.short_revolutions,
-            "port_failures": self.link.failures,
         }
 
     # --- Lidar --------------------------------------------------------------------------------
 
     def _open(self) -> None:
-        if not self.link.open():
-            raise DeviceError(f"RPLiDAR: {self.link.last_error} (is it plugged in? try `lira-hw probe`)")
+        try:
+            self.link.open()
+        except DeviceError as exc:
+            raise DeviceError(f"RPLiDAR: {exc} (is it plugged in? try `lira-hw probe`)") from None
         self._reader = threading.Thread(target=self._run, name="rplidar-reader", daemon=True)
         self._reader.start()
 
     def _read(self, timeout: float | None) -> Scan:
         with self._cond:
-            if not self._cond.wait_for(lambda: self._seq > self._read_seq or self._closed, timeout):
+            if not self._cond.wait_for(self._news, timeout):
                 raise DeviceTimeout(f"no scan from the RPLiDAR within {timeout} s")
-            if self._closed:
-                raise DeviceClosed("RPLidar is closed")
+            self._check_open()
             self._read_seq = self._seq
             return self._latest  # type: ignore[return-value]
 
+    def _news(self) -> bool:
+        """A scan not read yet, or the end of the device (closed or lost)."""
+        return self._seq > self._read_seq or self._closed or bool(self._lost)
+
     def _make_safe(self) -> None:
-        self._reader_stop.set()
-        if self._reader is not None:
-            self._reader.join(timeout=3.0)
+        self._stop_reader()
         self.link.write(request(CMD_STOP))
         self._motor(False)
+
+    def _close(self) -> None:
+        self._stop_reader()
+        self.link.close()
+        self._on_lost()  # wake a reader waiting for a scan: it sees the device closed
+
+    def _on_lost(self) -> None:
         with self._cond:
             self._cond.notify_all()
 
-    def _close(self) -> None:
-        self.link.close()
+    def _stop_reader(self) -> None:
+        self._reader_stop.set()
+        if self._reader is not None and self._reader is not threading.current_thread():
+            self._reader.join(timeout=3.0)
 
     # --- reader thread --------------------------------------------------------------------------
 
     def _run(self) -> None:
-        retry = 0.1
+        try:
+            self._keep_scanning()
+        except DeviceLost as exc:  # the port is gone: say so, and leave the reopening to the owner
+            self._lose(str(exc))
+
+    def _keep_scanning(self) -> None:
+        """Start the scan and stream it, starting over (with backoff) when the device stops answering."""
+        retry = Backoff(0.1, 2.0)
         while not self._reader_stop.is_set():
-            if not self.link.is_open:
-                if not self.link.open():
-                    self._reader_stop.wait(0.05)
-                    continue
-                self.counts["reopens"] += 1
             try:
                 leftover = self._start()
-            except (DeviceError, ProtocolError, ValueError, struct.error) as exc:
-                if self.link.is_open:
-                    log.warning("RPLiDAR start failed: %s; retrying in %.1f s", exc, retry)
-                    self._reader_stop.wait(retry)
-                    retry = min(retry * 2, 2.0)
+            except (DeviceTimeout, ProtocolError, ValueError, struct.error) as exc:
+                log.warning("RPLiDAR start failed: %s; retrying in %.1f s", exc, retry.wait)
+                self._reader_stop.wait(retry.next())
                 continue
-            retry = 0.1
+            retry.reset()
             try:
                 self._stream(leftover)
+            except DeviceLost:
+                raise
             except Exception:  # a decoder bug must not end the reader: log it and start over
                 log.exception("RPLiDAR stream failed; restarting")
             self.counts["restarts"] += 1
@@ -225,23 +237,19 @@ class RPLidar(Lidar):
         self.link.write(request(CMD_STOP))
         self._reader_stop.wait(self.settle)
         self.link.flush_input()
-        deadline = time.monotonic() + 0.25
-        while self.link.read(65536) and time.monotonic() < deadline:
+        deadline = Deadline(0.25)
+        while self.link.read(65536) and not deadline.expired:
             pass  # drain what was in flight (scan data, a reset banner)
         self.link.flush_input()
 
     def _exchange(self, req: bytes, dtype: int, payload: bool = True) -> bytes:
         """Stop, flush, send ``req`` and return the answer's payload (or, for a stream, what followed)."""
         self._stop_and_flush()
-        if not self.link.write(req):
-            raise DeviceLost(f"RPLiDAR: {self.link.last_error or 'port lost'}")
+        self.link.write(req)
         buf = bytearray()
-        deadline = time.monotonic() + self.answer_timeout
-        while time.monotonic() < deadline and not self._reader_stop.is_set():
-            data = self.link.read(4096)
-            if not self.link.is_open:
-                raise DeviceLost(f"RPLiDAR: {self.link.last_error or 'port lost'}")
-            buf += data
+        deadline = Deadline(self.answer_timeout)
+        while not deadline.expired and not self._reader_stop.is_set():
+            buf += self.link.read(4096)
             found = find_descriptor(buf, dtype)
             if found is not None:
                 desc, end = found
@@ -274,7 +282,5 @@ class RPLidar(Lidar):
                 log.warning("no valid RPLiDAR sample for %.1f s: restarting the scan", self.timeout)
                 break
             data = self.link.read(65536)
-            if not self.link.is_open:
-                break
         self._skipped += decoder.skipped_bytes
         self._decoder = None

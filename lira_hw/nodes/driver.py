@@ -3,8 +3,10 @@
 One thread per enabled device reads it and publishes at its rate (lidar -> ``scan``; camera ->
 ``image/compressed`` and the small ``image`` policy view; gamepad -> ``joy``; base -> ``odom``,
 ``battery``, ``range/*``, ``imu``). ``cmd_vel`` and ``leds`` go to the base, whose own watchdog stops
-it when commands stop. A failing device is closed, counted, logged and reopened with exponential
-backoff while the others go on; its presence token is withdrawn while it is down. On exit the base
+it when commands stop. The supervisor here is the only place that reopens a device: one that fails or
+says it is lost (``DeviceLost``) is closed, counted, logged and reopened with exponential backoff while
+the others go on. A device holds its presence token only while it is UP (a base still negotiating with
+its firmware is CONNECTING), and nothing is published for a device that is not. On exit the base
 gets a zero twist and every device and the session are closed. A backend that registers a node
 (``--backend sim``: the simulator, which also publishes the clock) runs that node instead.
 """
@@ -26,11 +28,12 @@ from lira_hw import bus, msgs
 from lira_hw.backends import device_class, node_runner, open_device
 from lira_hw.backends import names as backend_names
 from lira_hw.config import Config
-from lira_hw.errors import DeviceClosed, DeviceError, DriverNotAvailable
+from lira_hw.errors import DeviceClosed, DeviceError, DeviceLost, DriverNotAvailable
 from lira_hw.gamepad_profile import get_profile
 from lira_hw.imaging import policy_view
-from lira_hw.interfaces import DEVICE_KINDS, Base, Camera, Device, Frame, Gamepad, Lidar, Twist
+from lira_hw.interfaces import DEVICE_KINDS, Base, Camera, Device, DeviceState, Frame, Gamepad, Lidar, Twist
 from lira_hw.nodes.rates import TopicRates
+from lira_hw.timing import Backoff, Deadline
 
 LOG = logging.getLogger(__name__)
 
@@ -52,7 +55,7 @@ TOPICS_OF: dict[str, tuple[str, ...]] = {
 class DeviceStatus:
     """What a device thread is doing, for the status table and the tests."""
 
-    state: str = "opening"  # opening | up | down | closed
+    state: DeviceState = DeviceState.OPENING
     opens: int = 0
     readings: int = 0
     failures: int = 0
@@ -84,6 +87,7 @@ class DriverNode:
         self._lock = threading.Lock()
         self._pending_cmd: tuple[Twist, float] | None = None
         self._pending_leds: bool | None = None
+        self._presence: dict[str, bus.Presence] = {}
         self._publishers = {
             topic: session.publisher(topic) for kind in self.kinds for topic in TOPICS_OF[kind]
         }
@@ -114,44 +118,51 @@ class DriverNode:
     def _supervise(self, kind: str) -> None:
         """Open, serve and reopen one device until the node stops."""
         status = self.status[kind]
-        backoff = BACKOFF_MIN
+        backoff = Backoff(BACKOFF_MIN, BACKOFF_MAX)
         while not self._stop.is_set():
             readings = status.readings
             try:
                 device = open_device(self.backend, kind, self.config)
-            except (DeviceError, OSError) as exc:
-                self._failed(kind, "open", exc, backoff)
-            except Exception as exc:  # a driver bug: keep the other devices going, show the traceback
-                LOG.exception("opening the %s raised", kind)
-                self._failed(kind, "open", exc, backoff)
+            except Exception as exc:  # DeviceError/OSError expected; anything else is a driver bug
+                if not isinstance(exc, DeviceError | OSError):
+                    LOG.exception("opening the %s raised", kind)
+                self._failed(kind, "open", exc, backoff.wait)
             else:
                 status.opens += 1
                 with self._lock:
                     self.devices[kind] = device
-                presence = self.session.presence(kind)
-                status.state = "up"
+                self._show(kind, device.state)
                 try:
                     self._serve(kind, device)
-                except DeviceClosed:
-                    if not self._stop.is_set():
-                        self._failed(kind, "read", DeviceError("closed under the node"), BACKOFF_MIN)
                 except Exception as exc:  # DeviceError/OSError expected; anything else is a driver bug
-                    if not isinstance(exc, DeviceError | OSError):
+                    if isinstance(exc, DeviceClosed):
+                        exc = DeviceError("closed under the node")
+                    elif not isinstance(exc, DeviceError | OSError):
                         LOG.exception("serving the %s raised", kind)
                     if status.readings > readings:  # it worked for a while: start the backoff over
-                        backoff = BACKOFF_MIN
-                    self._failed(kind, "read", exc, backoff)
+                        backoff.reset()
+                    if not self._stop.is_set():
+                        self._failed(kind, "read", exc, backoff.wait)
                 finally:
-                    presence.withdraw()
+                    self._show(kind, DeviceState.DOWN)
                     self._close_device(kind, device)
-            if self._stop.wait(backoff):
+            if self._stop.wait(backoff.next()):
                 break
-            backoff = min(backoff * 2, BACKOFF_MAX)
-        status.state = "closed"
+        status.state = DeviceState.CLOSED
+
+    def _show(self, kind: str, state: DeviceState) -> None:
+        """Record a device's state; it holds its presence token exactly while it is UP."""
+        self.status[kind].state = state
+        token = self._presence.get(kind)
+        if state is DeviceState.UP and token is None:
+            self._presence[kind] = self.session.presence(kind)
+        elif state is not DeviceState.UP and token is not None:
+            del self._presence[kind]
+            token.withdraw()
 
     def _failed(self, kind: str, what: str, exc: BaseException, retry_in: float) -> None:
         status = self.status[kind]
-        status.state = "down"
+        status.state = DeviceState.DOWN
         status.failures += 1
         status.last_error = f"{type(exc).__name__}: {exc}"
         LOG.warning(
@@ -181,7 +192,11 @@ class DriverNode:
             "base": self._serve_base,
         }[kind]
         for _ in serve(device):
-            self.status[kind].readings += 1
+            state = device.state
+            if state is DeviceState.DOWN:
+                raise DeviceLost(device.lost)
+            self._show(kind, state)
+            self.status[kind].readings += state is DeviceState.UP
 
     def _put(self, topic: str, msg: Any) -> None:
         self._publishers[topic].put(msg)
@@ -226,14 +241,16 @@ class DriverNode:
             self._apply_commands(base)
             now = time.monotonic()
             if now >= due:
-                self._publish_base(base)
+                if base.state is DeviceState.UP:  # nothing while it still negotiates: no stale values
+                    self._publish_base(base)
                 due = max(due + period, now)
                 yield
             self._wake.wait(max(0.0, due - time.monotonic()))  # a command or stop() wakes it early
             self._wake.clear()
         base.stop()
         LOG.info("base stopped: last command %s", base.last_command)
-        self._publish_base(base)  # the final state: a zero twist where the base reports its command
+        if base.state is DeviceState.UP:
+            self._publish_base(base)  # the final state: a zero twist where the base reports its command
 
     def _apply_commands(self, base: Base) -> None:
         with self._lock:
@@ -276,9 +293,9 @@ class DriverNode:
     def close(self) -> None:
         """Stop the base, close every device, within about ``SHUTDOWN_BUDGET`` s."""
         self.stop()
-        deadline = time.monotonic() + SHUTDOWN_BUDGET
+        deadline = Deadline(SHUTDOWN_BUDGET)
         for thread in self._threads:
-            thread.join(max(0.0, deadline - time.monotonic()))
+            thread.join(deadline.left())
         with self._lock:
             leftover = list(self.devices.items())
         for kind, device in leftover:  # a thread stuck in a read: close the device under it

@@ -2,8 +2,10 @@
 
 Listens to every key of the robot for ``--duration`` seconds, decodes each sample with its topic's
 type (so a malformed payload is counted, not shown), then prints a table, or one JSON object with
-``--json``. Device presence comes from the drivers' liveliness tokens; the bus line says whether the
-bus is keyed, as whom, and who this process is linked to (by certificate name on a TLS link).
+``--json``. Device presence comes from the drivers' liveliness tokens (a device the config enables
+that holds no token is listed as down: unplugged, still connecting, or no driver node running);
+the bus line says whether the bus is keyed, as whom, and who this process is linked to (by
+certificate name on a TLS link).
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ import zenoh
 from lira_hw import bus, keys, msgs, tls
 from lira_hw.config import Config
 from lira_hw.errors import ProtocolError
+from lira_hw.interfaces import DEVICE_KINDS
 from lira_hw.nodes.rates import TopicRates
 
 
@@ -52,9 +55,10 @@ class TopicCensus:
             return
         self.rates.tick(name)
 
-    def report(self, alive: set[str]) -> dict[str, Any]:
-        """``{"topics": {name: {type, rate_hz, messages, malformed}}, "devices": [...], "nodes": {role:
-        [who]}, "bus": {keyed, certificate, peers}}``."""
+    def report(self, alive: set[str], expected: tuple[str, ...] = ()) -> dict[str, Any]:
+        """``{"topics": {name: {type, rate_hz, messages, malformed}}, "devices": [...], "down": [...],
+        "nodes": {role: [who]}, "bus": {keyed, certificate, peers}}``; "down" lists the devices of
+        ``expected`` that are not alive."""
         with self._lock:
             malformed = dict(self.malformed)
         names = sorted(set(self.rates.topics()) | set(malformed))
@@ -70,6 +74,7 @@ class TopicCensus:
         return {
             "topics": topics,
             "devices": sorted(alive),
+            "down": sorted(set(expected) - alive),
             "nodes": self._session.nodes(),
             "bus": bus_status(self._session),
         }
@@ -87,7 +92,7 @@ def run(args: argparse.Namespace, config: Config) -> int:
     with bus.open_session(config) as session:
         census = TopicCensus(session, window=args.duration)
         time.sleep(args.duration)
-        report = census.report(session.alive())
+        report = census.report(session.alive(), tuple(k for k in DEVICE_KINDS if config[k]["enabled"]))
     if args.json:
         print(json.dumps(report))
         return 0
@@ -104,6 +109,8 @@ def run(args: argparse.Namespace, config: Config) -> int:
     console = Console()
     console.print(table)
     console.print("devices alive: " + (", ".join(report["devices"]) or "none"))
+    if report["down"]:
+        console.print("devices down: " + ", ".join(report["down"]))
     nodes = [f"{role} ({', '.join(who)})" for role, who in sorted(report["nodes"].items())]
     console.print("nodes: " + (", ".join(nodes) or "none"))
     state = report["bus"]
