@@ -12,6 +12,7 @@ from __future__ import annotations
 import contextlib
 import errno
 import logging
+import termios
 import threading
 
 import serial
@@ -19,6 +20,9 @@ import serial
 from lira_hw.errors import DeviceError, DeviceLost
 
 log = logging.getLogger(__name__)
+
+# What pyserial lets through when the far end vanishes: termios.error is no OSError (a pty's tcflush).
+IO_ERRORS = (serial.SerialException, OSError, termios.error)
 
 
 class SerialLink:
@@ -65,7 +69,7 @@ class SerialLink:
         ser = self._port()
         try:
             return ser.read(max(1, min(size, ser.in_waiting)))
-        except (serial.SerialException, OSError, TypeError) as exc:
+        except (*IO_ERRORS, TypeError) as exc:
             raise self._gone(f"read failed on {self.port}: {exc}") from None
 
     def write(self, data: bytes) -> None:
@@ -74,7 +78,7 @@ class SerialLink:
         try:
             with self._write_lock:
                 ser.write(data)
-        except (serial.SerialException, OSError) as exc:
+        except IO_ERRORS as exc:
             raise self._gone(f"write failed on {self.port}: {exc}") from None
 
     def flush_input(self) -> None:
@@ -82,7 +86,7 @@ class SerialLink:
         ser = self._port()
         try:
             ser.reset_input_buffer()
-        except (serial.SerialException, OSError) as exc:
+        except IO_ERRORS as exc:
             raise self._gone(f"flush failed on {self.port}: {exc}") from None
 
     def set_dtr(self, value: bool) -> bool:

@@ -370,8 +370,12 @@ class Base(Device):
         self._check_open()
         self._indicate(querying)
 
-    def _make_safe(self) -> None:
+    def close(self) -> None:
+        """Stop the base (where it can still be reached), end its watchdog and release it."""
         self._stop_event.set()
+        super().close()
+
+    def _make_safe(self) -> None:
         self.stop()
 
     def _watchdog_loop(self) -> None:

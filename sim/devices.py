@@ -18,7 +18,7 @@ from typing import Any
 
 from lira_hw.config import Config
 from lira_hw.errors import DeviceLost
-from lira_hw.interfaces import Base, Camera, Frame, Lidar, Odometry, Scan, Twist
+from lira_hw.interfaces import Base, Camera, Frame, GamepadState, Lidar, Odometry, Scan, Twist
 from sim.physics import SimWorld
 from sim.teacher import TeacherGamepad
 
@@ -131,7 +131,9 @@ class _OnWorld:
             release_world(self.world)
 
     def _live_world(self) -> SimWorld:
+        """The world; once it is closed under the device, the device is DOWN (``DeviceLost``)."""
         if self.world.closed:
+            self._lose("its sim world was closed")  # type: ignore[attr-defined]
             raise DeviceLost(f"{type(self).__name__}: its sim world was closed")
         return self.world
 
@@ -154,7 +156,11 @@ class SimBase(_OnWorld, Base):
         self._adopt(world, config)
         limits.setdefault("max_linear", self.world.robot.max_linear)
         limits.setdefault("max_angular", self.world.robot.max_angular)
-        super().__init__(clock=self.world.clock, watchdog_thread=False, **limits)
+        try:
+            super().__init__(clock=self.world.clock, watchdog_thread=False, **limits)
+        except Exception:  # bad limits: give the world back
+            self._release_world()
+            raise
         self.world.on_substep(self.watchdog)
         self.querying = False
 
@@ -251,6 +257,12 @@ class SimTeacherGamepad(TeacherGamepad):
             raise
         pad._shared_world = shared  # type: ignore[attr-defined]
         return pad
+
+    def _read(self) -> GamepadState:
+        if self.world is not None and self.world.closed:
+            self._lose("its sim world was closed")
+            self._check_open()
+        return super()._read()
 
     def _close(self) -> None:
         super()._close()

@@ -68,3 +68,30 @@ def policy_dir(tmp_path_factory):
     path = tmp_path_factory.mktemp("policies") / "set"
     save_policy_set(path, experts, make_novice(experts, config), config)
     return path
+
+
+def pytest_terminal_summary(terminalreporter) -> None:
+    """The device contract as a matrix, tests x backends, when tests/test_device_contract.py ran."""
+    cells: dict[tuple[str, str], dict[str, str]] = {}
+    for outcome in ("passed", "failed", "skipped", "error"):
+        for report in terminalreporter.stats.get(outcome, []):
+            nodeid = getattr(report, "nodeid", "")
+            if "test_device_contract.py::" not in nodeid or "[" not in nodeid:
+                continue
+            if outcome == "passed" and report.when != "call":
+                continue
+            name, _, param = nodeid.split("::", 1)[1].partition("[")
+            backend, _, kind = param.rstrip("]").partition("-")
+            mark = {"passed": "ok", "skipped": "-"}.get(outcome, "FAIL")
+            cells.setdefault((name.removeprefix("test_"), kind), {})[backend] = mark
+    if not cells:
+        return
+    backends = ("mock", "sim", "hw")
+    width = max(len(f"{name} [{kind}]") for name, kind in cells)
+    terminalreporter.write_sep("-", "device contract: tests x backends (ok, FAIL, - not applicable)")
+    terminalreporter.write_line(f"{'':{width}}  " + "  ".join(f"{b:>4}" for b in backends))
+    for (name, kind), row in sorted(cells.items()):
+        if set(row.values()) == {"-"}:
+            continue
+        line = "  ".join(f"{row.get(b, '?'):>4}" for b in backends)
+        terminalreporter.write_line(f"{f'{name} [{kind}]':{width}}  {line}")
