@@ -149,7 +149,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "policies": Key("policies", "directory of the policy set"),
         "clock": Key(
             "auto",
-            "tick on the sim's clock topic, the wall clock, or whichever is there",
+            "tick on the sim's clock topic, the wall clock, or (auto) the wall's until a clock comes",
             choices=("auto", "sim", "wall"),
         ),
     },

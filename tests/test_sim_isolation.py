@@ -85,9 +85,10 @@ def test_commands_on_simulated_time_are_dropped_on_a_shared_bus(bus_config, poli
 
                 policies = load_policy_set(policy_dir, config)
                 strategy = make_strategy("lira", policies.experts, policies.novice, config)
-                teach = TeachNode(session, config, strategy)  # a wall-clock session ...
+                on_sim_time = config.with_overrides({"teach.clock": "sim"})
+                teach = TeachNode(session, on_sim_time, strategy)  # a wall-clock session ...
                 for k in range(10):
-                    teach.tick(float(k), sim_time=True)  # ... ticking on a simulator's clock
+                    teach.tick(float(k))  # ... ticking on a simulator's clock
                     sim_session.publisher("cmd_vel").put(msgs.twist_to_msg(Twist(0.1, 0.0)))
                     session.zenoh.put(session.key("cmd_vel"), msgs.encode(msgs.twist_to_msg(Twist(0.1, 0))))
                     time.sleep(0.05)

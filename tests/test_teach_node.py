@@ -62,7 +62,7 @@ def rig(bus_config, policy_dir):
 
 
 def test_missing_sensors_command_zero_and_say_why(rig):
-    tick = rig.node.tick(time.time(), sim_time=False)
+    tick = rig.node.tick(time.time())
     assert tick.decision is None
     assert tick.command.is_zero()
     assert "scan none yet" in tick.reason and "image none yet" in tick.reason
@@ -73,9 +73,9 @@ def test_missing_sensors_command_zero_and_say_why(rig):
 
 def test_stale_sensors_stop_the_robot(rig):
     rig.sensors(time.time())
-    assert rig.node.tick(time.time(), sim_time=False).decision is not None
+    assert rig.node.tick(time.time()).decision is not None
     time.sleep(rig.node.stale_after + 0.1)
-    tick = rig.node.tick(time.time(), sim_time=False)
+    tick = rig.node.tick(time.time())
     assert tick.decision is None and tick.command.is_zero()
     assert "s old" in tick.reason
 
@@ -84,21 +84,21 @@ def test_releasing_the_deadman_ends_human_labels_at_once(rig):
     now = time.time()
     rig.sensors(now)
     rig.joy(now, deadman=True, linear=0.5)
-    held = rig.node.tick(time.time(), sim_time=False).decision
+    held = rig.node.tick(time.time()).decision
     assert held.source == "human" and held.label_source == "human"
     assert held.linear == pytest.approx(0.5 * rig.node.config["base"]["max_linear"], rel=1e-6)
     rig.joy(time.time(), deadman=False, linear=0.5)  # stick still pushed, deadman let go
-    released = rig.node.tick(time.time(), sim_time=False).decision
+    released = rig.node.tick(time.time()).decision
     assert released.source != "human" and released.label_source != "human"
 
 
 def test_a_silent_gamepad_is_no_human_input(rig):
     rig.joy(time.time(), deadman=True, linear=1.0)
     rig.sensors(time.time())
-    assert rig.node.tick(time.time(), sim_time=False).decision.source == "human"
+    assert rig.node.tick(time.time()).decision.source == "human"
     time.sleep(rig.node.stale_after + 0.1)  # the pad goes quiet (unplugged, out of range)
     rig.sensors(time.time())
-    tick = rig.node.tick(time.time(), sim_time=False)
+    tick = rig.node.tick(time.time())
     assert tick.decision is not None and tick.decision.source != "human"
 
 

@@ -1,9 +1,9 @@
 """``lira-hw teach``: LIRA on the bus. Reads the sensors and the gamepad, decides, commands the base.
 
-It ticks at ``teach.rate`` on the wall clock, or on the simulator's ``clock`` whenever one is
-published (lockstep: one decision per sim period). Every tick publishes ``cmd_vel``, a ``decision``
-and the query light (``leds``). It never drives on a stale or missing sensor: it commands zero and
-says why in the decision. On exit it commands zero.
+It ticks at ``teach.rate`` on the wall clock, or on the simulator's ``clock`` (lockstep: one decision
+per sim period), as its ``TimeSource`` (``teach.clock``) says. Every tick publishes ``cmd_vel``, a
+``decision`` and the query light (``leds``). It never drives on a stale or missing sensor: it commands
+zero and says why in the decision. On exit it commands zero.
 """
 
 from __future__ import annotations
@@ -11,9 +11,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import logging
-import math
 import threading
-import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,11 +24,12 @@ from lira_hw.gamepad_profile import get_profile
 from lira_hw.interfaces import Twist
 from lira_hw.learning.observation import camera_view, lidar_view
 from lira_hw.learning.strategy import Decision, HumanInput, Strategy
+from lira_hw.time_source import TimeSource
+from lira_hw.timing import Deadline
 
 LOG = logging.getLogger(__name__)
 
 SENSORS = {"lidar": "scan", "camera": "image"}  # sensor -> topic
-CLOCK_SILENCE = 1.0  # [s] of wall time without clock before ticking on the wall clock again
 
 
 @dataclass(frozen=True)
@@ -54,8 +53,7 @@ class TeachNode:
         self.profile = get_profile(config["gamepad"]["profile"])
         self.sensors = {sensor: session.latest(topic) for sensor, topic in SENSORS.items()}
         self.joy = session.latest("joy")
-        self.clock_mode = config["teach"]["clock"]
-        self.clock = session.latest("clock")
+        self.time = TimeSource(config["teach"]["clock"], session.latest("clock"), self.period)
         self._cmd = session.publisher("cmd_vel")
         self._decision = session.publisher("decision")
         self._leds = session.publisher("leds")
@@ -65,63 +63,51 @@ class TeachNode:
 
     # -- one decision
 
-    def tick(self, stamp: float, sim_time: bool) -> Tick:
-        """Decide at ``stamp`` (sim time, or wall time) from the latest data; publish the outcome."""
-        obs, why = self._observation(stamp, sim_time)
+    def tick(self, stamp: float) -> Tick:
+        """Decide at ``stamp`` (the time source's time) from the latest data; publish the outcome."""
+        obs, why = self._observation(stamp)
         if obs is None:
             self.stale_ticks += 1
             result = Tick(stamp, None, Twist(), why)
             self._publish(
-                stamp,
-                Twist(),
-                msgs.decision_msg(stamp, strategy=self.strategy.name, reason=why),
-                False,
-                sim_time,
+                stamp, Twist(), msgs.decision_msg(stamp, strategy=self.strategy.name, reason=why), False
             )
         else:
-            decision = self.strategy.decide(obs, self._human(stamp, sim_time))
+            decision = self.strategy.decide(obs, self._human(stamp))
             command = Twist(decision.linear, decision.angular)
             result = Tick(stamp, decision, command, decision.reason)
             self._publish(
-                stamp,
-                command,
-                msgs.decision_msg(stamp, **decision.to_msg_fields()),
-                decision.queried,
-                sim_time,
+                stamp, command, msgs.decision_msg(stamp, **decision.to_msg_fields()), decision.queried
             )
         self.ticks += 1
         if self.on_tick is not None:
             self.on_tick(result)
         return result
 
-    def _publish(self, stamp: float, command: Twist, decision: Any, queried: bool, sim_time: bool) -> None:
+    def _publish(self, stamp: float, command: Twist, decision: Any, queried: bool) -> None:
         # cmd_vel first: in lockstep the simulator steps on it, and waits for the decision too. A
         # tick on the sim's clock is simulated time: no hardware driver obeys what it sends (or its
         # session's mark when that says simulated).
-        sim = sim_time or None
+        sim = self.time.sim or None
         self._cmd.put(msgs.twist_to_msg(command), simulated=sim)
         self._decision.put(decision)
         self._leds.put(msgs.bool_msg(queried), simulated=sim)
 
-    def _fresh(self, latest: bus.Latest, stamp: float, sim_time: bool) -> tuple[Any | None, str]:
+    def _fresh(self, latest: bus.Latest, stamp: float) -> tuple[Any | None, str]:
         """The latest message if it is fresh at ``stamp``; else None and why."""
         value = latest.get()
         if value is None:
             return None, "none yet"
         msg, _ = value
-        if sim_time:
-            sent = msgs.stamp_of(msg)
-            age = math.inf if sent is None else stamp - sent
-        else:
-            age = latest.age()
+        age = self.time.age(latest, msg, stamp)
         if age > self.stale_after:
             return None, f"{age:.2f} s old"
         return msg, ""
 
-    def _observation(self, stamp: float, sim_time: bool) -> tuple[dict[str, Any] | None, str]:
+    def _observation(self, stamp: float) -> tuple[dict[str, Any] | None, str]:
         obs, problems = {}, []
         for sensor, latest in self.sensors.items():
-            msg, why = self._fresh(latest, stamp, sim_time)
+            msg, why = self._fresh(latest, stamp)
             if msg is None:
                 problems.append(f"{SENSORS[sensor]} {why}")
                 continue
@@ -133,9 +119,9 @@ class TeachNode:
             return None, "stale or missing sensor: " + ", ".join(problems) + ": stop"
         return obs, ""
 
-    def _human(self, stamp: float, sim_time: bool) -> HumanInput:
+    def _human(self, stamp: float) -> HumanInput:
         """The person's input; a silent or unplugged gamepad is no input, never a stuck command."""
-        msg, _ = self._fresh(self.joy, stamp, sim_time)
+        msg, _ = self._fresh(self.joy, stamp)
         if msg is None:
             return HumanInput()
         state = self.profile.decode(tuple(msg.axes), tuple(msg.buttons), stamp)
@@ -144,37 +130,26 @@ class TeachNode:
     # -- running
 
     def run(self, stop: threading.Event, max_ticks: int | None = None) -> None:
-        """Tick on the sim clock while it is published, else on the wall clock, until ``stop``."""
-        last_clock = -math.inf
-        next_wall = time.monotonic()
+        """Tick on the time source until ``stop`` (or ``max_ticks``); command zero at the end."""
         try:
             while not stop.is_set() and (max_ticks is None or self.ticks < max_ticks):
-                if self.clock_mode != "wall":
-                    msg = self.clock.wait(timeout=self.period, newer_than=last_clock + 1e-6)
-                    if msg is not None:
-                        last_clock = msgs.seconds(msg.clock)
-                        self._await_sensors(last_clock, stop)
-                        self.tick(last_clock, sim_time=True)
-                        continue
-                    if self.clock_mode == "sim" or self.clock.age() < CLOCK_SILENCE:
-                        continue  # a simulator is (or will be) publishing: wait for its clock
-                now = time.monotonic()
-                if now < next_wall:
-                    stop.wait(next_wall - now)
+                stamp = self.time.next_tick(stop)
+                if stamp is None:
                     continue
-                self.tick(time.time(), sim_time=False)
-                next_wall = max(next_wall + self.period, now)
+                if self.time.sim:
+                    self._await_sensors(stamp, stop)
+                self.tick(stamp)
         finally:
             self.stop_robot()
 
     def _await_sensors(self, stamp: float, stop: threading.Event) -> None:
         """In lockstep, the sensors of tick ``stamp`` may still be on their way: wait briefly for them."""
-        deadline = time.monotonic() + self.stale_after
+        deadline = Deadline(self.stale_after)
         for latest in (*self.sensors.values(), self.joy):
             if latest.count == 0 and latest is self.joy:
                 continue  # no gamepad on this bus
             while not stop.is_set() and latest.wait(0.05, newer_than=stamp) is None:
-                if time.monotonic() > deadline:
+                if deadline.expired:
                     return
 
     def stop_robot(self) -> None:
