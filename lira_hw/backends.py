@@ -59,7 +59,8 @@ def _load(backend: str, kind: str) -> Any:
         target = BACKENDS[backend][kind]
     except KeyError:
         known = ", ".join(sorted(BACKENDS))
-        raise DriverNotAvailable(f"no {kind} in backend {backend!r} (backends: {known})") from None
+        stale = "; none is registered: reinstall lira-hw (pip install -e .)" if len(BACKENDS) == 1 else ""
+        raise DriverNotAvailable(f"no {kind} in backend {backend!r} (backends: {known}{stale})") from None
     module_name, _, attr = target.partition(":")
     try:
         module = importlib.import_module(module_name)

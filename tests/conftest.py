@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import os
 import socket
-import time
 
 import pytest
 
 from lira_hw import config as config_mod
+from lira_hw.timing import wait_until
 
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
@@ -19,12 +19,7 @@ os.environ.setdefault("CUDA_VISIBLE_DEVICES", "")
 
 def wait_for(predicate, timeout: float = 5.0) -> bool:
     """Poll ``predicate()`` every 10 ms until it holds; False after ``timeout`` s."""
-    deadline = time.monotonic() + timeout
-    while not predicate():
-        if time.monotonic() > deadline:
-            return False
-        time.sleep(0.01)
-    return True
+    return wait_until(predicate, timeout)
 
 
 def free_port() -> int:

@@ -14,6 +14,7 @@ from lira_hw import bus, msgs
 from lira_hw.config import Config
 from lira_hw.errors import LiraError
 from lira_hw.interfaces import Twist
+from lira_hw.timing import wait_until
 
 MATCH_WAIT = 2.0  # how long to wait for a subscriber before sending anyway [s]
 
@@ -32,12 +33,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def wait_for_subscriber(publisher: bus.Publisher, timeout: float) -> bool:
     """True once someone listens to ``publisher`` (early puts reach nobody), False after ``timeout``."""
-    deadline = time.monotonic() + timeout
-    while not publisher.matched:
-        if time.monotonic() > deadline:
-            return False
-        time.sleep(0.01)
-    return True
+    return wait_until(lambda: publisher.matched, timeout)
 
 
 def run(args: argparse.Namespace, config: Config) -> int:

@@ -30,6 +30,7 @@ from lira_hw import bus, msgs
 from lira_hw.config import Config
 from lira_hw.errors import LiraError, ProtocolError
 from lira_hw.logs import ros_topic
+from lira_hw.timing import wait_until
 
 LOG = logging.getLogger(__name__)
 
@@ -189,12 +190,7 @@ class Recorder:
 
         Close only drains what has arrived: a run's last messages may still be in flight on the bus.
         """
-        deadline = time.monotonic() + timeout
-        while any(self.stats.written[topic] < n for topic, n in counts.items()):
-            if time.monotonic() > deadline:
-                return False
-            time.sleep(0.01)
-        return True
+        return wait_until(lambda: all(self.stats.written[t] >= n for t, n in counts.items()), timeout)
 
     def __enter__(self) -> Self:
         return self.start()

@@ -23,6 +23,7 @@ from lira_hw import bus, msgs
 from lira_hw.config import Config
 from lira_hw.errors import LiraError
 from lira_hw.logs import Log, LogMessage, ros_topic
+from lira_hw.timing import wait_until
 
 TEACH_OUTPUTS = ("cmd_vel", "decision", "leds")  # what a teach node publishes: never replayed in lockstep
 
@@ -111,9 +112,9 @@ class Replayer:
             if self.as_fast_as_possible:
                 spec = dataclasses.replace(spec, block=True)
             self._publishers[name] = bus.Publisher(self.session.zenoh, self.session.key(name), spec)
-        deadline = time.monotonic() + self.wait_subscribers
-        while time.monotonic() < deadline and not all(p.matched for p in self._publishers.values()):
-            time.sleep(0.02)
+        wait_until(
+            lambda: all(p.matched for p in self._publishers.values()), self.wait_subscribers, poll=0.02
+        )
 
     def _pass(self, progress: Callable[[LogMessage], None] | None) -> bool:
         """One pass over the log; False when stopped before its end."""

@@ -16,6 +16,8 @@ import tty
 from pathlib import Path
 from typing import Self
 
+from lira_hw.timing import Deadline
+
 
 class PtyDevice:
     """A pty pair served by one thread; ``write`` never blocks (bytes that do not fit are dropped)."""
@@ -104,7 +106,7 @@ class PtyDevice:
     def write_all(self, data: bytes, timeout: float = 5.0) -> bool:
         """Send every byte, waiting for the driver to read (for bulk streams); False on timeout."""
         view = memoryview(data)
-        deadline = time.monotonic() + timeout
+        deadline = Deadline(timeout)
         while view:
             with self.lock:
                 if self._master is None:
@@ -118,7 +120,7 @@ class PtyDevice:
             self.written_bytes += n
             view = view[n:]
             if view:
-                if time.monotonic() > deadline or self._stop.is_set():
+                if deadline.expired or self._stop.is_set():
                     return False
                 time.sleep(0.0005)
         return True
