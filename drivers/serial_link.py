@@ -43,8 +43,8 @@ class SerialLink:
         """True while the port is open."""
         return self._serial is not None
 
-    def open(self) -> None:
-        """Open the port; a ``DeviceError`` naming it when that fails."""
+    def open(self, device: str, hint: str) -> None:
+        """Open the port; a ``DeviceError`` naming the device, the port and what to check when that fails."""
         try:
             ser = serial.serial_for_url(
                 self.port, self.baudrate, timeout=self.timeout, write_timeout=1.0, do_not_open=True
@@ -53,7 +53,9 @@ class SerialLink:
                 ser.dtr = self.initial_dtr  # applied during open; pyserial ignores ENOTTY there
             ser.open()
         except (serial.SerialException, OSError, ValueError) as exc:
-            raise DeviceError(f"cannot open {self.port}: {exc}") from None
+            raise DeviceError(
+                f"{device}: cannot open {self.port}: {exc} ({hint} try `lira-hw probe`)"
+            ) from None
         self._serial = ser
         log.info("opened %s at %d baud", self.port, self.baudrate)
 

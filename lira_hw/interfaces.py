@@ -213,6 +213,10 @@ class Device(ABC):
         if self._lost:
             raise DeviceLost(self._lost)
 
+    def _ended(self) -> bool:
+        """True once the device is closed or lost: a reader waiting for it should stop waiting."""
+        return self._closed or bool(self._lost)
+
     def _lose(self, reason: str) -> None:
         """The link went away: from now on every call raises ``DeviceLost(reason)``."""
         if not self._lost and not self._closed:

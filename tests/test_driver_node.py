@@ -219,7 +219,7 @@ def test_a_pulled_base_cable_is_down_at_once_and_up_again_when_plugged(bus_confi
             assert wait_for(lambda: [e for e, _ in events] == ["PUT", "DELETE"], timeout=10.0)
             withdrawn = events[-1][1] - pulled
             status = node.status["base"]
-            assert wait_for(lambda: status.failures == 1 and "read failed" in status.last_error)
+            assert wait_for(lambda: status.state == "down" and status.failures >= 1)  # then opens fail
             count = odom.count
             assert cli.main(["topics", "--json", "--duration", "1", *bus_args(config)]) == 0
             report = json.loads(capsys.readouterr().out)

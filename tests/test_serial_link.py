@@ -15,7 +15,7 @@ from sim.emulators.rosbot_firmware import RosbotFirmware
 
 def test_a_loop_url_echoes_what_is_written() -> None:
     link = SerialLink("loop://", 115200, timeout=0.05)
-    link.open()
+    link.open("a test port", "")
     try:
         link.write(b"\xff\xfe hello")
         assert link.read(64) == b"\xff\xfe hello"
@@ -26,7 +26,7 @@ def test_a_loop_url_echoes_what_is_written() -> None:
 def test_a_vanished_port_raises_device_lost_and_stays_closed() -> None:
     master, slave = os.openpty()
     link = SerialLink(os.ttyname(slave), 115200, timeout=0.05)
-    link.open()
+    link.open("a test port", "")
     os.close(master)  # the far end goes away, as a pulled cable
     os.close(slave)
     with pytest.raises(DeviceLost, match="read failed"):
@@ -38,8 +38,8 @@ def test_a_vanished_port_raises_device_lost_and_stays_closed() -> None:
 
 
 def test_a_port_that_is_not_there_is_a_device_error_naming_it() -> None:
-    with pytest.raises(DeviceError, match="cannot open /dev/nonexistent-lira"):
-        SerialLink("/dev/nonexistent-lira", 115200).open()
+    with pytest.raises(DeviceError, match=r"^ROSbot base: cannot open /dev/nonexistent-lira: .*is the CORE2"):
+        SerialLink("/dev/nonexistent-lira", 115200).open("ROSbot base", "is the CORE2 connected?")
 
 
 def test_a_spy_url_dumps_the_rosserial_handshake(tmp_path) -> None:

@@ -14,6 +14,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from drivers.newest import Newest
 from lira_hw.config import Config
 from lira_hw.errors import DeviceError, DeviceTimeout
 from lira_hw.interfaces import Camera, Clock, Frame, wall_clock
@@ -52,9 +53,7 @@ class OpenCVCamera(Camera):
         self.is_file = Path(self.source).is_file()
         self.counts = dict.fromkeys(("frames", "failed_reads"), 0)
         self._cap: cv2.VideoCapture | None = None
-        self._cond = threading.Condition()
-        self._latest: Frame | None = None
-        self._seq = self._read_seq = 0
+        self._frames: Newest[Frame] = Newest()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         super().__init__(clock=clock)
@@ -80,24 +79,17 @@ class OpenCVCamera(Camera):
             self._thread.join(timeout=2.0)
         if self._cap is not None:
             self._cap.release()
-        with self._cond:
-            self._cond.notify_all()
+        self._frames.wake()
 
     def _read(self, timeout: float | None) -> Frame:
-        with self._cond:
-            if not self._cond.wait_for(self._news, timeout):
-                raise DeviceTimeout(f"no frame from camera {self.source!r} within {timeout} s")
-            self._check_open()
-            self._read_seq = self._seq
-            return self._latest  # type: ignore[return-value]
-
-    def _news(self) -> bool:
-        """A frame not read yet, or the end of the device (closed or lost)."""
-        return self._seq > self._read_seq or self._stop.is_set() or bool(self._lost)
+        frame = self._frames.take(timeout, self._ended)
+        self._check_open()
+        if frame is None:
+            raise DeviceTimeout(f"no frame from camera {self.source!r} within {timeout} s")
+        return frame
 
     def _on_lost(self) -> None:
-        with self._cond:
-            self._cond.notify_all()
+        self._frames.wake()
 
     def _run(self) -> None:
         period = 1.0 / self.rate
@@ -125,9 +117,5 @@ class OpenCVCamera(Camera):
         if (bgr.shape[1], bgr.shape[0]) != self.size:
             bgr = cv2.resize(bgr, self.size, interpolation=cv2.INTER_AREA)
         rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB) if bgr.ndim == 3 else cv2.cvtColor(bgr, cv2.COLOR_GRAY2RGB)
-        frame = Frame(self.clock(), np.ascontiguousarray(rgb))
-        with self._cond:
-            self._latest = frame
-            self._seq += 1
-            self.counts["frames"] += 1
-            self._cond.notify_all()
+        self.counts["frames"] += 1
+        self._frames.put(Frame(self.clock(), np.ascontiguousarray(rgb)))

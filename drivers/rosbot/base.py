@@ -174,10 +174,7 @@ class RosbotBase(Base):
     # --- Base -----------------------------------------------------------------------------
 
     def _open(self) -> None:
-        try:
-            self.link.open()
-        except DeviceError as exc:
-            raise DeviceError(f"ROSbot base: {exc} (is the CORE2 connected? try `lira-hw probe`)") from None
+        self.link.open("ROSbot base", "is the CORE2 connected?")
         self._reader = threading.Thread(target=self._run, name="rosbot-reader", daemon=True)
         self._reader.start()
 

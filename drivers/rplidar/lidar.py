@@ -16,6 +16,7 @@ import threading
 import time
 from typing import Any
 
+from drivers.newest import Newest
 from drivers.rplidar.protocol import (
     CMD_GET_HEALTH,
     CMD_GET_INFO,
@@ -44,7 +45,7 @@ from drivers.rplidar.protocol import (
 from drivers.rplidar.scan import ScanAssembler
 from drivers.serial_link import SerialLink
 from lira_hw.config import Config
-from lira_hw.errors import DeviceError, DeviceLost, DeviceTimeout, ProtocolError
+from lira_hw.errors import DeviceLost, DeviceTimeout, ProtocolError
 from lira_hw.interfaces import Clock, Lidar, Scan, wall_clock
 from lira_hw.timing import Backoff, Deadline
 
@@ -86,10 +87,7 @@ class RPLidar(Lidar):
         self._skipped = 0
         self._decoder: StandardDecoder | CapsuleDecoder | None = None
         self._family = ""
-        self._cond = threading.Condition()
-        self._latest: Scan | None = None
-        self._seq = 0
-        self._read_seq = 0
+        self._scans: Newest[Scan] = Newest()
         self._reader_stop = threading.Event()
         self._reader: threading.Thread | None = None
         super().__init__(clock=clock)
@@ -119,24 +117,16 @@ class RPLidar(Lidar):
     # --- Lidar --------------------------------------------------------------------------------
 
     def _open(self) -> None:
-        try:
-            self.link.open()
-        except DeviceError as exc:
-            raise DeviceError(f"RPLiDAR: {exc} (is it plugged in? try `lira-hw probe`)") from None
+        self.link.open("RPLiDAR", "is it plugged in?")
         self._reader = threading.Thread(target=self._run, name="rplidar-reader", daemon=True)
         self._reader.start()
 
     def _read(self, timeout: float | None) -> Scan:
-        with self._cond:
-            if not self._cond.wait_for(self._news, timeout):
-                raise DeviceTimeout(f"no scan from the RPLiDAR within {timeout} s")
-            self._check_open()
-            self._read_seq = self._seq
-            return self._latest  # type: ignore[return-value]
-
-    def _news(self) -> bool:
-        """A scan not read yet, or the end of the device (closed or lost)."""
-        return self._seq > self._read_seq or self._closed or bool(self._lost)
+        scan = self._scans.take(timeout, self._ended)
+        self._check_open()
+        if scan is None:
+            raise DeviceTimeout(f"no scan from the RPLiDAR within {timeout} s")
+        return scan
 
     def _make_safe(self) -> None:
         self._stop_reader()
@@ -146,11 +136,10 @@ class RPLidar(Lidar):
     def _close(self) -> None:
         self._stop_reader()
         self.link.close()
-        self._on_lost()  # wake a reader waiting for a scan: it sees the device closed
+        self._scans.wake()  # a reader waiting for a scan sees the device closed
 
     def _on_lost(self) -> None:
-        with self._cond:
-            self._cond.notify_all()
+        self._scans.wake()
 
     def _stop_reader(self) -> None:
         self._reader_stop.set()
@@ -273,11 +262,8 @@ class RPLidar(Lidar):
                 if len(samples):
                     last_valid = time.monotonic()
                     for scan in self.assembler.add(samples):
-                        with self._cond:
-                            self._latest = scan
-                            self._seq += 1
-                            self.counts["scans"] += 1
-                            self._cond.notify_all()
+                        self.counts["scans"] += 1
+                        self._scans.put(scan)
             if time.monotonic() - last_valid > self.timeout:
                 log.warning("no valid RPLiDAR sample for %.1f s: restarting the scan", self.timeout)
                 break
