@@ -8,8 +8,12 @@ outside the machine can reach them; remote access is mutual TLS (``lira_hw.tls``
 is refused ends the process with the likely reason. Always use a session as a context manager: an
 unclosed zenoh session hangs at exit.
 
-Commands (``cmd_vel``, ``leds``) carry their sender's time base as an attachment; a hardware driver
-subscribes with ``wall_clock_only`` and drops what a simulated process sent. A simulated session gets
+With ``bus.ros2`` a ``ros2.Ros2Codec`` names, stamps and checks samples as rmw_zenoh does instead, and
+the first process opens ``bus.port`` as the zenoh router ROS 2 nodes expect.
+
+Every sample's attachment says which publisher sent it (rmw_zenoh's in ROS 2 mode); commands
+(``cmd_vel``, ``leds``) add their sender's time base; a hardware driver subscribes with
+``wall_clock_only`` and drops what a simulated process sent. A simulated session gets
 a bus of its own (``isolate``). ``claim`` makes a second driver or teach node of one robot refuse.
 """
 
@@ -28,8 +32,9 @@ from dataclasses import dataclass, field
 from typing import Any, Self
 
 import zenoh
+import zenoh.ext
 
-from lira_hw import msgs, tls
+from lira_hw import msgs, ros2, tls
 from lira_hw.config import Config, defaults
 from lira_hw.errors import ConfigError, LiraError, ProtocolError
 
@@ -45,6 +50,7 @@ class Topic:
     block: bool = False  # BLOCK instead of DROP when the link is congested: for what must not be lost
     express: bool = False
     command: bool = False  # carries its sender's time base; a hardware driver obeys only wall-clock ones
+    latched: bool = False  # a late subscriber still gets the last message (ROS 2's transient local)
 
 
 _COMMAND = {"priority": zenoh.Priority.REAL_TIME, "block": True, "express": True, "command": True}
@@ -67,6 +73,8 @@ TOPICS: dict[str, Topic] = {
     "clock": Topic("rosgraph_msgs/msg/Clock", **_RECORD),
     "decision": Topic("lira_msgs/msg/Decision", **_RECORD),
     "ground_truth": Topic("lira_msgs/msg/GroundTruth", **_RECORD),
+    "tf": Topic("tf2_msgs/msg/TFMessage"),
+    "tf_static": Topic("tf2_msgs/msg/TFMessage", latched=True),
 }
 
 
@@ -78,7 +86,7 @@ def topic(name: str) -> Topic:
         raise LiraError(f"unknown topic {name!r}; known: {', '.join(TOPICS)}") from None
 
 
-CLOCK_WALL = b"lira:clock=wall"  # attachment of a command sent on the wall clock
+CLOCK_WALL = b"lira:clock=wall"  # ends the attachment of a command sent on the wall clock
 CLOCK_SIM = b"lira:clock=sim"  # ... and of one sent by a process on simulated time
 CONNECT_TIMEOUT_MS = 3000  # a connect endpoint that does not answer by then ends the process
 CLAIM_SETTLE = 1.0  # [s] a starting node watches for another of its kind before it goes on
@@ -98,9 +106,11 @@ def zenoh_config(config: Config, *, listen_rendezvous: bool) -> zenoh.Config:
     rendezvous = f"tcp/127.0.0.1:{bus['port']}"
     listen = [rendezvous, *bus["listen"]] if listen_rendezvous else ["tcp/127.0.0.1:0"]
     connect = [*([] if listen_rendezvous else [rendezvous]), *bus["connect"]]
+    # ROS 2 mode: whoever holds the rendezvous port is the router that rmw_zenoh nodes connect to.
+    mode = "router" if bus["ros2"] and listen_rendezvous else bus["mode"]
     zc = zenoh.Config()
     try:
-        zc.insert_json5("mode", json.dumps(bus["mode"]))
+        zc.insert_json5("mode", json.dumps(mode))
         zc.insert_json5("listen/endpoints", json.dumps(listen))
         zc.insert_json5("connect/endpoints", json.dumps(connect))
         zc.insert_json5("connect/timeout_ms", str(CONNECT_TIMEOUT_MS))
@@ -186,21 +196,42 @@ class Latest:
 class Publisher:
     """Publishes messages of one topic with the topic's QoS; counts what it sent.
 
-    A command says whether it was sent on simulated time: ``simulated`` by default, per ``put`` too.
+    ``attachment()`` gives each sample's attachment (who sent it; rmw_zenoh's in ROS 2 mode). A command
+    also says whether it was sent on simulated time: ``simulated`` by default, per ``put`` too.
     """
 
-    def __init__(self, session: zenoh.Session, key: str, spec: Topic, *, simulated: bool = False) -> None:
+    def __init__(
+        self,
+        session: zenoh.Session,
+        key: str,
+        spec: Topic,
+        attachment: Callable[[], bytes],
+        *,
+        simulated: bool = False,
+    ) -> None:
         self.key = key
         self.spec = spec
         self.simulated = simulated
         self.sent = 0
-        self._pub = session.declare_publisher(
-            key,
-            encoding=zenoh.Encoding.APPLICATION_CDR.with_schema(spec.msgtype),
-            congestion_control=zenoh.CongestionControl.BLOCK if spec.block else zenoh.CongestionControl.DROP,
-            priority=spec.priority,
-            express=spec.express,
-        )
+        self._attachment = attachment
+        congestion = zenoh.CongestionControl.BLOCK if spec.block else zenoh.CongestionControl.DROP
+        options: dict[str, Any] = {
+            "encoding": zenoh.Encoding.APPLICATION_CDR.with_schema(spec.msgtype),
+            "congestion_control": congestion,
+            "priority": spec.priority,
+            "express": spec.express,
+        }
+        if spec.latched:  # keep the last sample for late subscribers, as rmw_zenoh does for transient local
+            self._pub = zenoh.ext.declare_advanced_publisher(
+                session,
+                key,
+                **options,
+                cache=zenoh.ext.CacheConfig(max_samples=1),
+                publisher_detection=True,
+                sample_miss_detection=zenoh.ext.MissDetectionConfig(heartbeat=0.5),
+            )
+        else:
+            self._pub = session.declare_publisher(key, **options)
 
     def put(self, msg: Any, *, simulated: bool | None = None) -> None:
         """Encode and send ``msg``; ``ValueError`` when it is not of the topic's type."""
@@ -210,17 +241,17 @@ class Publisher:
 
     def put_raw(self, payload: bytes, *, simulated: bool | None = None) -> None:
         """Send already-encoded CDR bytes (replay)."""
-        if self.spec.command:
+        attachment = self._attachment()
+        if self.spec.command:  # rmw_zenoh reads the first 33 bytes and ignores the rest
             sim = self.simulated if simulated is None else simulated
-            self._pub.put(payload, attachment=CLOCK_SIM if sim else CLOCK_WALL)
-        else:
-            self._pub.put(payload)
+            attachment += CLOCK_SIM if sim else CLOCK_WALL
+        self._pub.put(payload, attachment=attachment)
         self.sent += 1
 
     @property
     def matched(self) -> bool:
-        """True when at least one subscriber is listening."""
-        return bool(self._pub.matching_status.matching)
+        """True when at least one subscriber is listening; always for a latched topic (kept for late ones)."""
+        return self.spec.latched or bool(self._pub.matching_status.matching)
 
 
 class Presence:
@@ -239,26 +270,80 @@ class Presence:
             token.undeclare()
 
 
+class LiraCodec:
+    """lira-hw's own keys ``lira/<robot>/<topic>``; the attachment starts with the publisher's random id."""
+
+    def __init__(self, robot: str) -> None:
+        self.prefix = f"lira/{robot}"
+
+    def key(self, name: str) -> str:
+        """``lira/<robot>/<name>``."""
+        return f"{self.prefix}/{name}"
+
+    def key_expr(self, pattern: str) -> str:
+        """What to subscribe to for a topic or a pattern under the robot."""
+        return self.key(pattern)
+
+    def topic_of(self, key: str) -> str | None:
+        """The topic name of a key of this robot."""
+        return str(key)[len(self.prefix) + 1 :]
+
+    def reject(self, sample: zenoh.Sample) -> str | None:
+        """Nothing is checked beyond the payload."""
+        return None
+
+    def source(self, sample: zenoh.Sample) -> str:
+        """The sending publisher's id (hex), or "" for a sample without one."""
+        raw = sample.attachment
+        return "" if raw is None else raw.to_bytes()[:16].hex()
+
+    def source_name(self, source: str) -> str:
+        """A source as people read it."""
+        return source or "?"
+
+    def publisher(self, name: str) -> Callable[[], bytes]:
+        """A random id sent with each sample, so a subscriber can tell publishers apart."""
+        ident = os.urandom(16)
+        return lambda: ident
+
+    def subscriber(self, name: str) -> None:
+        """Nothing to declare."""
+
+    def close(self) -> None:
+        """Nothing to withdraw."""
+
+
 class Session:
     """A zenoh session bound to one robot's keys. Use it with ``with``.
 
     ``BusError`` with the likely reason when a connect endpoint refuses it; ``ConfigError`` when
-    ``[bus]`` would expose the robot (see ``lira_hw.tls``).
+    ``[bus]`` would expose the robot (see ``lira_hw.tls``). ``node`` names the process on a ROS 2
+    graph (``bus.ros2``): ``ros2 node list`` shows it.
     """
 
-    def __init__(self, config: Config) -> None:
+    def __init__(self, config: Config, node: str = "lira_hw") -> None:
         self.config = config
         self.robot = config["robot"]["name"]
         self.prefix = f"lira/{self.robot}"
         self.simulated = bool(config["bus"]["simulated"])
         self.received: Counter[str] = Counter()
-        self.malformed: Counter[str] = Counter()
+        self.malformed: Counter[str] = Counter()  # per topic, every dropped sample
+        self.dropped: Counter[tuple[str, str]] = Counter()  # (topic, why) of samples dropped before use
         self.refused: Counter[str] = Counter()  # commands dropped for their time base
         self._lock = threading.Lock()
         self._tokens: list[Any] = []
         self._subscribers: list[Any] = []
         tls.check(config["bus"], self.robot)
         self._z = self._open()
+        try:
+            self.codec: LiraCodec | ros2.Ros2Codec = (
+                ros2.Ros2Codec(self._z, config["bus"], node, {n: t.msgtype for n, t in TOPICS.items()})
+                if config["bus"]["ros2"]
+                else LiraCodec(self.robot)
+            )
+        except BaseException:
+            self._z.close()
+            raise
 
     def _open(self) -> zenoh.Session:
         try:
@@ -287,27 +372,43 @@ class Session:
         """``lira/<robot>/<name>``."""
         return f"{self.prefix}/{name}"
 
-    def topic_of(self, key: str) -> str:
-        """The topic name of a key of this robot."""
-        return str(key)[len(self.prefix) + 1 :]
+    def topic_of(self, key: str) -> str | None:
+        """The topic name of a data key of this robot (None: not a topic of ours)."""
+        return self.codec.topic_of(key)
 
     # -- publish and subscribe
 
-    def publisher(self, name: str) -> Publisher:
-        """A publisher for topic ``name`` with its QoS."""
-        return Publisher(self._z, self.key(name), topic(name), simulated=self.simulated)
+    def publisher(self, name: str, spec: Topic | None = None) -> Publisher:
+        """A publisher for topic ``name`` with its QoS (or ``spec``'s)."""
+        spec = spec or topic(name)
+        return Publisher(
+            self._z, self.codec.key(name), spec, self.codec.publisher(name), simulated=self.simulated
+        )
 
-    def subscribe(self, name: str, callback: Callable[[Any], None], *, wall_clock_only: bool = False) -> None:
+    def subscribe(
+        self,
+        name: str,
+        callback: Callable[[Any], None],
+        *,
+        wall_clock_only: bool = False,
+        with_source: bool = False,
+    ) -> None:
         """Call ``callback(msg)`` for each well-formed message of ``name``; malformed ones are counted.
 
         With ``wall_clock_only`` a command not marked as sent on the wall clock (by a simulated process,
-        or by something that does not say) is dropped, counted in ``refused`` and logged once.
+        or by something that does not say) is dropped, counted in ``refused`` and logged once; in ROS 2
+        mode a ROS 2 node's command (no mark) counts as wall clock. ``with_source``: ``callback(msg,
+        source)`` with the sending publisher's id (see ``source_name``).
         The callback runs on a zenoh thread: keep it tiny (store, set an event) or it slows the session.
         """
         spec = topic(name)
+        codec = self.codec
+        ros = isinstance(codec, ros2.Ros2Codec)
 
         def on_sample(sample: zenoh.Sample) -> None:
-            if wall_clock_only and not _on_wall_clock(sample):
+            if not self._accept(name, sample):
+                return
+            if wall_clock_only and not _on_wall_clock(sample, ros):
                 with self._lock:
                     self.refused[name] += 1
                     first = self.refused[name] == 1
@@ -323,16 +424,55 @@ class Session:
             except ProtocolError as exc:
                 with self._lock:
                     self.malformed[name] += 1
+                    self.dropped[name, "bad CDR"] += 1
                 LOG.warning("dropped a malformed %s message: %s", name, exc)
                 return
             with self._lock:
                 self.received[name] += 1
             try:
-                callback(msg)
+                if with_source:
+                    callback(msg, codec.source(sample))
+                else:
+                    callback(msg)
             except Exception:
                 LOG.exception("subscriber of %s failed", name)
 
-        self._subscribers.append(self._z.declare_subscriber(self.key(name), on_sample))
+        self._declare_subscriber(name, on_sample)
+
+    def _accept(self, name: str, sample: zenoh.Sample) -> bool:
+        """False (counted, the first of each kind logged) when the codec refuses the sample."""
+        why = self.codec.reject(sample)
+        if why is None:
+            return True
+        with self._lock:
+            self.malformed[name] += 1
+            self.dropped[name, why] += 1
+            first = self.dropped[name, why] == 1
+        if first:
+            LOG.warning("dropped a %s sample on %s: %s (counting the rest)", name, sample.key_expr, why)
+        return False
+
+    def _declare_subscriber(self, name: str, callback: Callable[[zenoh.Sample], None]) -> Any:
+        key_expr = self.codec.key_expr(name)
+        if name in TOPICS and TOPICS[name].latched:  # ask the publishers for what they kept
+            sub = zenoh.ext.declare_advanced_subscriber(
+                self._z,
+                key_expr,
+                callback,
+                history=zenoh.ext.HistoryConfig(detect_late_publishers=True, max_samples=1),
+                recovery=zenoh.ext.RecoveryConfig(heartbeat=True),
+                subscriber_detection=True,
+            )
+        else:
+            sub = self._z.declare_subscriber(key_expr, callback)
+        if name in TOPICS:
+            self.codec.subscriber(name)
+        self._subscribers.append(sub)
+        return sub
+
+    def source_name(self, source: str) -> str:
+        """Who a ``with_source`` source is: a ROS 2 node's name in ROS 2 mode, else the publisher id."""
+        return self.codec.source_name(source)
 
     def latest(self, name: str) -> Latest:
         """A latest-value channel for ``name``: the control loop reads it without waiting."""
@@ -340,9 +480,18 @@ class Session:
         self.subscribe(name, latest._set)
         return latest
 
-    def subscribe_raw(self, key_expr: str, callback: Callable[[zenoh.Sample], None]) -> None:
-        """Raw samples of any key expression under this robot (recorder, topic lister)."""
-        self._subscribers.append(self._z.declare_subscriber(self.key(key_expr), callback))
+    def subscribe_raw(self, pattern: str, callback: Callable[[zenoh.Sample], None]) -> Any:
+        """Raw samples of a topic, or of every topic (``**``), that the codec accepts (recorder, lister).
+
+        Returns the zenoh subscriber, to ``undeclare()`` before the session closes.
+        """
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            name = self.codec.topic_of(sample.key_expr)
+            if name is not None and self._accept(name, sample):
+                callback(sample)
+
+        return self._declare_subscriber(pattern, on_sample)
 
     # -- presence
 
@@ -418,6 +567,7 @@ class Session:
         """Undeclare everything and close the session; idempotent."""
         for token in list(self._tokens):
             token.withdraw()
+        self.codec.close()
         self._subscribers.clear()
         self._z.close()
 
@@ -428,14 +578,18 @@ class Session:
         self.close()
 
 
-def open_session(config: Config) -> Session:
-    """Open a session as ``[bus]`` says; use it with ``with``."""
-    return Session(config)
+def open_session(config: Config, node: str = "lira_hw") -> Session:
+    """Open a session as ``[bus]`` says, as ROS 2 node ``node`` in ROS 2 mode; use it with ``with``."""
+    return Session(config, node)
 
 
-def _on_wall_clock(sample: zenoh.Sample) -> bool:
+def _on_wall_clock(sample: zenoh.Sample, ros: bool) -> bool:
+    """The command's time-base mark says wall clock; in ROS 2 mode also a ROS 2 node's, which has none."""
     attachment = sample.attachment
-    return attachment is not None and attachment.to_bytes() == CLOCK_WALL
+    if attachment is None:
+        return False
+    raw = attachment.to_bytes()
+    return raw.endswith(CLOCK_WALL) or (ros and not raw.endswith(CLOCK_SIM))
 
 
 def _claimant(name: str) -> tuple[int, str]:

@@ -8,6 +8,7 @@ and the reason. ``lira-hw config`` prints the effective config as TOML.
 from __future__ import annotations
 
 import math
+import re
 import tomllib
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
@@ -53,6 +54,18 @@ def unit_interval(value: float) -> str | None:
     return None if 0 <= value <= 1 else "must be in [0, 1]"
 
 
+def xyz(value: list) -> str | None:
+    ok = len(value) == 3 and all(isinstance(v, int | float) and not isinstance(v, bool) for v in value)
+    return None if ok else "must be three numbers [x, y, z]"
+
+
+def ros_namespace(value: str) -> str | None:
+    names = value[1:].split("/")
+    if value == "/" or (value.startswith("/") and all(re.fullmatch(r"[A-Za-z_]\w*", n) for n in names)):
+        return None
+    return "must be / or /name[/name...] (letters, digits and _)"
+
+
 SCHEMA: dict[str, dict[str, Key]] = {
     "robot": {
         "name": Key("rosbot", "robot name: the bus keys are lira/<name>/<topic>"),
@@ -71,6 +84,18 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "tls_key": Key("", "keyed bus: the private key of tls_cert"),
         "insecure": Key(False, "allow a non-loopback listen endpoint without TLS (anyone may drive)"),
         "simulated": Key(False, "this process runs on simulated time: no hardware driver obeys its commands"),
+        "ros2": Key(
+            False, "ROS 2 mode: topics, attachments and graph tokens as rmw_zenoh's, instead of lira/<robot>/"
+        ),
+        "ros2_domain": Key(0, "ROS 2 mode: the ROS_DOMAIN_ID", non_negative),
+        "ros2_namespace": Key(
+            "/", "ROS 2 mode: namespace of the topics and nodes, e.g. /robot1", ros_namespace
+        ),
+        "ros2_distro": Key(
+            "jazzy",
+            "ROS 2 mode: the ROS side's distribution (humble has no type hashes)",
+            choices=("humble", "jazzy", "kilted", "lyrical", "rolling"),
+        ),
     },
     "base": {
         "enabled": Key(True, "open the base"),
@@ -94,6 +119,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "beams": Key(360, "evenly spaced angles per revolution (a bin with no sample is inf)", positive),
         "pwm": Key(660, "motor PWM for A2/A3 (SET_MOTOR_PWM, 0-1023)", positive),
         "mount_yaw_deg": Key(0.0, "yaw of the lidar's 0 degree mark relative to straight ahead [deg]"),
+        "mount_xyz": Key(
+            [0.0, 0.0, 0.26], "where the lidar sits in base_link [m] (the laser frame in tf)", xyz
+        ),
         "timeout": Key(1.0, "restart the scan when no valid sample came for this long [s]", positive),
     },
     "camera": {
@@ -103,6 +131,10 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "height": Key(480, "capture height [px]", positive),
         "rate": Key(30.0, "capture rate [Hz]", positive),
         "jpeg_quality": Key(85, "JPEG quality of the published full-size frame", positive),
+        "mount_xyz": Key(
+            [0.10, 0.0, 0.20], "where the camera sits in base_link [m] (the camera frame in tf)", xyz
+        ),
+        "mount_pitch_deg": Key(40.0, "downward tilt of the camera [deg]"),
     },
     "gamepad": {
         "enabled": Key(True, "open the gamepad"),

@@ -31,6 +31,8 @@ def yaw_of_quaternion(x: float, y: float, z: float, w: float) -> float:
     return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 
 
-def quaternion_of_yaw(yaw: float) -> tuple[float, float, float, float]:
-    """The quaternion (x, y, z, w) of a rotation by ``yaw`` [rad] about z."""
-    return 0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)
+def quaternion_of_yaw(yaw: float, pitch: float = 0.0) -> tuple[float, float, float, float]:
+    """The quaternion (x, y, z, w) of a rotation by ``yaw`` [rad] about z after ``pitch`` about y
+    (a positive pitch looks down: a camera's tilt)."""
+    cy, sy, cp, sp = math.cos(yaw / 2), math.sin(yaw / 2), math.cos(pitch / 2), math.sin(pitch / 2)
+    return -sy * sp, cy * sp, sy * cp, cy * cp

@@ -273,6 +273,36 @@ def msg_to_odometry(msg: Any) -> Odometry:
     )
 
 
+def transform_msg(
+    stamp: float,
+    parent: str,
+    child: str,
+    xyz: tuple[float, float, float],
+    yaw: float = 0.0,
+    pitch: float = 0.0,
+) -> Any:
+    """``geometry_msgs/TransformStamped``: ``child`` at ``xyz`` in ``parent``, turned by yaw and pitch."""
+    return T["geometry_msgs/msg/TransformStamped"](
+        header=header(stamp, parent),
+        child_frame_id=child,
+        transform=T["geometry_msgs/msg/Transform"](
+            translation=_vector3(*xyz), rotation=_quaternion(quaternion_of_yaw(yaw, pitch))
+        ),
+    )
+
+
+def tf_msg(transforms: list[Any]) -> Any:
+    """``tf2_msgs/TFMessage`` of transforms."""
+    return T["tf2_msgs/msg/TFMessage"](transforms=transforms)
+
+
+def odometry_to_tf(odom: Odometry) -> Any:
+    """The ``odom -> base_link`` transform of an ``Odometry``, as ``tf2_msgs/TFMessage``."""
+    return tf_msg(
+        [transform_msg(odom.stamp, odom.frame_id, odom.child_frame_id, (odom.x, odom.y, 0.0), odom.yaw)]
+    )
+
+
 def joy_to_msg(stamp: float, axes: tuple[float, ...], buttons: tuple[int, ...]) -> Any:
     """``sensor_msgs/Joy`` of raw axes and buttons (ROS joy convention: forward and left are +1)."""
     return T["sensor_msgs/msg/Joy"](

@@ -16,7 +16,7 @@ import threading
 import time
 from typing import Any
 
-from lira_hw import bus, msgs
+from lira_hw import bus, frames, msgs
 from lira_hw.backends import open_device
 from lira_hw.config import Config
 from lira_hw.gamepad_profile import GamepadProfile, get_profile
@@ -131,7 +131,7 @@ class SimNode:
     def run(self, max_ticks: int | None = None) -> int:
         """Step until the course is done, ``stop`` is set or ``max_ticks``; closes everything; 0."""
         try:
-            with bus.open_session(self.config) as session:
+            with bus.open_session(self.config, "lira_sim") as session:
                 self._loop(session, max_ticks)
         finally:
             self.close()
@@ -144,7 +144,11 @@ class SimNode:
         return thread
 
     def _loop(self, session: bus.Session, max_ticks: int | None) -> None:
-        pubs = {name: session.publisher(name) for name in ("scan", "image", "odom", "ground_truth", "clock")}
+        pubs = {
+            name: session.publisher(name) for name in ("scan", "image", "odom", "tf", "ground_truth", "clock")
+        }
+        static = session.publisher("tf_static")  # latched: kept for late subscribers
+        static.put(frames.static_transforms(self.config, self.world.clock()))
         joy = session.publisher("joy") if self.gamepad is not None else None
         for device in ("base", "lidar", "camera", *(("gamepad",) if self.gamepad else ())):
             session.presence(device)
@@ -157,7 +161,9 @@ class SimNode:
             self.truth = self.world.ground_truth()
             pubs["scan"].put(msgs.scan_to_msg(self.lidar.read()))
             pubs["image"].put(msgs.frame_to_image(self.camera.read()))
-            pubs["odom"].put(msgs.odometry_to_msg(self.base.odometry()))
+            odom = self.base.odometry()
+            pubs["odom"].put(msgs.odometry_to_msg(odom))
+            pubs["tf"].put(msgs.odometry_to_tf(odom))
             pubs["ground_truth"].put(ground_truth_to_msg(self.truth))
             if joy is not None and self.gamepad is not None:
                 state = self.gamepad.read()

@@ -17,12 +17,15 @@ def test_bench_bus_json_reports_every_figure(capsys) -> None:
     for key in (
         "scan_latency_p50_ms",
         "scan_latency_p99_ms",
+        "scan_latency_p50_ms_ros2",
+        "ros2_attachment_us",
+        "ros2_check_us",
         "image_latency_p99_ms",
         "scan_encode_us",
         "scan_encode_us_mcap_ros2",
     ):
         assert report[key] > 0, key
-    for topic, row in report["latency"].items():
+    for topic, row in [*report["latency"].items(), *report["latency_ros2"].items()]:
         assert row["sent"] >= 4 and row["received"] == row["sent"], topic
     assert all(row["same_bytes_as_mcap_ros2"] for row in report["codec"].values())
     assert report["codec"]["scan"]["bytes"] > 130 * 4 * 2  # 130 ranges and 130 intensities, float32

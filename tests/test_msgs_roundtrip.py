@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from lira_hw import bus, msgs
+from lira_hw import bus, config, frames, msgs
 from lira_hw.errors import ProtocolError
 from lira_hw.interfaces import Frame, Imu, Odometry, Range, Scan, Twist
 
@@ -66,6 +66,8 @@ def sample_messages() -> dict[str, Any]:
             done=False,
         ),
     }
+    samples["tf"] = msgs.odometry_to_tf(Odometry(12.5, 1.0, -2.0, 0.7, 0.15, -0.4))
+    samples["tf_static"] = frames.static_transforms(config.defaults(), 12.5)
     for corner in ("fl", "fr", "rl", "rr"):
         samples[f"range/{corner}"] = msgs.range_to_msg(Range(12.5, f"range_{corner}", 0.42))
     return samples

@@ -7,7 +7,9 @@ port; this process publishes 130-beam scans at 10 Hz, then 640x480 JPEG images a
 restamped with the wall clock just before ``put`` (CDR encode included, JPEG encode not); the peer
 records receive time minus stamp after decoding, so the figure is what a subscriber of the bus sees.
 ``--tls`` runs the latency part twice in one go, over tcp and then over mutual TLS (this process
-listening as a robot, the peer connecting with a teacher certificate of a throwaway CA).
+listening as a robot, the peer connecting with a teacher certificate of a throwaway CA). The tcp run
+is repeated in ROS 2 mode (``bus.ros2``: rmw_zenoh keys, the attachment on every sample and its check
+on receipt), so the cost of ROS 2 mode shows side by side.
 """
 
 from __future__ import annotations
@@ -26,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from lira_hw import bus, keys, msgs
+from lira_hw import bus, keys, msgs, ros2
 from lira_hw.config import Config
 from lira_hw.interfaces import Frame, Odometry, Scan, Twist
 
@@ -133,6 +135,21 @@ def bench_codec(repeat: int) -> dict[str, dict[str, Any]]:
     return results
 
 
+def bench_ros2_codec(config: Config, repeat: int) -> dict[str, float]:
+    """What ROS 2 mode adds per scan [us]: making the attachment (send) and checking key and attachment
+    (receive), timed on a real ROS 2 mode session of its own."""
+    config = config.with_overrides({"bus.ros2": True, "bus.port": bus.free_port(), "robot.name": "bench"})
+    with bus.open_session(config, "lira_bench") as session:
+        codec = session.codec
+        assert isinstance(codec, ros2.Ros2Codec)
+        attachment = codec.publisher("scan")
+        key, raw = codec.key("scan"), attachment()
+        return {
+            "attachment_us": _per_call_us(lambda _: attachment(), None, repeat * 10),
+            "check_us": _per_call_us(lambda _: codec.check(key, raw), None, repeat * 10),
+        }
+
+
 # ---------------------------------------------------------------------------------------------
 # Latency between two processes
 
@@ -194,7 +211,11 @@ def bench_latency(config: Config, duration: float, pki: Path | None = None) -> d
     """p50/p99/max one-way latency [ms] and losses for scans at 10 Hz and JPEG images at 30 Hz; over
     mutual TLS with throwaway keys made in ``pki`` when given, else over loopback tcp."""
     config = config.with_overrides({"bus.port": bus.free_port(), "robot.name": f"bench{bus.free_port()}"})
-    overrides = [f"bus.port={config['bus']['port']}", f"robot.name={config['robot']['name']}"]
+    overrides = [
+        f"bus.port={config['bus']['port']}",
+        f"robot.name={config['robot']['name']}",
+        f"bus.ros2={str(config['bus']['ros2']).lower()}",
+    ]
     if pki is not None:
         robot, peer_keys = tls_overrides(pki)
         config = config.with_overrides(robot)
@@ -267,11 +288,14 @@ def bench_latency(config: Config, duration: float, pki: Path | None = None) -> d
 def run(args: argparse.Namespace, config: Config) -> int:
     """Run both parts and print a table, or one JSON object with ``--json``."""
     codec = bench_codec(args.codec_repeat)
+    ros2_codec = bench_ros2_codec(config, args.codec_repeat)
     load_before = os.getloadavg()[0]
-    latency = bench_latency(config, args.duration)
+    latency = bench_latency(config.with_overrides({"bus.ros2": False}), args.duration)
+    latency_ros2 = bench_latency(config.with_overrides({"bus.ros2": True}), args.duration)
+    scan_ros2 = latency_ros2["scan"]
     if args.tls:
         with tempfile.TemporaryDirectory() as pki:
-            tls = bench_latency(config, args.duration, Path(pki))
+            tls = bench_latency(config.with_overrides({"bus.ros2": False}), args.duration, Path(pki))
         latency = {f"{topic} tcp": row for topic, row in latency.items()}
         latency |= {f"{topic} tls": row for topic, row in tls.items()}
         latency = dict(sorted(latency.items()))
@@ -282,6 +306,11 @@ def run(args: argparse.Namespace, config: Config) -> int:
         "scan_latency_p99_ms": scan["p99_ms"],
         "image_latency_p50_ms": image["p50_ms"],
         "image_latency_p99_ms": image["p99_ms"],
+        "scan_latency_p50_ms_ros2": scan_ros2["p50_ms"],
+        "scan_latency_p99_ms_ros2": scan_ros2["p99_ms"],
+        "ros2_scan_p50_extra_us": (scan_ros2["p50_ms"] - scan["p50_ms"]) * 1e3,
+        "ros2_attachment_us": ros2_codec["attachment_us"],
+        "ros2_check_us": ros2_codec["check_us"],
         "image_bytes": codec["image/compressed"]["bytes"],
         "scan_encode_us": codec["scan"]["encode_us"],
         "scan_decode_us": codec["scan"]["decode_us"],
@@ -291,6 +320,7 @@ def run(args: argparse.Namespace, config: Config) -> int:
         "cpus": os.cpu_count(),
         "codec": codec,
         "latency": latency,
+        "latency_ros2": latency_ros2,
     }
     if args.tls:  # what mutual TLS adds to the median, per topic
         summary["tls_added_p50_ms"] = {
@@ -328,7 +358,9 @@ def run(args: argparse.Namespace, config: Config) -> int:
     columns = ("topic", "link", "rate [Hz]", "sent", "received", "p50 [ms]", "p99 [ms]", "max [ms]", "> 2 ms")
     for column in columns:
         lat.add_column(column, justify="left" if column in ("topic", "link") else "right")
-    for name, row in latency.items():
+    rows = [(name.split()[0], row) for name, row in latency.items()]
+    rows += [(f"{name} (ROS 2 mode)", row) for name, row in latency_ros2.items()]
+    for name, row in rows:
         lat.add_row(
             name.split()[0],
             row["link"],
@@ -345,6 +377,11 @@ def run(args: argparse.Namespace, config: Config) -> int:
     console.print(lat)
     for topic, added in summary.get("tls_added_p50_ms", {}).items():
         console.print(f"mutual TLS adds {added * 1e3:+.0f} us to the median latency of {topic}")
+    console.print(
+        f"ROS 2 mode: scan p50 {summary['ros2_scan_p50_extra_us']:+.0f} us; per sample "
+        f"{ros2_codec['attachment_us']:.2f} us to make the attachment, "
+        f"{ros2_codec['check_us']:.2f} us to check it"
+    )
     load = summary["load_avg_1min"]
     console.print(f"load average {load[0]:.2f} -> {load[1]:.2f} on {summary['cpus']} CPUs")
     return 0

@@ -25,7 +25,8 @@ from typing import Any
 
 import numpy as np
 
-from lira_hw import bus, msgs
+from lira_hw import bus, frames, msgs
+from lira_hw import config as config_mod
 from lira_hw.config import Config
 from lira_hw.interfaces import Frame, Imu, Odometry, Range, Scan, Twist
 from lira_hw.logs import Log
@@ -69,8 +70,11 @@ def example_message(topic: str, t: float, i: int) -> Any:
         )
     if topic == "joy":
         return msgs.joy_to_msg(t, (0.0, 0.01 * (i % 100), 0.0, -0.5), (i % 2, 0, 0, 1))
-    if topic == "odom":
-        return msgs.odometry_to_msg(Odometry(t, 0.01 * i, 0.002 * i, 0.001 * i, 0.1, 0.05))
+    if topic in ("odom", "tf"):
+        odom = Odometry(t, 0.01 * i, 0.002 * i, 0.001 * i, 0.1, 0.05)
+        return msgs.odometry_to_msg(odom) if topic == "odom" else msgs.odometry_to_tf(odom)
+    if topic == "tf_static":
+        return frames.static_transforms(config_mod.defaults(), t)
     if topic == "battery":
         return msgs.battery_to_msg(t, 11.8 - 0.001 * i)
     if topic.startswith("range/"):

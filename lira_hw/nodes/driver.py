@@ -2,13 +2,15 @@
 
 One thread per enabled device reads it and publishes at its rate (lidar -> ``scan``; camera ->
 ``image/compressed`` and the small ``image`` policy view; gamepad -> ``joy``; base -> ``odom``,
-``battery``, ``range/*``, ``imu``). ``cmd_vel`` and ``leds`` go to the base, whose own watchdog stops
-it when commands stop. The supervisor here is the only place that reopens a device: one that fails or
-says it is lost (``DeviceLost``) is closed, counted, logged and reopened with exponential backoff while
-the others go on. A device holds its presence token only while it is UP (a base still negotiating with
-its firmware is CONNECTING), and nothing is published for a device that is not. On exit the base
-gets a zero twist and every device and the session are closed. A backend that registers a node
-(``--backend sim``: the simulator, which also publishes the clock) runs that node instead.
+``battery``, ``range/*``, ``imu``, ``tf``; the sensor mounts once on ``tf_static``). ``cmd_vel`` and
+``leds`` go to the base, whose own watchdog stops it when commands stop; ``cmd_vel`` is taken from one
+source at a time (``CommandSources``), so two controllers never fight. The supervisor here is the only
+place that reopens a device: one that fails or says it is lost (``DeviceLost``) is closed, counted,
+logged and reopened with exponential backoff while the others go on. A device holds its presence token
+only while it is UP (a base still negotiating with its firmware is CONNECTING), and nothing is
+published for a device that is not. On exit the base gets a zero twist and every device and the
+session are closed. A backend that registers a node (``--backend sim``: the simulator, which also
+publishes the clock) runs that node instead.
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ import time
 from collections.abc import Callable, Iterator
 from typing import Any
 
-from lira_hw import bus, msgs
+from lira_hw import bus, frames, msgs
 from lira_hw.backends import device_class, node_runner, open_device
 from lira_hw.backends import names as backend_names
 from lira_hw.config import Config
@@ -32,6 +34,7 @@ from lira_hw.errors import DeviceClosed, DeviceError, DeviceLost, DriverNotAvail
 from lira_hw.gamepad_profile import get_profile
 from lira_hw.imaging import policy_view
 from lira_hw.interfaces import DEVICE_KINDS, Base, Camera, Device, DeviceState, Frame, Gamepad, Lidar, Twist
+from lira_hw.nodes.command_source import CommandSources
 from lira_hw.nodes.rates import TopicRates
 from lira_hw.timing import Backoff, Deadline
 
@@ -47,7 +50,7 @@ TOPICS_OF: dict[str, tuple[str, ...]] = {
     "lidar": ("scan",),
     "camera": ("image/compressed", "image"),
     "gamepad": ("joy",),
-    "base": ("odom", "battery", "imu", *RANGE_TOPICS),
+    "base": ("odom", "tf", "battery", "imu", *RANGE_TOPICS),
 }
 
 
@@ -91,9 +94,13 @@ class DriverNode:
         self._publishers = {
             topic: session.publisher(topic) for kind in self.kinds for topic in TOPICS_OF[kind]
         }
+        self._static = session.publisher("tf_static")  # latched: late subscribers get it too
+        self._static.put(frames.static_transforms(config, time.time()))
+        self.commands = CommandSources(config["base"]["cmd_timeout"], session.source_name)
         if "base" in self.kinds:  # a real (or stand-in) base obeys no process on simulated time
-            session.subscribe("cmd_vel", self._on_cmd_vel, wall_clock_only=backend != "sim")
-            session.subscribe("leds", self._on_leds, wall_clock_only=backend != "sim")
+            wall = backend != "sim"
+            session.subscribe("cmd_vel", self._on_cmd_vel, wall_clock_only=wall, with_source=True)
+            session.subscribe("leds", self._on_leds, wall_clock_only=wall)
         self._threads = [
             threading.Thread(target=self._supervise, args=(kind,), name=f"driver-{kind}", daemon=True)
             for kind in self.kinds
@@ -103,9 +110,12 @@ class DriverNode:
 
     # -- bus callbacks (zenoh threads: store and wake, nothing more)
 
-    def _on_cmd_vel(self, msg: Any) -> None:
+    def _on_cmd_vel(self, msg: Any, source: str) -> None:
+        now = time.monotonic()
+        if not self.commands.accept(source, now):
+            return
         with self._lock:
-            self._pending_cmd = (msgs.msg_to_twist(msg), time.monotonic())
+            self._pending_cmd = (msgs.msg_to_twist(msg), now)
         self._wake.set()
 
     def _on_leds(self, msg: Any) -> None:
@@ -264,6 +274,7 @@ class DriverNode:
     def _publish_base(self, base: Base) -> None:
         odom = base.odometry()
         self._put("odom", msgs.odometry_to_msg(odom))
+        self._put("tf", msgs.odometry_to_tf(odom))
         volts = base.battery()
         if volts is not None:
             self._put("battery", msgs.battery_to_msg(odom.stamp, volts))
@@ -360,13 +371,13 @@ def run(args: argparse.Namespace, config: Config) -> int:
     if runner is not None:  # a backend that is its own node (the simulator publishes the clock too)
         config = config.with_overrides(sim_overrides(args))
         with contextlib.ExitStack() as stack:  # that node opens its own session: claim from another
-            session = stack.enter_context(bus.open_session(config))
+            session = stack.enter_context(bus.open_session(config, "lira_up"))
             session.claim("driver")
             if args.record is not None:
                 _start_recorder(stack, session, args.record)
             return int(runner(config, gamepad=args.gamepad) or 0)
     with contextlib.ExitStack() as stack:
-        session = stack.enter_context(bus.open_session(config))
+        session = stack.enter_context(bus.open_session(config, "lira_driver"))
         session.claim("driver")
         if args.record is not None:
             _start_recorder(stack, session, args.record)
@@ -392,7 +403,9 @@ def _show_status(node: DriverNode) -> None:
     if not sys.stdout.isatty():
         while True:
             time.sleep(10.0)
-            print(f"driver ({node.backend}): {node.published.summary()}", flush=True)
+            print(
+                f"driver ({node.backend}): {node.published.summary()}; {node.commands.summary()}", flush=True
+            )
     from rich.live import Live
 
     with Live(_status_table(node), refresh_per_second=2, transient=True) as live:
@@ -404,7 +417,10 @@ def _show_status(node: DriverNode) -> None:
 def _status_table(node: DriverNode) -> Any:
     from rich.table import Table
 
-    table = Table(title=f"lira-hw up --backend {node.backend}  (robot {node.session.robot})")
+    table = Table(
+        title=f"lira-hw up --backend {node.backend}  (robot {node.session.robot})",
+        caption=f"cmd_vel {node.commands.summary()}",
+    )
     for column in ("device", "state", "opens", "failures", "topic", "rate [Hz]", "messages"):
         table.add_column(column, justify="right" if column in ("opens", "failures", "rate [Hz]") else "left")
     for kind, status in node.status.items():

@@ -63,7 +63,7 @@ def run(args: argparse.Namespace, config: Config) -> int:
     """Print messages until ``--count`` were printed, ``--timeout`` passed without one, or Ctrl-C."""
     received: queue.Queue[Any] = queue.Queue()
     printed = 0
-    with bus.open_session(config) as session:
+    with bus.open_session(config, "lira_echo") as session:
         session.subscribe(args.topic, received.put)
         try:
             while not args.count or printed < args.count:

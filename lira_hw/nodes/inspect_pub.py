@@ -45,7 +45,7 @@ def run(args: argparse.Namespace, config: Config) -> int:
         if args.topic == "cmd_vel"
         else msgs.bool_msg(args.on)
     )
-    with bus.open_session(config) as session:
+    with bus.open_session(config, "lira_pub") as session:
         publisher = session.publisher(args.topic)
         if not wait_for_subscriber(publisher, MATCH_WAIT):
             print(f"lira-hw pub: nobody subscribes to {args.topic} yet; sending anyway")

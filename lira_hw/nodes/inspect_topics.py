@@ -59,8 +59,8 @@ class TopicCensus:
         """``{"topics": {name: {type, rate_hz, messages, malformed}}, "devices": [...], "down": [...],
         "nodes": {role: [who]}, "bus": {keyed, certificate, peers}}``; "down" lists the devices of
         ``expected`` that are not alive."""
-        with self._lock:
-            malformed = dict(self.malformed)
+        with self._lock:  # the session counts what its codec refused (ROS 2 mode: no attachment, ...)
+            malformed = dict(self.malformed + self._session.malformed)
         names = sorted(set(self.rates.topics()) | set(malformed))
         topics = {
             name: {
@@ -89,7 +89,7 @@ def bus_status(session: bus.Session) -> dict[str, Any]:
 
 def run(args: argparse.Namespace, config: Config) -> int:
     """Listen for ``--duration`` seconds and print what was seen."""
-    with bus.open_session(config) as session:
+    with bus.open_session(config, "lira_topics") as session:
         census = TopicCensus(session, window=args.duration)
         time.sleep(args.duration)
         report = census.report(session.alive(), tuple(k for k in DEVICE_KINDS if config[k]["enabled"]))

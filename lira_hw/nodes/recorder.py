@@ -161,9 +161,7 @@ class Recorder:
         self._thread = threading.Thread(target=self._write_loop, name="recorder-writer", daemon=True)
         self._thread.start()
         for name in self.topics:
-            self._subscribers.append(
-                self.session.zenoh.declare_subscriber(self.session.key(name), self._callback(name))
-            )
+            self._subscribers.append(self.session.subscribe_raw(name, self._callback(name)))
         return self
 
     def close(self) -> None:
@@ -328,7 +326,7 @@ def run(args: argparse.Namespace, config: Config) -> int:
     from rich.live import Live
 
     console = Console(stderr=True)
-    with bus.open_session(config) as session:
+    with bus.open_session(config, "lira_recorder") as session:
         recorder = Recorder(
             session,
             args.output,

@@ -111,7 +111,7 @@ class Replayer:
             spec = bus.topic(name)
             if self.as_fast_as_possible:
                 spec = dataclasses.replace(spec, block=True)
-            self._publishers[name] = bus.Publisher(self.session.zenoh, self.session.key(name), spec)
+            self._publishers[name] = self.session.publisher(name, spec)
         wait_until(
             lambda: all(p.matched for p in self._publishers.values()), self.wait_subscribers, poll=0.02
         )
@@ -184,7 +184,7 @@ def run(args: argparse.Namespace, config: Config) -> int:
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     console = Console(stderr=True)
-    with bus.open_session(config) as session:
+    with bus.open_session(config, "lira_replay") as session:
         replayer = Replayer(
             session,
             args.files,

@@ -196,7 +196,7 @@ def run(args: argparse.Namespace, config: Config) -> int:
         args.strategy or config["teach"]["strategy"], policy_set.experts, policy_set.novice, config
     )
     stop = threading.Event()
-    with bus.open_session(config) as session:
+    with bus.open_session(config, "lira_teach") as session:
         session.claim("teach")
         node = TeachNode(session, config, strategy)
         LOG.warning("teaching with %s on %s (Ctrl-C to stop)", strategy.name, session.prefix)
