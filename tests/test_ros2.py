@@ -354,3 +354,13 @@ def test_the_simulator_steps_in_lockstep_in_ros2_mode(ros2_config) -> None:
         assert wait_for(lambda: len(clocks) >= 10)
     assert node.ticks == 10 and node.timeouts == 0
     assert node.truth.x == pytest.approx(0.1 * 0.2 * 9, abs=0.03)  # 0.1 m/s for the ticks after the first
+
+
+def test_a_simulated_process_cannot_drive_the_hardware_in_ros2_mode(ros2_config, driver) -> None:
+    with bus.open_session(ros2_config.with_overrides({"bus.simulated": True}), "lira_sim") as sim:
+        cmd = sim.publisher("cmd_vel")
+        assert wait_for(lambda: cmd.matched)
+        for _ in range(3):
+            cmd.put(msgs.twist_to_msg(Twist(0.1, 0.0)))
+        assert wait_for(lambda: driver.session.refused["cmd_vel"] == 3)
+    assert all(c.twist.is_zero() for c in driver.devices["base"].commands)
