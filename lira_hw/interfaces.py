@@ -68,11 +68,16 @@ class Scan:
 
 @dataclass(frozen=True)
 class Frame:
-    """One camera image: HxW (mono8) or HxWx3 (rgb8) uint8."""
+    """One camera image: HxW (mono8) or HxWx3 (rgb8) uint8.
+
+    ``jpeg`` is the camera's own JPEG of the image when it delivers MJPEG: published as it came, so
+    ``image`` may then be just the grayscale decode the policy view needs.
+    """
 
     stamp: float
     image: np.ndarray
     frame_id: str = "camera"
+    jpeg: bytes | None = None
 
     @property
     def encoding(self) -> str:

@@ -5,7 +5,7 @@ In the spirit of gpiozero's ``MockPin``: ``MockBase.commands`` keeps every times
 ``move(linear, angular)`` set what a person would do, and ``unplug()`` pulls any device's cable (it is
 DOWN and every call raises ``DeviceLost``, as a real one whose port vanished). With nothing fed, the
 lidar and camera make a plausible synthetic reading at their rate so that ``lira-hw up --backend mock``
-shows live data.
+shows live data, at the cost of the real devices' path.
 """
 
 from __future__ import annotations
@@ -165,8 +165,33 @@ class MockLidar(_Pluggable, Lidar):
         return Scan(t, -math.pi, 2 * math.pi / self.beams, ranges, np.full(self.beams, 47.0, np.float32))
 
 
+def synthetic_frames(width: int, height: int, count: int, seed: int = 0) -> list[np.ndarray]:
+    """``count`` rgb8 frames of a textured scene panning sideways, as detailed as a camera's view.
+
+    The texture keeps a JPEG of it about as large as a USB camera's (some 55 kB at 640x480, quality
+    85), so decoding and sending it costs what a real frame does.
+    """
+    rng = np.random.default_rng(seed)
+    texture = rng.normal(0.0, 40.0, (height, width)).astype(np.float32)
+    texture = (texture + np.roll(texture, 1, 0) + np.roll(texture, 1, 1)) / 3  # a little grain
+    shade = np.linspace(0.6, 1.0, height, dtype=np.float32)[:, None]
+    frames = []
+    for k in range(count):
+        shift = k * width // count
+        x = (np.arange(width) + shift) % width
+        lum = (60 + 140 * np.abs(np.sin(np.pi * x / width)))[None, :] * shade + np.roll(texture, -shift, 1)
+        rgb = np.stack([lum * 0.9, lum, lum * 1.1 + 10], axis=-1)
+        frames.append(np.clip(rgb, 0, 255).astype(np.uint8))
+    return frames
+
+
 class MockCamera(_Pluggable, Camera):
-    """A camera that returns fed frames, or a moving gradient at ``rate`` Hz."""
+    """A camera that returns fed frames, or a USB camera's MJPEG of a panning scene at ``rate`` Hz.
+
+    The synthetic frames are encoded once at open (``cycle`` of them, then repeated) and carry their
+    JPEG with its grey decode, as the real camera's do: nothing is made or encoded per frame, so the
+    mock costs what the real path costs. Needs OpenCV for them (the ``hw`` extra).
+    """
 
     def __init__(
         self,
@@ -175,10 +200,13 @@ class MockCamera(_Pluggable, Camera):
         height: int = 480,
         rate: float = 30.0,
         synthetic: bool = True,
+        cycle: int = 24,
         clock: Clock = wall_clock,
     ) -> None:
         self.size = (height, width)
+        self.cycle = cycle
         self._feed = _FedDevice(1.0 / rate, synthetic)
+        self._frames: list[Frame] = []
         super().__init__(clock=clock)
 
     @classmethod
@@ -192,7 +220,11 @@ class MockCamera(_Pluggable, Camera):
         self._feed._queue.put(frame)
 
     def _open(self) -> None:
-        pass
+        if self._feed._synthetic:
+            from lira_hw import jpeg
+
+            h, w = self.size
+            self._frames = [jpeg.gray_frame(0.0, jpeg.encode(f)) for f in synthetic_frames(w, h, self.cycle)]
 
     def _close(self) -> None:
         pass
@@ -201,11 +233,7 @@ class MockCamera(_Pluggable, Camera):
         return self._feed.take(timeout, self._synthetic_frame)  # type: ignore[return-value]
 
     def _synthetic_frame(self) -> Frame:
-        h, w = self.size
-        shift = int(self.clock() * 40) % w
-        row = ((np.arange(w) + shift) % w * 255 // max(w - 1, 1)).astype(np.uint8)
-        gray = np.broadcast_to(row, (h, w))
-        return Frame(self.clock(), np.ascontiguousarray(np.stack([gray] * 3, axis=-1)))
+        return replace(self._frames[self._feed.reads % len(self._frames)], stamp=self.clock())
 
 
 class MockGamepad(_Pluggable, Gamepad):

@@ -195,15 +195,16 @@ def image_to_frame(msg: Any) -> Frame:
 
 
 def frame_to_compressed(frame: Frame, quality: int = 85) -> Any:
-    """``sensor_msgs/CompressedImage`` (JPEG) of a ``Frame``; needs OpenCV (the ``hw`` extra)."""
-    import cv2
+    """``sensor_msgs/CompressedImage`` (JPEG) of a ``Frame``: the camera's own JPEG untouched when it has
+    one, else encoded at ``quality`` (needs OpenCV, the ``hw`` extra)."""
+    if frame.jpeg is None:
+        from lira_hw import jpeg
 
-    img = frame.image if frame.image.ndim == 2 else frame.image[..., ::-1]  # OpenCV wants BGR
-    ok, jpeg = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
-    if not ok:
-        raise ProtocolError("JPEG encoding failed")
+        data = jpeg.encode(frame.image, quality)
+    else:
+        data = frame.jpeg
     return T["sensor_msgs/msg/CompressedImage"](
-        header=header(frame.stamp, frame.frame_id), format="jpeg", data=jpeg.reshape(-1)
+        header=header(frame.stamp, frame.frame_id), format="jpeg", data=np.frombuffer(data, np.uint8)
     )
 
 

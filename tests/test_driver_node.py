@@ -178,8 +178,8 @@ def test_camera_publishes_jpeg_and_the_policy_view(bus_config) -> None:
     assert small.image.shape == (32, 32) and view_msg.encoding == "mono8"
     full = msgs.compressed_to_frame(jpeg_msg)
     assert full.image.shape == (120, 160, 3)
-    expected = policy_view(full.image, 32).astype(int)  # JPEG loss only: within a few grey levels
-    assert np.abs(small.image.astype(int) - expected).max() <= 6
+    expected = policy_view(full.image, 32).astype(int)  # the view of the JPEG the camera sent, as it was
+    assert np.abs(small.image.astype(int) - expected).max() <= 1
 
 
 def test_policy_view_is_area_averaged_grayscale() -> None:

@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import itertools
 import math
+
+import cv2
 
 import numpy as np
 import pytest
@@ -89,7 +92,12 @@ def test_mock_synthetic_readings_have_the_configured_shape() -> None:
         assert scan.angles[0] == pytest.approx(-math.pi)
     config = config_mod.load(None, ["camera.width=64", "camera.height=48", "camera.rate=1000"])
     with open_device("mock", "camera", config) as camera:
-        assert camera.read().image.shape == (48, 64, 3)
+        frames = [camera.read() for _ in range(camera.cycle + 1)]
+    assert all(f.image.shape == (48, 64) and f.encoding == "mono8" for f in frames)  # the JPEG's grey
+    colour = cv2.imdecode(np.frombuffer(frames[0].jpeg, np.uint8), cv2.IMREAD_COLOR)
+    assert colour.shape == (48, 64, 3)
+    assert frames[-1].jpeg is frames[0].jpeg and frames[1].jpeg != frames[0].jpeg  # pre-encoded, cycled
+    assert all(b.stamp >= a.stamp for a, b in itertools.pairwise(frames))
 
 
 def test_mock_gamepad_press_move_disconnect() -> None:

@@ -32,7 +32,6 @@ from lira_hw.backends import names as backend_names
 from lira_hw.config import Config
 from lira_hw.errors import DeviceClosed, DeviceError, DeviceLost, DriverNotAvailable
 from lira_hw.gamepad_profile import get_profile
-from lira_hw.imaging import policy_view
 from lira_hw.interfaces import DEVICE_KINDS, Base, Camera, Device, DeviceState, Frame, Gamepad, Lidar, Twist
 from lira_hw.nodes.command_source import CommandSources
 from lira_hw.nodes.rates import TopicRates
@@ -222,12 +221,14 @@ class DriverNode:
             yield
 
     def _serve_camera(self, camera: Camera) -> Iterator[None]:
+        from lira_hw import jpeg  # OpenCV: checked at start by _require_opencv
+
         cam = self.config["camera"]
         size = self.config["observation"]["image_size"]
         while not self._stop.is_set():
             frame = camera.read(timeout=self._read_timeout(cam["rate"]))
             self._put("image/compressed", msgs.frame_to_compressed(frame, cam["jpeg_quality"]))
-            view = Frame(frame.stamp, policy_view(frame.image, size), frame.frame_id)
+            view = Frame(frame.stamp, jpeg.policy_view(frame.image, size), frame.frame_id)
             self._put("image", msgs.frame_to_image(view))
             yield
 
