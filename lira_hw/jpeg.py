@@ -27,8 +27,12 @@ def encode(image: np.ndarray, quality: int = 85) -> bytes:
 
 def is_jpeg(data: np.ndarray) -> bool:
     """True when a capture's buffer is an undecoded JPEG (a 1xN or Nx1 uint8 array starting FF D8)."""
-    return data.dtype == np.uint8 and data.ndim <= 2 and min(data.shape) == 1 and data.size > 2 and (
-        data.flat[0] == 0xFF and data.flat[1] == 0xD8
+    return (
+        data.dtype == np.uint8
+        and data.ndim <= 2
+        and min(data.shape) == 1
+        and data.size > 2
+        and (data.flat[0] == 0xFF and data.flat[1] == 0xD8)
     )
 
 

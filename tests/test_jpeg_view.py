@@ -7,14 +7,16 @@ from the logged ``image/compressed``, within one grey level.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import cv2
 import matplotlib.cbook
 import numpy as np
 import pytest
 
 from lira_hw import jpeg, msgs
-from lira_hw.errors import ProtocolError
 from lira_hw.config import defaults
+from lira_hw.errors import ProtocolError
 from lira_hw.learning.observation import camera_view
 from sim.emulators.camera_video import write_mjpeg
 
@@ -22,7 +24,9 @@ from sim.emulators.camera_video import write_mjpeg
 def logged_view(data: bytes, size: int) -> np.ndarray:
     """What the learning code sees of a logged ``image/compressed``: its colour decode, viewed."""
     config = defaults().with_overrides({"observation.image_size": size})
-    msg = msgs.decode(msgs.encode(msgs.frame_to_compressed(jpeg.gray_frame(0.0, data))), "sensor_msgs/msg/CompressedImage")
+    msg = msgs.decode(
+        msgs.encode(msgs.frame_to_compressed(jpeg.gray_frame(0.0, data))), "sensor_msgs/msg/CompressedImage"
+    )
     return np.rint(camera_view(msgs.compressed_to_frame(msg), config) * 255).astype(int)
 
 
@@ -41,7 +45,7 @@ def video_packets(path, count: int) -> list[bytes]:
 
 @pytest.mark.parametrize("size", [32, 24, 50])
 def test_a_photographs_view_is_the_logged_view_within_a_grey_level(size) -> None:
-    data = open(matplotlib.cbook.get_sample_data("grace_hopper.jpg", asfileobj=False), "rb").read()
+    data = Path(matplotlib.cbook.get_sample_data("grace_hopper.jpg", asfileobj=False)).read_bytes()
     view, reference = driver_view(data, size), logged_view(data, size)
     assert view.shape == (size, size) and reference.std() > 20  # a real picture, not a flat one
     assert np.abs(view - reference).max() <= 1
@@ -55,7 +59,9 @@ def test_a_cameras_mjpeg_views_are_the_logged_views_within_a_grey_level(tmp_path
 
 def test_the_jpeg_passes_through_the_message_untouched() -> None:
     data = jpeg.encode(np.random.default_rng(0).integers(0, 256, (48, 64, 3), dtype=np.uint8))
-    msg = msgs.decode(msgs.encode(msgs.frame_to_compressed(jpeg.gray_frame(1.0, data))), "sensor_msgs/msg/CompressedImage")
+    msg = msgs.decode(
+        msgs.encode(msgs.frame_to_compressed(jpeg.gray_frame(1.0, data))), "sensor_msgs/msg/CompressedImage"
+    )
     assert bytes(msg.data) == data and msg.format == "jpeg"
 
 

@@ -6,7 +6,6 @@ import itertools
 import math
 
 import cv2
-
 import numpy as np
 import pytest
 from hypothesis import given

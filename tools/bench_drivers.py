@@ -1,5 +1,10 @@
-"""``lira-hw bench drivers``: RPLiDAR decode throughput and CPU, beside the ``rplidar`` package (PyPI 0.9.2).
+"""``lira-hw bench drivers``: the driver node's CPU per device and memory; RPLiDAR decode beside PyPI's.
 
+0. The driver node (``lira-hw up --backend hw``) as its own process, under each device's load alone
+   and all four together (``tools.node_load``: camera 640x480 MJPEG at 30 Hz from a generated video,
+   RPLiDAR at 10 Hz and the base at 20 Hz over ptys with the emulators, pygame's gamepad), and the
+   teach node at 5 Hz with a 2000-point novice beside it. ``--baseline DIR`` measures the driver node
+   of another checkout (say a worktree of an older commit) the same way in the same run.
 1. Pure decode (no port): standard, express legacy and dense streams through our decoders and the
    revolution assembler, fed in 4 KiB reads.
 2. Through a pty, the same standard-scan bytes: our ``RPLidar`` driver, and ``rplidar.RPLidar``
@@ -17,19 +22,34 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import struct
 import threading
 import time
+from pathlib import Path
+from typing import Any
 
 from lira_hw.config import Config
 
 SPR = 360  # samples per revolution
 
 
+DEVICES = ("camera", "lidar", "base", "gamepad")
+BUDGET = {"driver_cpu_percent": 15.0, "driver_rss_mb": 150.0, "teach_cpu_percent": 5.0}
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Sample count and pty run length."""
+    """Sample count and pty run length; node window, baseline checkout, which parts."""
     parser.add_argument("--samples", type=int, default=360 * 500, help="samples per decode run")
     parser.add_argument("--seconds", type=float, default=2.0, help="length of each pty run")
+    parser.add_argument("--node-seconds", type=float, default=10.0, help="measured window per node run")
+    parser.add_argument(
+        "--baseline", type=Path, metavar="DIR", help="also measure the driver node of the checkout in DIR"
+    )
+    parser.add_argument(
+        "--novice-points", type=int, default=2000, help="novice data size of the measured teach node"
+    )
+    parser.add_argument("--part", choices=("all", "node", "decode"), default="all", help="what to run")
 
 
 def _timed(fn) -> tuple[float, float]:
@@ -144,15 +164,117 @@ def pty_pypi(blob: bytes, seconds: float) -> dict[str, float]:
     return {"samples_per_s": count / (t1 - t0), "cpu_s_per_msample": (c1 - c0) / count * 1e6}
 
 
+def node_runs(config: Config, seconds: float, baseline: Path | None, points: int, progress: Any) -> dict:
+    """% of a core and resident MB of the driver node per device and with all four, and of the teach node."""
+    from tools.node_load import DEVICE_TOPICS, Rig
+
+    sources = {"ours": None, **({"baseline": baseline.resolve()} if baseline else {})}
+    runs = [(who, kinds) for who in sources for kinds in [*((d,) for d in DEVICES), DEVICES]]
+    task = progress.add_task("driver node", total=len(runs) + 1)
+    out: dict[str, Any] = {"node_seconds": seconds, "load_average_1min": os.getloadavg()[0]}
+    with Rig(config) as rig:
+        for who, kinds in runs:
+            name = "all" if len(kinds) > 1 else kinds[0]
+            progress.update(task, description=f"driver node ({who}): {name}")
+            topics = tuple(DEVICE_TOPICS[k] for k in kinds)
+            load = rig.measure(
+                ["up", "--backend", "hw", *rig.settings(kinds)], topics, seconds, source=sources[who]
+            )
+            out[f"{who}_{name}_cpu_percent"], out[f"{who}_{name}_rss_mb"] = load.cpu_percent, load.rss_mb
+            out.update({f"{who}_{name}_{t.replace('/', '_')}_hz": hz for t, hz in load.rates.items()})
+            progress.advance(task)
+        progress.update(task, description=f"teach node, {points} novice points, beside the driver node")
+        policies = _policy_set(config, rig.tmp / "policies", points)
+        settings = rig.settings(DEVICES)
+        with rig.running(["up", "--backend", "hw", *settings], "scan"):
+            teach = ["teach", "--policies", str(policies), "--set", "teach.clock=wall", *settings]
+            load = rig.measure(teach, ("decision",), seconds)
+        out["teach_cpu_percent"], out["teach_rss_mb"] = load.cpu_percent, load.rss_mb
+        out["teach_decision_hz"] = load.rates["decision"]
+        progress.advance(task)
+    out["load_average_1min_after"] = os.getloadavg()[0]
+    return out
+
+
+def _policy_set(config: Config, path: Path, points: int) -> Path:
+    """Experts cloned from synthetic demonstrations and a novice holding ``points`` of their scenes."""
+    import numpy as np
+
+    from lira_hw.learning import synthetic
+    from lira_hw.learning.policy import make_novice, train_expert
+    from lira_hw.learning.policy_set import save_policy_set
+
+    config = config.with_overrides({"learning.max_points": max(points, config["learning"]["max_points"])})
+    rng = np.random.default_rng(0)
+    lidar, lidar_actions = synthetic.lidar_demos(points, config, rng)
+    camera, camera_actions = synthetic.camera_demos(points, config, rng)
+    experts = [
+        train_expert("lidar", lidar[:300], lidar_actions[:300], config),
+        train_expert("camera", camera[:300], camera_actions[:300], config),
+    ]
+    novice = make_novice(experts, config)
+    latents = [experts[0].encoders["lidar"].encode(lidar), experts[1].encoders["camera"].encode(camera)]
+    novice.gp.reset(np.hstack(latents), (lidar_actions + camera_actions) / 2 / novice.action_scale)
+    save_policy_set(path, experts, novice, config)
+    return path
+
+
+def _node_table(result: dict[str, Any], baseline: bool) -> Any:
+    from rich.table import Table
+
+    table = Table(
+        title=f"driver node (% of one core over {result['node_seconds']:g} s; resident MB); "
+        f"load average {result['load_average_1min']:.1f} -> {result['load_average_1min_after']:.1f}"
+    )
+    table.add_column("devices")
+    columns = ["ours", *(["baseline"] if baseline else [])]
+    for who in columns:
+        table.add_column(f"{who} CPU %", justify="right")
+        table.add_column(f"{who} MB", justify="right")
+    for name in (*DEVICES, "all"):
+        cells = [f"{result[f'{w}_{name}_{k}']:.1f}" for w in columns for k in ("cpu_percent", "rss_mb")]
+        table.add_row(name if name != "all" else "all four", *cells)
+    table.add_row("teach node (5 Hz)", f"{result['teach_cpu_percent']:.1f}", f"{result['teach_rss_mb']:.0f}")
+    return table
+
+
+def _budget_lines(result: dict[str, Any]) -> list[str]:
+    figures = {
+        "driver_cpu_percent": result["ours_all_cpu_percent"],
+        "driver_rss_mb": result["ours_all_rss_mb"],
+        "teach_cpu_percent": result["teach_cpu_percent"],
+    }
+    return [
+        f"{key}: {value:.1f} (goal <= {BUDGET[key]:g}): {'met' if value <= BUDGET[key] else 'NOT met'}"
+        for key, value in figures.items()
+    ]
+
+
 def run(args: argparse.Namespace, config: Config) -> int:
-    """Run the decode and pty benchmarks; print a table, or one JSON object with ``--json``."""
+    """Run the node and decode benchmarks; print tables, or one JSON object with ``--json``."""
     from rich.console import Console
     from rich.progress import Progress
+
+    if args.part != "decode":
+        with Progress(transient=True, disable=args.json) as progress:
+            node = node_runs(config, args.node_seconds, args.baseline, args.novice_points, progress)
+        if args.json and args.part == "node":
+            print(json.dumps(node))
+            return 0
+        if not args.json:
+            console = Console()
+            console.print(_node_table(node, args.baseline is not None))
+            for line in _budget_lines(node):
+                console.print(line)
+        if args.part == "node":
+            return 0
+    else:
+        node = {}
 
     from sim.emulators.rplidar_device import standard_scan_bytes
     from sim.emulators.sources import SyntheticRoom
 
-    result: dict[str, float] = {}
+    result: dict[str, float] = dict(node)
     blob = standard_scan_bytes(SyntheticRoom(), SPR * 50, SPR)
     with Progress(transient=True, disable=args.json) as progress:
         task = progress.add_task("decoding", total=3)
