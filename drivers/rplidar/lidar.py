@@ -51,6 +51,10 @@ from lira_hw.timing import Backoff, Deadline
 
 log = logging.getLogger(__name__)
 
+# Between reads of the scan stream [s]: lets a batch of samples gather, so the reader wakes some
+# 100 times a second rather than for every few bytes a USB adapter hands over (a turn takes 100 ms).
+STREAM_BATCH = 0.01
+
 
 class RPLidar(Lidar):
     """A Slamtec RPLiDAR A1, A2 or A3 on a serial port (115200 baud for A1/A2M8, 256000 for A2M12/A3)."""
@@ -266,6 +270,8 @@ class RPLidar(Lidar):
                         self._scans.put(scan)
             if time.monotonic() - last_valid > self.timeout:
                 log.warning("no valid RPLiDAR sample for %.1f s: restarting the scan", self.timeout)
+                break
+            if self._reader_stop.wait(STREAM_BATCH):
                 break
             data = self.link.read(65536)
         self._skipped += decoder.skipped_bytes
