@@ -297,6 +297,11 @@ class DriverNode:
 
     # -- lifecycle
 
+    @property
+    def threads(self) -> dict[str, threading.Thread]:
+        """Each device kind's thread: alive until the node stops."""
+        return dict(zip(self.kinds, self._threads, strict=True))
+
     def stop(self) -> None:
         """Ask every device thread to finish (non-blocking)."""
         self._stop.set()
@@ -377,12 +382,15 @@ def run(args: argparse.Namespace, config: Config) -> int:
             if args.record is not None:
                 _start_recorder(stack, session, args.record)
             return int(runner(config, gamepad=args.gamepad) or 0)
+    from lira_hw.nodes.liveness import Liveness
+
     with contextlib.ExitStack() as stack:
         session = stack.enter_context(bus.open_session(config, "lira_driver"))
         session.claim("driver")
         if args.record is not None:
             _start_recorder(stack, session, args.record)
         node = stack.enter_context(DriverNode(config, args.backend, session))
+        stack.enter_context(Liveness(node))  # READY and watchdog pings when systemd runs the node
         try:
             _show_status(node)
         finally:
