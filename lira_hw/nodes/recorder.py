@@ -30,6 +30,7 @@ from lira_hw import bus, msgs
 from lira_hw.config import Config
 from lira_hw.errors import LiraError, ProtocolError
 from lira_hw.logs import ros_topic
+from lira_hw.nodes.disk_room import MARGIN, DiskFull, chunk_bound, room, summary_bound
 from lira_hw.timing import wait_until
 
 LOG = logging.getLogger(__name__)
@@ -46,36 +47,71 @@ OFFERED_QOS = (
 
 
 class McapFile:
-    """One MCAP file with the ROS 2 profile; a topic's schema and channel are written on first use."""
+    """One MCAP file with the ROS 2 profile; a topic's schema and channel are written on first use.
+
+    It closes its chunks itself (at ``chunk_size`` uncompressed bytes), so it knows at every message
+    the most that finishing the file can take; ``write`` raises ``DiskFull`` rather than start what
+    would not fit, and ``close`` then still writes the summary.
+    """
 
     def __init__(self, path: Path, compression: str = "lz4", chunk_size: int = 1 << 20) -> None:
         path.parent.mkdir(parents=True, exist_ok=True)
         self.path = path
+        self.chunk_size = chunk_size
         self._file: IO[bytes] = path.open("wb")
-        self._writer = Writer(self._file, chunk_size=chunk_size, compression=COMPRESSION[compression])
+        # Chunks are closed here, never by the writer (it would close one only past chunk_size).
+        self._writer = Writer(self._file, chunk_size=1 << 62, compression=COMPRESSION[compression])
         self._writer.start(profile="ros2", library=f"lira-hw/{lira_hw.__version__}")
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
         self._sequence: Counter[str] = Counter()
         self.messages = 0
+        self._pending = self._pending_messages = 0  # the chunk in progress
+        self._chunks = self._schema_bytes = self._channel_bytes = 0
 
     def write(self, topic: str, msgtype: str, log_time: int, publish_time: int, data: bytes) -> None:
-        """Add one CDR message of bus topic ``topic``."""
+        """Add one CDR message of bus topic ``topic``; ``DiskFull``, writing nothing, if it would not fit."""
+        self._check_room(len(data) + 1024)
         channel = self._channels.get(topic)
         if channel is None:
             channel = self._channels[topic] = self._register(topic, msgtype)
         self._sequence[topic] += 1
         self._writer.add_message(channel, log_time, data, publish_time, self._sequence[topic])
-        self._file.flush()  # a chunk the writer just closed goes to the OS now (no-op otherwise)
         self.messages += 1
+        self._pending += len(data) + 31  # a Message record's header
+        self._pending_messages += 1
+        if self._pending >= self.chunk_size:
+            self.flush()
+
+    def _check_room(self, extra: int) -> None:
+        channels = len(self._channels) + 1
+        need = (
+            chunk_bound(self._pending + extra, self._pending_messages + 1, channels)
+            + summary_bound(
+                self._schema_bytes + extra, self._channel_bytes + extra, self._chunks + 1, channels
+            )
+            + MARGIN
+        )
+        left = room(self.path, self._file.tell())
+        if left < need:
+            raise DiskFull(
+                f"{self.path}: {left / 1e6:.2f} MB left on its disk or under the file-size limit; "
+                f"the log was finished there, complete with its summary ({self.messages} messages)"
+            )
 
     def _register(self, topic: str, msgtype: str) -> int:
         schema = self._schemas.get(msgtype)
         if schema is None:
+            text = msgs.msgdef(msgtype).encode()
             schema = self._schemas[msgtype] = self._writer.register_schema(
-                name=msgtype, encoding="ros2msg", data=msgs.msgdef(msgtype).encode()
+                name=msgtype, encoding="ros2msg", data=text
             )
+            self._schema_bytes += len(msgtype) + len(text) + 64
+            self._pending += len(msgtype) + len(text) + 64
         metadata = {"offered_qos_profiles": OFFERED_QOS, "topic_type_hash": msgs.type_hash(msgtype)}
+        size = len(topic) + sum(len(k) + len(v) + 8 for k, v in metadata.items()) + 64
+        self._channel_bytes += size
+        self._pending += size
         return self._writer.register_channel(ros_topic(topic), "cdr", schema, metadata)
 
     @property
@@ -86,6 +122,8 @@ class McapFile:
     def flush(self) -> None:
         """Close the chunk in progress and hand it to the OS."""
         self._writer.flush()
+        self._chunks += self._pending_messages > 0
+        self._pending = self._pending_messages = 0
 
     def close(self) -> None:
         """Write the summary and footer and close the file; idempotent."""
@@ -180,6 +218,8 @@ class Recorder:
                 continue
         if self._thread is not None:
             self._thread.join()
+        if isinstance(self.error, DiskFull):
+            raise DiskFull(f"recording stopped, the disk is full: {self.error}") from None
         if self.error is not None:
             raise LiraError(f"recording to {self.path} failed: {self.error}") from self.error
 
@@ -307,10 +347,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--topics", nargs="+", metavar="TOPIC", help=f"bus topics (default: all of {', '.join(bus.TOPICS)})"
     )
     parser.add_argument(
-        "--split-size", type=float, metavar="MB", help="start a new numbered file after this many MB"
+        "--max-size",
+        "--split-size",
+        dest="split_size",
+        type=float,
+        metavar="MB",
+        help="start a new numbered file after this many MB (as ros2 bag record --max-bag-size)",
     )
     parser.add_argument(
-        "--split-time", type=float, metavar="S", help="start a new numbered file after this many seconds"
+        "--max-duration",
+        "--split-time",
+        dest="split_time",
+        type=float,
+        metavar="S",
+        help="start a new numbered file after this many seconds (as ros2 bag record --max-bag-duration)",
     )
     parser.add_argument(
         "--compression", choices=sorted(COMPRESSION), help="chunk compression (default: record.compression)"
@@ -337,19 +387,24 @@ def run(args: argparse.Namespace, config: Config) -> int:
         )
         start = time.monotonic()
         end = start + args.duration if args.duration else float("inf")
-        with recorder, Live(_status(recorder, 0.0), console=console, refresh_per_second=2) as live:
-            session.presence("recorder")
-            try:
-                while time.monotonic() < end and recorder.error is None:
-                    time.sleep(min(0.5, max(0.0, end - time.monotonic())))
-                    live.update(_status(recorder, time.monotonic() - start))
-            except KeyboardInterrupt:
-                pass
+        code = 0
+        try:
+            with recorder, Live(_status(recorder, 0.0), console=console, refresh_per_second=2) as live:
+                session.presence("recorder")
+                try:
+                    while time.monotonic() < end and recorder.error is None:
+                        time.sleep(min(0.5, max(0.0, end - time.monotonic())))
+                        live.update(_status(recorder, time.monotonic() - start))
+                except KeyboardInterrupt:
+                    pass
+        except DiskFull as exc:  # the log is whole: say so, and list it like any other
+            console.print(f"lira-hw record: {exc}", style="bold red", markup=False)
+            code = 1
     stats = recorder.stats
     console.print(_table(stats))
     for path in stats.files:
         print(path)
-    return 0
+    return code
 
 
 def _status(recorder: Recorder, elapsed: float) -> str:
