@@ -32,6 +32,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "echo": ("lira_hw.nodes.inspect_echo", "print decoded messages of a topic"),
     "pub": ("lira_hw.nodes.inspect_pub", "publish velocity commands"),
     "topics": ("lira_hw.nodes.inspect_topics", "list live topics with rates and device presence"),
+    "status": (
+        "lira_hw.nodes.status",
+        "the robot on one screen: devices, battery, link, who drives, bus keys",
+    ),
     "probe": ("drivers.probe", "find and identify the robot's devices"),
     "bench": ("tools.bench", "benchmarks: bus, sim, learn, drivers, record"),
     "keys": ("lira_hw.keys", "make the certificates of a keyed bus: a CA, robots, teachers, observers"),

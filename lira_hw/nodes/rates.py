@@ -41,6 +41,12 @@ class TopicRates:
             span = min(self.window, now - self._start)
             return len(times) / span if span > 0 else 0.0
 
+    def age(self, topic: str) -> float | None:
+        """Seconds since the last event of ``topic`` within the window; None when there was none."""
+        with self._lock:
+            times = self._times.get(topic)
+            return time.monotonic() - times[-1] if times else None
+
     def topics(self) -> list[str]:
         """Every topic seen so far, sorted."""
         with self._lock:
