@@ -14,7 +14,7 @@ import math
 import queue
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -165,8 +165,9 @@ class MockLidar(_Pluggable, Lidar):
         return Scan(t, -math.pi, 2 * math.pi / self.beams, ranges, np.full(self.beams, 47.0, np.float32))
 
 
-def synthetic_frames(width: int, height: int, count: int, seed: int = 0) -> list[np.ndarray]:
-    """``count`` rgb8 frames of a textured scene panning sideways, as detailed as a camera's view.
+def synthetic_frames(width: int, height: int, count: int, seed: int = 0) -> Iterator[np.ndarray]:
+    """``count`` rgb8 frames of a textured scene panning sideways, as detailed as a camera's view, one
+    at a time.
 
     The texture keeps a JPEG of it about as large as a USB camera's (some 55 kB at 640x480, quality
     85), so decoding and sending it costs what a real frame does.
@@ -175,14 +176,12 @@ def synthetic_frames(width: int, height: int, count: int, seed: int = 0) -> list
     texture = rng.normal(0.0, 40.0, (height, width)).astype(np.float32)
     texture = (texture + np.roll(texture, 1, 0) + np.roll(texture, 1, 1)) / 3  # a little grain
     shade = np.linspace(0.6, 1.0, height, dtype=np.float32)[:, None]
-    frames = []
     for k in range(count):
         shift = k * width // count
         x = (np.arange(width) + shift) % width
         lum = (60 + 140 * np.abs(np.sin(np.pi * x / width)))[None, :] * shade + np.roll(texture, -shift, 1)
         rgb = np.stack([lum * 0.9, lum, lum * 1.1 + 10], axis=-1)
-        frames.append(np.clip(rgb, 0, 255).astype(np.uint8))
-    return frames
+        yield np.clip(rgb, 0, 255).astype(np.uint8)
 
 
 class MockCamera(_Pluggable, Camera):

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import socket
+import threading
 
 import pytest
 
@@ -20,6 +22,28 @@ os.environ.setdefault("CUDA_VISIBLE_DEVICES", "")
 def wait_for(predicate, timeout: float = 5.0) -> bool:
     """Poll ``predicate()`` every 10 ms until it holds; False after ``timeout`` s."""
     return wait_until(predicate, timeout)
+
+
+@contextlib.contextmanager
+def commanding(session, linear: float, angular: float, period: float = 0.05):
+    """Publish ``cmd_vel`` (linear, angular) every ``period`` s from a thread, as a teleop would."""
+    from lira_hw import msgs
+    from lira_hw.interfaces import Twist
+
+    publisher = session.publisher("cmd_vel")
+    stop = threading.Event()
+
+    def command() -> None:
+        while not stop.wait(period):
+            publisher.put(msgs.twist_to_msg(Twist(linear, angular)))
+
+    thread = threading.Thread(target=command, daemon=True)
+    thread.start()
+    try:
+        yield
+    finally:
+        stop.set()
+        thread.join()
 
 
 def free_port() -> int:

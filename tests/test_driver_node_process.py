@@ -8,15 +8,13 @@ import os
 import signal
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
 import pytest
-from conftest import wait_for
+from conftest import commanding, wait_for
 
-from lira_hw import bus, msgs
-from lira_hw.interfaces import Twist
+from lira_hw import bus
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -78,24 +76,14 @@ def test_signal_stops_the_base_with_a_zero_twist_and_exits(bus_config, sig) -> N
         node = lira_hw(
             "-v", "up", "--backend", "mock", *only_base, *bus_args(bus_config), stderr=subprocess.PIPE
         )
-        stop = threading.Event()
-        publisher = session.publisher("cmd_vel")
-
-        def command() -> None:
-            while not stop.wait(0.05):
-                publisher.put(msgs.twist_to_msg(Twist(0.1, 0.5)))
-
-        commander = threading.Thread(target=command, daemon=True)
-        commander.start()
         try:
-            assert wait_for(lambda: odoms and odoms[-1].twist.twist.linear.x == pytest.approx(0.1), 30.0)
-            signalled = time.monotonic()
-            node.send_signal(sig)
-            node.wait(timeout=10)
-            exit_time = time.monotonic() - signalled
+            with commanding(session, 0.1, 0.5):
+                assert wait_for(lambda: odoms and odoms[-1].twist.twist.linear.x == pytest.approx(0.1), 30.0)
+                signalled = time.monotonic()
+                node.send_signal(sig)
+                node.wait(timeout=10)
+                exit_time = time.monotonic() - signalled
         finally:
-            stop.set()
-            commander.join()
             if node.poll() is None:
                 node.kill()
         stderr = node.stderr.read()

@@ -8,16 +8,14 @@ import signal
 import socket
 import subprocess
 import sys
-import threading
 import time
 import uuid
 from pathlib import Path
 
 import pytest
-from conftest import wait_for
+from conftest import commanding, wait_for
 
-from lira_hw import bus, msgs
-from lira_hw.interfaces import Twist
+from lira_hw import bus
 from lira_hw.sdnotify import Notifier
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -117,29 +115,19 @@ def test_a_hung_device_thread_stops_the_pings_and_sigterm_still_stops_the_base(b
             stderr=subprocess.PIPE,
             text=True,
         )
-        stop = threading.Event()
-        publisher = session.publisher("cmd_vel")
-
-        def command() -> None:
-            while not stop.wait(0.05):
-                publisher.put(msgs.twist_to_msg(Twist(0.1, 0.0)))
-
-        commander = threading.Thread(target=command, daemon=True)
-        commander.start()
         try:
-            assert listener.wait_for("READY=1", 30.0)
-            assert listener.wait_for("WATCHDOG=1", 10.0) and listener.wait_for("WATCHDOG=1", 10.0)
-            assert wait_for(lambda: odoms and odoms[-1].twist.twist.linear.x == pytest.approx(0.1), 30.0)
-            hang.touch()
-            assert listener.wait_for("hung: lidar", 40.0)
-            after = listener.receive(4.0)  # four ping periods
-            assert not any("WATCHDOG=1" in m for m in after), after
-            assert odoms[-1].twist.twist.linear.x == pytest.approx(0.1)  # the base is still served
-            node.send_signal(signal.SIGTERM)
-            node.wait(timeout=20)
+            with commanding(session, 0.1, 0.0):  # until the node is gone: its own stop must be what stops
+                assert listener.wait_for("READY=1", 30.0)
+                assert listener.wait_for("WATCHDOG=1", 10.0) and listener.wait_for("WATCHDOG=1", 10.0)
+                assert wait_for(lambda: odoms and odoms[-1].twist.twist.linear.x == pytest.approx(0.1), 30.0)
+                hang.touch()
+                assert listener.wait_for("hung: lidar", 40.0)
+                after = listener.receive(4.0)  # four ping periods
+                assert not any("WATCHDOG=1" in m for m in after), after
+                assert odoms[-1].twist.twist.linear.x == pytest.approx(0.1)  # the base is still served
+                node.send_signal(signal.SIGTERM)
+                node.wait(timeout=20)
         finally:
-            stop.set()
-            commander.join()
             if node.poll() is None:
                 node.kill()
             listener.receive(0.5)

@@ -222,19 +222,28 @@ def _policy_set(config: Config, path: Path, points: int) -> Path:
 def _node_table(result: dict[str, Any], baseline: bool) -> Any:
     from rich.table import Table
 
+    from tools.node_load import DEVICE_TOPICS
+
     table = Table(
-        title=f"driver node (% of one core over {result['node_seconds']:g} s; resident MB); "
-        f"load average {result['load_average_1min']:.1f} -> {result['load_average_1min_after']:.1f}"
+        title=f"driver node: % of one core over {result['node_seconds']:g} s, resident MB, the device's "
+        f"rate as served (all four: the camera's); load average {result['load_average_1min']:.1f} -> "
+        f"{result['load_average_1min_after']:.1f} on {os.cpu_count()} cores"
     )
     table.add_column("devices")
     columns = ["ours", *(["baseline"] if baseline else [])]
     for who in columns:
-        table.add_column(f"{who} CPU %", justify="right")
-        table.add_column(f"{who} MB", justify="right")
+        for unit in ("CPU %", "MB", "Hz"):
+            table.add_column(f"{who} {unit}", justify="right")
     for name in (*DEVICES, "all"):
-        cells = [f"{result[f'{w}_{name}_{k}']:.1f}" for w in columns for k in ("cpu_percent", "rss_mb")]
+        topic = DEVICE_TOPICS["camera" if name == "all" else name].replace("/", "_")
+        cells = [
+            f"{result[f'{w}_{name}_{k}']:.1f}"
+            for w in columns
+            for k in ("cpu_percent", "rss_mb", f"{topic}_hz")
+        ]
         table.add_row(name if name != "all" else "all four", *cells)
-    table.add_row("teach node (5 Hz)", f"{result['teach_cpu_percent']:.1f}", f"{result['teach_rss_mb']:.0f}")
+    teach = (result["teach_cpu_percent"], result["teach_rss_mb"], result["teach_decision_hz"])
+    table.add_row("teach node", *(f"{v:.1f}" for v in teach))
     return table
 
 

@@ -106,7 +106,7 @@ class Rig:
                 [sys.executable, "-m", "lira_hw.cli", *args], cwd=root, env=env, stdout=err, stderr=err
             )
         try:
-            deadline = time.monotonic() + 60.0
+            deadline = time.monotonic() + 180.0  # a loaded machine imports slowly
             while not all(rates.counts[t] for t in topics):
                 if process.poll() is not None or time.monotonic() > deadline:
                     missing = [t for t in topics if not rates.counts[t]]
@@ -141,7 +141,7 @@ class Rig:
             stderr=subprocess.DEVNULL,
         )
         try:
-            if latest.wait(60.0) is None:
+            if latest.wait(180.0) is None:
                 raise RuntimeError(f"lira-hw {args[0]} never published {topic}")
             yield
         finally:

@@ -170,6 +170,12 @@ def train_encoder(
     return encoder
 
 
+def single_threaded() -> None:
+    """Run forward passes on one thread: for a few small layers at 5 Hz that is fastest, and an idle
+    intra-op pool only spins between ticks (it took half the teach node's CPU)."""
+    torch.set_num_threads(1)
+
+
 @contextlib.contextmanager
 def _deterministic(seed: int) -> Iterator[None]:
     """Seed torch and use one thread for the block; restore the thread count after."""

@@ -192,6 +192,9 @@ def run(args: argparse.Namespace, config: Config) -> int:
         print(table([report]))
         return 0 if report.success else 1
     policy_set = load_policy_set(policies, config)
+    from lira_hw.learning.encoders import single_threaded  # torch: loaded with the policies
+
+    single_threaded()
     strategy = make_strategy(
         args.strategy or config["teach"]["strategy"], policy_set.experts, policy_set.novice, config
     )
