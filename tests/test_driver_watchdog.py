@@ -121,18 +121,25 @@ def test_a_hung_device_thread_stops_the_pings_and_sigterm_still_stops_the_base(b
                 assert listener.wait_for("WATCHDOG=1", 10.0) and listener.wait_for("WATCHDOG=1", 10.0)
                 assert wait_for(lambda: odoms and odoms[-1].twist.twist.linear.x == pytest.approx(0.1), 30.0)
                 hang.touch()
+                hung_at = time.monotonic()
                 assert listener.wait_for("hung: lidar", 40.0)
                 after = listener.receive(4.0)  # four ping periods
                 assert not any("WATCHDOG=1" in m for m in after), after
                 assert odoms[-1].twist.twist.linear.x == pytest.approx(0.1)  # the base is still served
+                signalled = time.monotonic()
                 node.send_signal(signal.SIGTERM)
                 node.wait(timeout=20)
+                exit_time = time.monotonic() - signalled
         finally:
             if node.poll() is None:
                 node.kill()
             listener.receive(0.5)
             listener.close()
         stderr = node.stderr.read()
+    last_ping = max(t for t, m in listener.messages if "WATCHDOG=1" in m)
+    print(
+        f"last ping {last_ping - hung_at:.1f} s after the lidar hung; exited {exit_time:.2f} s after SIGTERM"
+    )
     assert node.returncode == 130
     last = odoms[-1].twist.twist
     assert (last.linear.x, last.angular.z) == (0.0, 0.0)

@@ -90,6 +90,7 @@ def test_record_splits_into_numbered_files_that_mcap_ros2_reads(bus_config, tmp_
     files = [Path(line) for line in capsys.readouterr().out.split()]
     assert len(files) >= 3 and files == [tmp_path / f"robot_{i}.mcap" for i in range(len(files))]
     counts = [read_back(f) for f in files]
+    print(f"{option}: {len(files)} files, {[f.stat().st_size for f in files][:4]}... bytes, {counts[:4]}...")
     assert all(decoded == summarised > 0 for decoded, summarised in counts)
     assert sum(d for d, _ in counts) <= publisher.sent
     if option[0] == "--max-size":  # a file ends with the first chunk past the size (chunks here < 0.1 MB)
@@ -115,6 +116,9 @@ def test_a_file_size_limit_ends_the_log_cleanly_with_its_summary(bus_config, tmp
     assert str(out) in done.stdout  # listed like any finished log
     assert 0 < out.stat().st_size <= limit
     decoded, summarised = read_back(out)
+    print(
+        f"limit {limit} B: file {out.stat().st_size} B, {decoded} messages decoded, {summarised} summarised"
+    )
     assert decoded == summarised > 0
 
 
