@@ -130,7 +130,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "width": Key(640, "capture width [px]", positive),
         "height": Key(480, "capture height [px]", positive),
         "rate": Key(30.0, "capture rate [Hz]", positive),
-        "jpeg_quality": Key(85, "JPEG quality of the published full-size frame", positive),
+        "jpeg_quality": Key(
+            85, "JPEG quality of the full-size frame when the camera sends no MJPEG", positive
+        ),
         "mount_xyz": Key(
             [0.10, 0.0, 0.20], "where the camera sits in base_link [m] (the camera frame in tf)", xyz
         ),

@@ -39,6 +39,7 @@ def test_hw_backend_from_config(tmp_path):
         ):
             assert base.wait_connected(3.0) and base.cmd_timeout == 0.3
             assert len(lidar.read(3.0).ranges) == config["lidar"]["beams"]
-            assert camera.read(2.0).image.shape == (48, 64, 3)
+            frame = camera.read(2.0)  # an MJPEG source: its JPEG, and the grey decode for the view
+            assert frame.image.shape == (48, 64) and frame.jpeg is not None
             pygame.event.post(pygame.event.Event(pygame.JOYDEVICEADDED, device_index=0))
             assert pad.read().connected and pad.profile.name == "f710-d"

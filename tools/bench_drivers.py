@@ -208,9 +208,10 @@ def _policy_set(config: Config, path: Path, points: int) -> Path:
     rng = np.random.default_rng(0)
     lidar, lidar_actions = synthetic.lidar_demos(points, config, rng)
     camera, camera_actions = synthetic.camera_demos(points, config, rng)
+    demos = min(300, points)
     experts = [
-        train_expert("lidar", lidar[:300], lidar_actions[:300], config),
-        train_expert("camera", camera[:300], camera_actions[:300], config),
+        train_expert("lidar", lidar[:demos], lidar_actions[:demos], config),
+        train_expert("camera", camera[:demos], camera_actions[:demos], config),
     ]
     novice = make_novice(experts, config)
     latents = [experts[0].encoders["lidar"].encode(lidar), experts[1].encoders["camera"].encode(camera)]
