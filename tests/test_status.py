@@ -1,5 +1,6 @@
 """``lira-hw status`` off a real bus: device presence and rates from a mock driver node, the battery,
-who commands the base (a teach node's decisions, a bare cmd_vel publisher, nobody) and the bus keys."""
+who commands the base (a teach node's decisions, a bare cmd_vel publisher, nobody), the claimed
+nodes and the bus line."""
 
 from __future__ import annotations
 
@@ -10,7 +11,7 @@ from conftest import wait_for
 from lira_hw import bus, cli, msgs
 from lira_hw.interfaces import Twist
 from lira_hw.nodes.driver import DriverNode
-from lira_hw.nodes.status import RobotStatus, keys
+from lira_hw.nodes.status import RobotStatus
 
 
 def test_status_reads_devices_battery_and_the_commander_off_the_bus(bus_config) -> None:
@@ -32,7 +33,7 @@ def test_status_reads_devices_battery_and_the_commander_off_the_bus(bus_config) 
         assert wait_for(lambda: status.report()["devices"]["lidar"]["rates_hz"].get("scan", 0) > 5, 10.0)
         assert report["battery"]["voltage"] == 12.1
         assert report["commander"]["who"] == "nobody"
-        assert report["keys"]["keyed"] is False
+        assert report["bus"]["keyed"] is False and report["nodes"] == {}
 
         cmd = teacher.publisher("cmd_vel")
         assert wait_for(lambda: cmd.matched)
@@ -45,6 +46,9 @@ def test_status_reads_devices_battery_and_the_commander_off_the_bus(bus_config) 
                 if decisions:
                     decision.put(msgs.decision_msg(0.0, strategy="lira", source="novice", reason=""))
 
+        teacher.claim("teach")
+        assert wait_for(lambda: "teach" in status.report()["nodes"], 10.0)
+        assert status.report()["commander"]["who"] == "nobody (the teach node is up but silent)"
         for decisions, who in ((False, "an unnamed cmd_vel publisher"), (True, "teach node")):
             stop.clear()
             thread = threading.Thread(target=drive, args=(decisions,), daemon=True)
@@ -58,13 +62,6 @@ def test_status_reads_devices_battery_and_the_commander_off_the_bus(bus_config) 
         assert (commander["strategy"], commander["acting"]) == ("lira", "novice")
 
 
-def test_a_tls_endpoint_makes_the_bus_keyed(bus_config) -> None:
-    plain = keys(bus_config)
-    assert not plain["keyed"] and plain["endpoints"] == ["loopback only"]
-    keyed = keys(bus_config.with_overrides({"bus.connect": ["tls/robot.local:7447"]}))
-    assert keyed["keyed"] and keyed["endpoints"] == ["tls/robot.local:7447"]
-
-
 def test_the_status_command_prints_one_screen(bus_config, capsys) -> None:
     sets = [
         "--set",
@@ -74,5 +71,5 @@ def test_the_status_command_prints_one_screen(bus_config, capsys) -> None:
     ]
     assert cli.main(["status", "--duration", "0.5", *sets]) == 0
     out = capsys.readouterr().out
-    for line in ("battery: no reading", "base commanded by: nobody", "bus keys: not keyed", "nodes up: none"):
+    for line in ("battery: no reading", "base commanded by: nobody", "bus: open (no TLS)", "nodes: none"):
         assert line in out

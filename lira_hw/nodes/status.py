@@ -2,8 +2,9 @@
 
 It listens for ``--duration`` seconds (``lira-hw topics``' census of every key of the robot) and
 puts together: each device's presence and the rates of its topics, the battery voltage, the link
-(zenoh peers and routers, how fresh the robot's messages are), who commands the base (the teach
-node's decisions, or a bare ``cmd_vel`` publisher, or nobody), and whether this bus is keyed (TLS).
+(who this process is linked to, how fresh the robot's messages are), who commands the base (the
+teach node's decisions, or a bare ``cmd_vel`` publisher, or nobody), the claimed nodes, and whether the
+bus is keyed (``lira-hw topics``' bus line: mutual TLS, and as whom).
 ``--watch`` keeps the screen up to date until Ctrl-C; ``--json`` prints one object.
 """
 
@@ -19,9 +20,7 @@ from typing import Any
 from lira_hw import bus
 from lira_hw.config import Config
 from lira_hw.nodes.driver import TOPICS_OF
-from lira_hw.nodes.inspect_topics import TopicCensus
-
-NODES = ("teach", "recorder")  # presence tokens of nodes that are not devices
+from lira_hw.nodes.inspect_topics import TopicCensus, bus_status
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -41,8 +40,11 @@ class RobotStatus:
         self.decision = session.latest("decision")
 
     def report(self) -> dict[str, Any]:
-        """``{"robot", "devices", "nodes", "battery", "link", "commander", "keys"}`` as plain values."""
+        """``{"robot", "devices", "nodes", "battery", "link", "commander", "bus"}`` as plain values."""
         alive = self.session.alive()
+        nodes = self.session.nodes()
+        if "recorder" in alive:  # a recorder says it is there, without a claim
+            nodes["recorder"] = [""]
         rates = self.census.rates
         devices = {
             kind: {
@@ -54,11 +56,11 @@ class RobotStatus:
         return {
             "robot": self.session.robot,
             "devices": devices,
-            "nodes": sorted(n for n in alive if n in NODES),
+            "nodes": nodes,
             "battery": self._battery(),
             "link": self._link(),
-            "commander": self._commander(alive),
-            "keys": keys(self.session.config),
+            "commander": self._commander(nodes),
+            "bus": bus_status(self.session),
         }
 
     def _battery(self) -> dict[str, Any] | None:
@@ -74,16 +76,13 @@ class RobotStatus:
         }
 
     def _link(self) -> dict[str, Any]:
-        info = self.session.zenoh.info
         ages = [a for t in self.census.rates.topics() if (a := self.census.rates.age(t)) is not None]
         return {
-            "peers": len(list(info.peers_zid())),
-            "routers": len(list(info.routers_zid())),
             "newest_message_age_s": round(min(ages), 2) if ages else None,
             "malformed": sum(self.census.malformed.values()),
         }
 
-    def _commander(self, alive: set[str]) -> dict[str, Any]:
+    def _commander(self, nodes: dict[str, list[str]]) -> dict[str, Any]:
         cmd_hz = round(self.census.rates.rate("cmd_vel"), 1)
         value = self.decision.get()
         fresh = value is not None and self.decision.age() < 2.0
@@ -98,20 +97,8 @@ class RobotStatus:
         if cmd_hz > 0:
             who = "an unnamed cmd_vel publisher (lira-hw pub, a teleop)"
             return {"who": who, "strategy": None, "acting": None, "cmd_vel_hz": cmd_hz}
-        idle = "nobody (the teach node is up but silent)" if "teach" in alive else "nobody"
+        idle = "nobody (the teach node is up but silent)" if "teach" in nodes else "nobody"
         return {"who": idle, "strategy": None, "acting": None, "cmd_vel_hz": 0.0}
-
-
-def keys(config: Config) -> dict[str, Any]:
-    """Whether this bus is keyed: mutual TLS endpoints and a certificate configured, or plain."""
-    settings = config["bus"]
-    tls = {k: v for k, v in settings.items() if k.startswith("tls") and v}
-    endpoints = [*settings["listen"], *settings["connect"]]
-    return {
-        "keyed": bool(tls) or any(str(e).startswith("tls/") for e in endpoints),
-        "tls": sorted(tls),
-        "endpoints": endpoints or ["loopback only"],
-    }
 
 
 def run(args: argparse.Namespace, config: Config) -> int:
@@ -153,7 +140,7 @@ def render(report: dict[str, Any]) -> Any:
                 kind if i == 0 else "", state if i == 0 else "", topic, "" if hz is None else f"{hz:.1f}"
             )
     battery = report["battery"]
-    link, cmd, bus_keys = report["link"], report["commander"], report["keys"]
+    link, cmd, state = report["link"], report["commander"], report["bus"]
     lines = [
         "battery: "
         + (
@@ -163,15 +150,20 @@ def render(report: dict[str, Any]) -> Any:
             + (f" ({battery['percent']} %)" if battery["percent"] is not None else "")
             + f", {battery['age_s']:.1f} s ago"
         ),
-        f"link: {link['peers']} peers, {link['routers']} routers; newest message "
+        "link: linked to "
+        + (", ".join(state["peers"]) or "nobody")
+        + "; newest message "
         + ("none" if link["newest_message_age_s"] is None else f"{link['newest_message_age_s']:.2f} s ago")
         + (f"; {link['malformed']} malformed" if link["malformed"] else ""),
         f"base commanded by: {cmd['who']}"
         + (f" ({cmd['strategy']}, acting: {cmd['acting']})" if cmd["strategy"] else "")
         + (f", cmd_vel {cmd['cmd_vel_hz']:.1f} Hz" if cmd["cmd_vel_hz"] else ""),
-        "bus keys: "
-        + ("keyed (TLS)" if bus_keys["keyed"] else "not keyed (plain)")
-        + f"; endpoints {', '.join(map(str, bus_keys['endpoints']))}",
-        "nodes up: " + (", ".join(report["nodes"]) or "none"),
+        "bus: " + (f"keyed (mutual TLS, as {state['certificate']!r})" if state["keyed"] else "open (no TLS)"),
+        "nodes: " + (", ".join(_node(role, who) for role, who in report["nodes"].items()) or "none"),
     ]
     return Group(table, *lines)
+
+
+def _node(role: str, who: list[str]) -> str:
+    named = [w for w in who if w]
+    return f"{role} ({', '.join(named)})" if named else role
