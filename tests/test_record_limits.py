@@ -31,11 +31,17 @@ sys.exit(cli.main(sys.argv[2:]))
 
 
 class Publisher:
-    """Publishes scans and JPEG frames from a thread, as a robot would, until stopped."""
+    """Publishes scans and JPEG frames from a thread, as a robot would, until stopped.
+
+    The messages are encoded up front, so the recorder sees them from its first second on.
+    """
 
     def __init__(self, config, topics=("scan", "image/compressed"), period: float = 0.005) -> None:
         self.session = bus.open_session(config)
         self.pubs = {t: self.session.publisher(t) for t in topics}
+        self.payloads = {
+            t: [msgs.encode(example_message(t, 1000.0 + i, i)) for i in range(32)] for t in topics
+        }
         self.period = period
         self.sent = 0
         self._stop = threading.Event()
@@ -45,7 +51,7 @@ class Publisher:
         i = 0
         while not self._stop.wait(self.period):
             for topic, pub in self.pubs.items():
-                pub.put_raw(msgs.encode(example_message(topic, time.time(), i)))
+                pub.put_raw(self.payloads[topic][i % 32])
                 self.sent += 1
             i += 1
 

@@ -71,7 +71,7 @@ class McapFile:
 
     def write(self, topic: str, msgtype: str, log_time: int, publish_time: int, data: bytes) -> None:
         """Add one CDR message of bus topic ``topic``; ``DiskFull``, writing nothing, if it would not fit."""
-        self._check_room(len(data) + 1024)
+        self._check_room(len(data), 0 if topic in self._channels else len(msgs.msgdef(msgtype)) + 2048)
         channel = self._channels.get(topic)
         if channel is None:
             channel = self._channels[topic] = self._register(topic, msgtype)
@@ -83,12 +83,14 @@ class McapFile:
         if self._pending >= self.chunk_size:
             self.flush()
 
-    def _check_room(self, extra: int) -> None:
+    def _check_room(self, message: int, registration: int) -> None:
+        """``DiskFull`` unless a ``message``-byte message (and a new schema and channel of at most
+        ``registration`` bytes) still leaves room to finish the file."""
         channels = len(self._channels) + 1
         need = (
-            chunk_bound(self._pending + extra, self._pending_messages + 1, channels)
+            chunk_bound(self._pending + message + 31 + registration, self._pending_messages + 1, channels)
             + summary_bound(
-                self._schema_bytes + extra, self._channel_bytes + extra, self._chunks + 1, channels
+                self._schema_bytes + registration, self._channel_bytes, self._chunks + 1, channels
             )
             + MARGIN
         )
