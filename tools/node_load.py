@@ -27,7 +27,6 @@ import psutil
 from lira_hw import bus
 from lira_hw.config import Config
 from lira_hw.nodes.rates import TopicRates
-from tools.bench_bus import free_port
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -50,7 +49,7 @@ class Rig:
     def __init__(self, config: Config, *, frames: int = 60) -> None:
         self._stack = contextlib.ExitStack()
         self._frames = frames
-        self.port = free_port()
+        self.port = bus.free_port()
         self.robot = f"bench{uuid.uuid4().hex[:8]}"
         self.config = config.with_overrides({"bus.port": self.port, "robot.name": self.robot})
 
