@@ -25,7 +25,7 @@ def test_bench_drivers_reports_throughput_beside_pypi(capsys):
 
 
 def test_bench_drivers_measures_the_nodes_under_their_devices_load(capsys):
-    argv = ["bench", "drivers", "--json", "--part", "node", "--node-seconds", "1", "--novice-points", "60"]
+    argv = ["bench", "drivers", "--json", "--part", "node", "--node-seconds", "2", "--novice-points", "60"]
     assert main(argv) == 0
     result = json.loads(capsys.readouterr().out)
     served = {"camera": "image_compressed", "lidar": "scan", "base": "odom", "gamepad": "joy"}

@@ -94,7 +94,7 @@ class Rig:
     ) -> Load:
         """Run ``lira-hw ARGS`` (from checkout ``source``, default this one) and measure it once
         every topic of ``topics`` flows; SIGTERM ends it."""
-        rates = TopicRates(window=seconds)
+        rates = TopicRates()  # only its counts: the rate is taken over the measured window
         for topic in topics:
             self.session.subscribe_raw(topic, lambda _s, topic=topic: rates.tick(topic))
         root = source or ROOT
@@ -113,11 +113,11 @@ class Rig:
                 time.sleep(0.1)
             time.sleep(warmup)
             proc = psutil.Process(process.pid)
-            cpu0, wall0 = _cpu(proc), time.monotonic()
+            cpu0, wall0, n0 = _cpu(proc), time.monotonic(), dict(rates.counts)
             time.sleep(seconds)
-            cpu1, wall1 = _cpu(proc), time.monotonic()
+            cpu1, wall1, n1 = _cpu(proc), time.monotonic(), dict(rates.counts)
             rss = proc.memory_info().rss / 1e6
-            seen = {t: rates.rate(t) for t in topics}
+            seen = {t: (n1.get(t, 0) - n0.get(t, 0)) / (wall1 - wall0) for t in topics}
         finally:
             process.send_signal(signal.SIGTERM)
             try:
