@@ -24,7 +24,6 @@ from lira_hw.config import Config
 from lira_hw.errors import DeviceError, DeviceTimeout, ProtocolError
 from lira_hw.interfaces import Camera, Clock, Frame, wall_clock
 
-
 MJPG = cv2.VideoWriter_fourcc(*"MJPG")
 
 
