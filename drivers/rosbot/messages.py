@@ -1,8 +1,11 @@
-"""ROS 1 serialization of the messages the ROSbot firmware exchanges, from one table of layouts.
+"""Serialization of the messages the ROSbot firmwares exchange, from one table of layouts.
 
-``serialize(type, dict)`` and ``deserialize(type, bytes)`` walk the layouts below (little-endian,
-strings and variable arrays with a u32 length, fixed arrays bare), so the driver and the firmware
-emulator share one definition of every message. Missing fields serialize as zero.
+``serialize(type, dict)`` and ``deserialize(type, bytes)`` walk the layouts below in ROS 1 form
+(little-endian, strings and variable arrays with a u32 length, fixed arrays bare), so the rosserial
+driver and its firmware emulator share one definition of every message. ``CDR`` does the same in
+ROS 2 form for the micro-ROS firmware: classic CDR, each primitive aligned to its size from the
+sample's first byte, strings with their NUL (a length of 0 is an empty string), ROS 2 headers.
+Missing fields serialize as zero.
 """
 
 from __future__ import annotations
@@ -128,66 +131,92 @@ def layout_for(msgtype: str, md5: str = "") -> str:
     return msgtype
 
 
-def serialize(msgtype: str, value: dict[str, Any] | None = None) -> bytes:
-    """ROS 1 bytes of ``value`` (nested dicts by field name) as a ``msgtype``."""
-    out = bytearray()
-    _write(out, msgtype, value or {})
-    return bytes(out)
+class Codec:
+    """``serialize``/``deserialize`` over a table of layouts, in ROS 1 form or (``cdr``) classic CDR."""
 
+    def __init__(self, layouts: dict[str, list[tuple[str, str]]], *, cdr: bool = False) -> None:
+        self.layouts = layouts
+        self.cdr = cdr
 
-def deserialize(msgtype: str, data: bytes) -> dict[str, Any]:
-    """The nested dict of a ``msgtype`` read from ``data``; ``struct.error``/``ValueError`` when short."""
-    value, end = _read(memoryview(data), 0, msgtype)
-    if end > len(data):
-        raise ValueError(f"{msgtype} needs {end} bytes, got {len(data)}")
-    return value
+    def serialize(self, msgtype: str, value: dict[str, Any] | None = None) -> bytes:
+        """The bytes of ``value`` (nested dicts by field name) as a ``msgtype``."""
+        out = bytearray()
+        self._write(out, msgtype, value or {})
+        return bytes(out)
 
+    def deserialize(self, msgtype: str, data: bytes) -> dict[str, Any]:
+        """The nested dict of a ``msgtype`` read from ``data``; ``struct.error``/``ValueError`` when short."""
+        value, end = self._read(memoryview(data), 0, msgtype)
+        if end > len(data):
+            raise ValueError(f"{msgtype} needs {end} bytes, got {len(data)}")
+        return value
 
-def _write(out: bytearray, typ: str, value: Any) -> None:
-    if typ in _SCALARS:
-        out += _SCALARS[typ].pack(value or 0)
-    elif typ == "string":
-        raw = (value or "").encode()
-        out += _U32.pack(len(raw)) + raw
-    elif typ.endswith("]"):
-        elem, _, size = typ[:-1].partition("[")
-        items = list(value or [])
-        if size:
-            items = (items + [0] * int(size))[: int(size)]
+    def _align(self, pos: int, size: int) -> int:
+        return pos + (-pos % size if self.cdr else 0)
+
+    def _write(self, out: bytearray, typ: str, value: Any) -> None:
+        if typ in _SCALARS:
+            s = _SCALARS[typ]
+            out += bytes(self._align(len(out), s.size) - len(out)) + s.pack(value or 0)
+        elif typ == "string":
+            raw = (value or "").encode() + (b"\0" if self.cdr else b"")
+            self._write(out, "uint32", len(raw))
+            out += raw
+        elif typ.endswith("]"):
+            elem, _, size = typ[:-1].partition("[")
+            items = list(value or [])
+            if size:
+                items = (items + [0] * int(size))[: int(size)]
+            else:
+                self._write(out, "uint32", len(items))
+            for item in items:
+                self._write(out, elem, item)
         else:
-            out += _U32.pack(len(items))
-        for item in items:
-            _write(out, elem, item)
-    else:
-        for name, ftype in LAYOUTS[typ]:
-            _write(out, ftype, (value or {}).get(name))
+            for name, ftype in self.layouts[typ]:
+                self._write(out, ftype, (value or {}).get(name))
+
+    def _read(self, buf: memoryview, pos: int, typ: str) -> tuple[Any, int]:
+        if typ in _SCALARS:
+            s = _SCALARS[typ]
+            pos = self._align(pos, s.size)
+            return s.unpack_from(buf, pos)[0], pos + s.size
+        if typ == "string":
+            n, pos = self._read(buf, pos, "uint32")
+            if pos + n > len(buf):
+                raise ValueError("string runs past the end of the message")
+            raw = bytes(buf[pos : pos + n])
+            return (raw[:-1] if self.cdr and raw.endswith(b"\0") else raw).decode("utf-8", "replace"), pos + n
+        if typ.endswith("]"):
+            elem, _, size = typ[:-1].partition("[")
+            if size:
+                n = int(size)
+            else:
+                n, pos = self._read(buf, pos, "uint32")
+                if n > len(buf):
+                    raise ValueError("array longer than the message")
+            items = []
+            for _ in range(n):
+                item, pos = self._read(buf, pos, elem)
+                items.append(item)
+            return items, pos
+        value = {}
+        for name, ftype in self.layouts[typ]:
+            value[name], pos = self._read(buf, pos, ftype)
+        return value, pos
 
 
-def _read(buf: memoryview, pos: int, typ: str) -> tuple[Any, int]:
-    if typ in _SCALARS:
-        s = _SCALARS[typ]
-        return s.unpack_from(buf, pos)[0], pos + s.size
-    if typ == "string":
-        (n,) = _U32.unpack_from(buf, pos)
-        pos += 4
-        if pos + n > len(buf):
-            raise ValueError("string runs past the end of the message")
-        return bytes(buf[pos : pos + n]).decode("utf-8", "replace"), pos + n
-    if typ.endswith("]"):
-        elem, _, size = typ[:-1].partition("[")
-        if size:
-            n = int(size)
-        else:
-            (n,) = _U32.unpack_from(buf, pos)
-            pos += 4
-            if n > len(buf):
-                raise ValueError("array longer than the message")
-        items = []
-        for _ in range(n):
-            item, pos = _read(buf, pos, elem)
-            items.append(item)
-        return items, pos
-    value = {}
-    for name, ftype in LAYOUTS[typ]:
-        value[name], pos = _read(buf, pos, ftype)
-    return value, pos
+# ROS 2 (humble) definitions where they differ from ROS 1, and the types only the ROS 2 firmware uses.
+ROS2_LAYOUTS: dict[str, list[tuple[str, str]]] = {
+    "builtin_interfaces/Time": [("sec", "int32"), ("nanosec", "uint32")],
+    "std_msgs/Header": [("stamp", "builtin_interfaces/Time"), ("frame_id", "string")],
+    "std_msgs/Bool": [("data", "bool")],
+    "std_msgs/MultiArrayDimension": [("label", "string"), ("size", "uint32"), ("stride", "uint32")],
+    "std_msgs/MultiArrayLayout": [("dim", "std_msgs/MultiArrayDimension[]"), ("data_offset", "uint32")],
+    "std_msgs/Float32MultiArray": [("layout", "std_msgs/MultiArrayLayout"), ("data", "float32[]")],
+    "std_msgs/UInt32MultiArray": [("layout", "std_msgs/MultiArrayLayout"), ("data", "uint32[]")],
+}
+
+ROS1 = Codec(LAYOUTS)
+CDR = Codec({**LAYOUTS, **ROS2_LAYOUTS}, cdr=True)
+serialize = ROS1.serialize
+deserialize = ROS1.deserialize
