@@ -100,7 +100,16 @@ SCHEMA: dict[str, dict[str, Key]] = {
     "base": {
         "enabled": Key(True, "open the base"),
         "port": Key("/dev/ttyROSBOT", "serial port of the ROSbot's CORE2 board"),
-        "baudrate": Key(525000, "serial baud rate of the rosserial firmware", positive),
+        "firmware": Key(
+            "auto",
+            "CORE2 firmware: ROS 1 (rosserial) or ROS 2 (micro-ROS, as ROSbot 2R / 2 PRO ship); auto asks",
+            choices=("auto", "rosserial", "micro-ros"),
+        ),
+        "baudrate": Key(
+            0, "serial baud rate; 0: the firmware's (rosserial 525000, micro-ROS 576000)", non_negative
+        ),
+        "wheel_radius": Key(0.0425, "micro-ROS: wheel radius [m] (Husarion's rosbot_ros)", positive),
+        "track": Key(0.186 * 1.45, "micro-ROS: effective skid-steer track [m] (0.186 x 1.45)", positive),
         "max_linear": Key(0.20, "linear velocity limit [m/s]", positive),
         "max_angular": Key(math.radians(210.0), "angular velocity limit [rad/s]", positive),
         "cmd_timeout": Key(0.5, "stop when no cmd_vel came for this long [s]", positive),

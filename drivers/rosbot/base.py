@@ -1,4 +1,8 @@
-"""The ROSbot base over rosserial: the host side of the ROS 1 firmware (rosbot-stm32-firmware).
+"""The ROSbot base: ``from_config`` picks the firmware's protocol; this class is the rosserial one.
+
+``base.firmware`` chooses (``auto`` tells them apart from the first bytes on the line): the ROS 2
+firmware (rosbot_ros2_firmware, as ROSbot 2R / 2 PRO ship) is served by ``microros.MicroRosBase``,
+the ROS 1 firmware (rosbot-stm32-firmware) by ``RosbotBase`` over rosserial, below.
 
 A reader thread negotiates topics (request topics, read TopicInfo, map ids by topic name and type),
 answers time requests, decodes pose, velocity, battery, ranges, imu, buttons and joint_states into
@@ -21,7 +25,11 @@ from collections import deque
 from dataclasses import dataclass
 from typing import Any
 
+import serial
+
+from drivers.rosbot.detect import BAUDS, MICROROS, ROSSERIAL, detect_firmware
 from drivers.rosbot.messages import deserialize, layout_for, serialize
+from drivers.rosbot.microros import MicroRosBase
 from drivers.rosbot.rosserial import (
     ID_LOG,
     ID_PUBLISHER,
@@ -108,10 +116,28 @@ class RosbotBase(Base):
         super().__init__(**base_kwargs)
 
     @classmethod
-    def from_config(cls, config: Config, **kwargs: Any) -> RosbotBase:
-        """The base at ``base.port``/``base.baudrate`` with the configured limits and watchdogs."""
+    def from_config(cls, config: Config, **kwargs: Any) -> Base:
+        """The base at ``base.port`` for ``base.firmware`` (``auto``: whichever answers), as configured.
+
+        The micro-ROS firmware gets a ``MicroRosBase``, the rosserial one this class; both are a ``Base``.
+        """
         b = config["base"]
-        options = {k: b[k] for k in ("port", "baudrate", "max_linear", "max_angular", "cmd_timeout")}
+        firmware = b["firmware"]
+        if firmware == "auto":
+            try:
+                firmware = detect_firmware(b["port"])
+            except (serial.SerialException, OSError) as exc:
+                raise DeviceError(f"ROSbot base: cannot open {b['port']}: {exc}") from None
+            if firmware is None:
+                raise DeviceError(
+                    f"ROSbot base: no firmware answered on {b['port']} (rosserial or micro-ROS); "
+                    "is the CORE2 on? set base.firmware to skip the detection"
+                )
+            log.info("ROSbot firmware on %s: %s", b["port"], firmware)
+        if firmware == MICROROS:
+            return MicroRosBase.from_config(config, **kwargs)
+        options = {k: b[k] for k in ("port", "max_linear", "max_angular", "cmd_timeout")}
+        options["baudrate"] = b["baudrate"] or BAUDS[ROSSERIAL]
         options["sync_timeout"] = b["sync_timeout"]
         return cls(**{**options, **kwargs})
 

@@ -1,0 +1,282 @@
+"""The ROSbot base over micro-ROS: the host side of the ROS 2 firmware (husarion/rosbot_ros2_firmware).
+
+A reader thread is the XRCE agent the firmware's client looks for (``drivers.rosbot.xrce``): it
+answers pings and time syncs, accepts the entities as they come, and decodes what the firmware
+publishes. ``drive`` turns cmd_vel into four wheel speeds (``kinematics``) on ``/_motors_cmd``, sent
+at once and repeated every ``command_period`` so the firmware's 1 s motor watchdog never fires while
+the command stands; ``/_motors_response`` joint states become odometry (the IMU's yaw rate turns it,
+since skid-steer wheels slip in turns). The query light is ``/led/left`` and ``/led/right``.
+A firmware reset is a new session the agent serves again; garbage and bad frames are skipped and
+counted; a vanished port is reopened with backoff.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import struct
+import threading
+import time
+from collections import deque
+from typing import Any
+
+from drivers.rosbot.kinematics import WHEELS, SkidSteer, WheelOdometry
+from drivers.rosbot.messages import CDR
+from drivers.rosbot.xrce import Agent
+from drivers.rosbot.xrce_framing import FrameParser, encode_frame
+from drivers.serial_link import SerialLink
+from lira_hw.config import Config
+from lira_hw.errors import DeviceError
+from lira_hw.interfaces import Base, Imu, Odometry, Range, Twist
+
+log = logging.getLogger(__name__)
+
+BAUDRATE = 576000
+MOTORS_CMD = "_motors_cmd"
+RANGE_NAMES = ("fl", "fr", "rl", "rr")
+BUTTONS = {"button/left": 1, "button/right": 2}
+GYRO_MAX_AGE = 0.2  # [s] an IMU sample older than this does not turn the odometry
+
+
+def ros_type(dds_type: str) -> str:
+    """``sensor_msgs::msg::dds_::JointState_`` -> ``sensor_msgs/JointState``."""
+    parts = dds_type.split("::")
+    return f"{parts[0]}/{parts[-1].rstrip('_')}" if len(parts) >= 2 else dds_type
+
+
+class MicroRosBase(Base):
+    """A Husarion ROSbot 2 / 2R / 2 PRO (CORE2 with the micro-ROS firmware) on a serial port."""
+
+    def __init__(
+        self,
+        port: str = "/dev/ttyROSBOT",
+        baudrate: int = BAUDRATE,
+        *,
+        kinematics: SkidSteer | None = None,
+        gyro_yaw: bool = True,
+        command_period: float = 0.1,
+        backoff: tuple[float, float] = (0.2, 2.0),
+        **base_kwargs: Any,
+    ) -> None:
+        self.link = SerialLink(port, baudrate, timeout=0.01, backoff=backoff)
+        self.parser = FrameParser()
+        self.kinematics = kinematics or SkidSteer()
+        self.gyro_yaw = gyro_yaw
+        self.command_period = command_period
+        self._agent_lock = threading.RLock()
+        self.agent = Agent(self._on_sample)
+        self.counts: dict[str, int] = dict.fromkeys(
+            ("sent_commands", "dropped_commands", "bad_samples", "reopens", "sessions"), 0
+        )
+        self.topic_counts: dict[str, int] = {}
+        self.button_presses: deque[tuple[float, int]] = deque(maxlen=20)
+        self._state_lock = threading.Lock()
+        self._odom = WheelOdometry(self.kinematics)
+        self._odometry_value = Odometry(stamp=0.0)
+        self._wheels = (0.0, 0.0, 0.0, 0.0)
+        self._last_sent = -math.inf
+        self._voltage: float | None = None
+        self._range: dict[str, Range] = {}
+        self._imu_value: Imu | None = None
+        self._gyro: list[float] = []  # IMU yaw rates since the last joint state
+        self._gyro_at = -math.inf
+        self._joints: tuple[float, dict[str, float]] | None = None
+        self._leds: bool | None = None
+        self._session_seen = 0
+        self._reader_stop = threading.Event()
+        self._reader: threading.Thread | None = None
+        super().__init__(**base_kwargs)
+
+    @classmethod
+    def from_config(cls, config: Config, **kwargs: Any) -> MicroRosBase:
+        """The base at ``base.port`` (``base.baudrate``, 576000 when 0) with the configured limits."""
+        b = config["base"]
+        options = {k: b[k] for k in ("port", "max_linear", "max_angular", "cmd_timeout")}
+        options["baudrate"] = b["baudrate"] or BAUDRATE
+        options["kinematics"] = SkidSteer(b["wheel_radius"], b["track"])
+        return cls(**{**options, **kwargs})
+
+    # --- what the reader keeps -------------------------------------------------------------------
+
+    @property
+    def connected(self) -> bool:
+        """True once the firmware set up its session (entities, then time sync) and takes wheel speeds."""
+        agent = self.agent
+        return agent.session is not None and agent.synced and agent.subscribed(MOTORS_CMD)
+
+    @property
+    def node_name(self) -> str | None:
+        """The firmware's ROS node, once its session is up."""
+        return self.agent.node_name
+
+    @property
+    def stats(self) -> dict[str, int]:
+        """Counters: frames, garbage bytes, bad frames, sessions, pings, commands, reopens ..."""
+        p = self.parser
+        return {
+            "frames": p.frames,
+            "garbage_bytes": p.garbage_bytes,
+            "bad_frames": p.bad_frames,
+            **self.agent.counts,
+            **self.counts,
+            "port_failures": self.link.failures,
+        }
+
+    def joint_states(self) -> tuple[float, dict[str, float]] | None:
+        """(stamp, wheel angle [rad] by joint name) from the latest ``/_motors_response``."""
+        with self._state_lock:
+            return self._joints
+
+    def wait_connected(self, timeout: float) -> bool:
+        """Wait until the firmware's session is up; False after ``timeout`` s."""
+        deadline = time.monotonic() + timeout
+        while not self.connected:
+            if time.monotonic() > deadline or self._closed:
+                return False
+            time.sleep(0.01)
+        return True
+
+    # --- Base ------------------------------------------------------------------------------------
+
+    def _open(self) -> None:
+        if not self.link.open():
+            raise DeviceError(
+                f"ROSbot base: {self.link.last_error} (is the CORE2 connected? try `lira-hw probe`)"
+            )
+        self._reader = threading.Thread(target=self._run, name="rosbot-microros", daemon=True)
+        self._reader.start()
+
+    def _close(self) -> None:
+        self._reader_stop.set()
+        if self._reader is not None:
+            self._reader.join(timeout=2.0)
+        self.link.close()
+
+    def _drive(self, cmd: Twist) -> None:
+        self._wheels = self.kinematics.wheel_speeds(cmd.linear, cmd.angular)
+        self._send_wheels()
+
+    def _odometry(self) -> Odometry:
+        with self._state_lock:
+            return self._odometry_value
+
+    def _battery(self) -> float | None:
+        with self._state_lock:
+            return self._voltage
+
+    def _ranges(self) -> list[Range]:
+        with self._state_lock:
+            return [self._range[n] for n in RANGE_NAMES if n in self._range]
+
+    def _imu(self) -> Imu | None:
+        with self._state_lock:
+            return self._imu_value
+
+    def _indicate(self, querying: bool) -> None:
+        if querying == self._leds:
+            return
+        sample = CDR.serialize("std_msgs/Bool", {"data": querying})
+        with self._agent_lock:
+            sent = [self.agent.publish(f"led/{side}", sample) for side in ("left", "right")]
+            self._flush()
+        if all(sent):
+            self._leds = querying
+
+    # --- the agent ------------------------------------------------------------------------------
+
+    def _send_wheels(self) -> None:
+        """``/_motors_cmd`` with the current wheel speeds [rad/s, RR RL FR FL], now."""
+        with self._agent_lock:
+            sample = CDR.serialize("std_msgs/Float32MultiArray", {"data": list(self._wheels)})
+            ok = self.agent.publish(MOTORS_CMD, sample)
+            self._last_sent = time.monotonic()
+            ok = self._flush() and ok
+        self.counts["sent_commands" if ok else "dropped_commands"] += 1
+
+    def _flush(self) -> bool:
+        """Frame and write what the agent has to say; False when the port took none of it."""
+        ok = True
+        for msg in self.agent.take():
+            ok = self.link.write(encode_frame(msg)) and ok
+        return ok
+
+    def _run(self) -> None:
+        while not self._reader_stop.is_set():
+            try:
+                self._serve()
+            except Exception:  # a bug must not end the reader: log it, forget the session, go on
+                log.exception("ROSbot micro-ROS reader failed; waiting for the firmware's next session")
+                self.counts["bad_samples"] += 1
+                self._reader_stop.wait(0.1)
+
+    def _serve(self) -> None:
+        while not self._reader_stop.is_set():
+            if not self.link.is_open:
+                if not self.link.open():
+                    self._reader_stop.wait(0.05)
+                    continue
+                self.counts["reopens"] += 1
+                self.parser = FrameParser()
+            data = self.link.read(4096)
+            if data:
+                with self._agent_lock:
+                    for _src, _dst, payload in self.parser.feed(data):
+                        self.agent.handle(payload)
+                    self._flush()
+                self._check_session()
+            with self._agent_lock:
+                self.agent.poll()
+                self._flush()
+            if self.connected and time.monotonic() - self._last_sent >= self.command_period:
+                self._send_wheels()  # keep the firmware's 1 s watchdog fed with what stands
+
+    def _check_session(self) -> None:
+        sessions = self.agent.counts["sessions"]
+        if sessions != self._session_seen:
+            self._session_seen = sessions
+            self.counts["sessions"] += 1
+            with self._state_lock:
+                self._odom.forget()  # a reset firmware counts its encoders from zero again
+            self._leds = None
+            log.info("micro-ROS firmware session %d", sessions)
+
+    def _on_sample(self, topic: str, dds_type: str, cdr: bytes) -> None:
+        try:
+            m = CDR.deserialize(ros_type(dds_type), cdr)
+        except (KeyError, ValueError, struct.error):
+            self.counts["bad_samples"] += 1
+            return
+        self.topic_counts[topic] = self.topic_counts.get(topic, 0) + 1
+        stamp = self.clock()
+        with self._state_lock:
+            if topic == "_motors_response":
+                self._on_joints(stamp, m)
+            elif topic == "battery":
+                self._voltage = float(m["voltage"])
+            elif topic.startswith("range/"):
+                name = topic[6:]
+                self._range[name] = Range(
+                    stamp, f"range_{name}", m["range"], m["min_range"], m["max_range"], m["field_of_view"]
+                )
+            elif topic == "_imu/data_raw":
+                o, w, a = m["orientation"], m["angular_velocity"], m["linear_acceleration"]
+                self._imu_value = Imu(
+                    stamp, (o["x"], o["y"], o["z"], o["w"]), (w["x"], w["y"], w["z"]),
+                    (a["x"], a["y"], a["z"]), m["header"]["frame_id"] or "imu",
+                )  # fmt: skip
+                self._gyro.append(w["z"])
+                self._gyro_at = time.monotonic()
+            elif topic in BUTTONS and m["data"]:
+                self.button_presses.append((stamp, BUTTONS[topic]))
+
+    def _on_joints(self, stamp: float, m: dict[str, Any]) -> None:
+        by_name = dict(zip(m["name"], m["position"], strict=False))
+        self._joints = (stamp, by_name)
+        positions = [by_name.get(f"{w}_wheel_joint", math.nan) for w in WHEELS]
+        gyro = None
+        if self.gyro_yaw and self._gyro and time.monotonic() - self._gyro_at < GYRO_MAX_AGE:
+            gyro = sum(self._gyro) / len(self._gyro)
+        self._gyro = []
+        odom = self._odom
+        odom.update(stamp, positions, gyro)
+        self._odometry_value = Odometry(stamp, odom.x, odom.y, odom.yaw, odom.linear, odom.angular)

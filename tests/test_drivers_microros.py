@@ -1,0 +1,192 @@
+"""The micro-ROS base driver against the emulated ROS 2 firmware over a pty."""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+from conftest import wait_for
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from drivers.rosbot import MicroRosBase, RosbotBase
+from drivers.rosbot.detect import detect_firmware
+from drivers.rosbot.kinematics import WHEEL_RADIUS
+from drivers.rosbot.xrce_framing import encode_frame
+from lira_hw.config import defaults
+from sim.emulators.microros_firmware import MicroRosFirmware
+from sim.emulators.rosbot_firmware import RosbotFirmware
+from sim.emulators.sources import SyntheticRoom
+
+
+@pytest.fixture
+def firmware():
+    with MicroRosFirmware() as fw:
+        yield fw
+
+
+@pytest.fixture
+def base(firmware):
+    with MicroRosBase(firmware.port, cmd_timeout=1.0) as b:
+        assert b.wait_connected(10.0)
+        yield b
+
+
+def last_frame(firmware: MicroRosFirmware) -> tuple[float, ...]:
+    return firmware.wheel_frames[-1][1] if firmware.wheel_frames else ()
+
+
+def test_the_session_comes_up_with_every_entity(firmware, base):
+    assert base.node_name == "rosbot_ros2_firmware" and firmware.connected
+    endpoints = {(d, t): (typ, rel) for d, t, typ, rel in base.agent.endpoints()}
+    assert endpoints[("in", "rt/_motors_cmd")] == ("std_msgs::msg::dds_::Float32MultiArray_", False)
+    assert endpoints[("out", "rt/battery")] == ("sensor_msgs::msg::dds_::BatteryState_", True)
+    assert len(endpoints) == 14 and len(base.agent.entities) == 1 + 13 * 3 + 3 + 6
+    assert base.stats["time_syncs"] == 1 and base.stats["bad_frames"] == 0
+
+
+def test_cmd_vel_becomes_four_wheel_speeds(firmware, base):
+    base.drive(0.1, 0.0)
+    assert wait_for(lambda: last_frame(firmware) != () and last_frame(firmware)[0] > 0)
+    assert last_frame(firmware) == pytest.approx((0.1 / WHEEL_RADIUS,) * 4, rel=1e-6)  # float32 on the wire
+    base.drive(0.0, 0.5)
+    assert wait_for(lambda: last_frame(firmware)[1] < 0)
+    rr, rl, fr, fl = last_frame(firmware)
+    assert rr == fr > 0 and rl == fl == -rr  # right wheels forward, left back
+
+
+def test_a_standing_command_is_repeated_past_the_firmware_watchdog(firmware):
+    with MicroRosBase(firmware.port, cmd_timeout=5.0) as base:
+        assert base.wait_connected(10.0)
+        base.drive(0.1, 0.0)  # once; the firmware zeroes its motors 1 s after the last command it got
+        time.sleep(1.5)
+        assert firmware.targets[0] > 0 and len(firmware.wheel_frames) > 5
+
+
+def test_odometry_within_one_percent_of_the_emulated_distance_over_two_metres():
+    room = SyntheticRoom(pose=(-1.5, -0.5, 0.2))
+    with MicroRosFirmware(room) as fw, MicroRosBase(fw.port, max_linear=0.5, cmd_timeout=1.0) as base:
+        assert base.wait_connected(10.0)
+        start = fw.distance
+        while fw.distance - start < 2.0:
+            base.drive(0.4, 0.1)
+            time.sleep(0.05)
+        base.stop()
+        assert wait_for(lambda: fw.targets == (0.0,) * 4)
+        time.sleep(0.3)  # a few joint states at rest
+        odom, truth = base.odometry(), fw.distance - start
+        moved = base._odom.distance
+    assert truth > 2.0 and abs(moved - truth) / truth < 0.01
+    assert abs(odom.yaw - 0.1 / 0.4 * truth) < 0.05  # the gyro turned it: 0.1 rad/s at 0.4 m/s
+
+
+def test_battery_ranges_imu_and_buttons(firmware, base):
+    assert wait_for(lambda: base.battery() is not None and len(base.ranges()) == 4 and base.imu() is not None)
+    assert base.battery() == pytest.approx(firmware.source.battery(), abs=1e-3)
+    truth = firmware.source.sensor_ranges()
+    for r in base.ranges():
+        name = r.frame_id[-2:]
+        if truth[name] <= 0.9:
+            assert r.range == pytest.approx(truth[name], abs=1e-5)
+        else:
+            assert r.range != r.range  # NaN outside the infrared range, as the firmware sends it
+        assert (r.min_range, r.max_range) == pytest.approx((0.01, 0.9))
+    assert base.imu().linear_acceleration[2] == pytest.approx(9.81)
+    firmware.press_button("right")
+    assert wait_for(lambda: [b for _, b in base.button_presses] == [2])
+
+
+def test_the_query_light_is_both_leds(firmware, base):
+    base.indicate(True)
+    assert wait_for(lambda: firmware.leds == {"left": True, "right": True})
+    base.indicate(False)
+    assert wait_for(lambda: firmware.leds == {"left": False, "right": False})
+
+
+def test_the_last_wheel_frame_on_exit_is_all_zeros(firmware):
+    with MicroRosBase(firmware.port) as base:
+        assert base.wait_connected(10.0)
+        base.drive(0.2, 0.3)
+        assert wait_for(lambda: last_frame(firmware) not in ((), (0.0,) * 4))
+    assert wait_for(lambda: last_frame(firmware) == (0.0,) * 4)
+    time.sleep(0.3)
+    assert last_frame(firmware) == (0.0,) * 4
+
+
+def test_a_firmware_reset_mid_run_is_served_again_within_three_seconds(firmware, base):
+    base.drive(0.1, 0.0)
+    assert wait_for(lambda: last_frame(firmware) != ())
+    sessions = base.stats["sessions"]
+    firmware.reboot()
+    t0 = time.monotonic()
+    assert wait_for(lambda: base.stats["sessions"] > sessions and base.connected, timeout=10.0)
+    served = time.monotonic() - t0
+    count = base.topic_counts["_motors_response"]
+    assert wait_for(lambda: base.topic_counts["_motors_response"] > count + 3)
+    base.drive(0.1, 0.0)
+    assert wait_for(lambda: firmware.targets[0] > 0)
+    assert served < 3.0, f"served again after {served:.2f} s"
+
+
+def test_a_driver_restart_makes_the_firmware_reset_and_come_back(firmware):
+    with MicroRosBase(firmware.port) as base:
+        assert base.wait_connected(10.0)
+    reboots = firmware.reboots
+    with MicroRosBase(firmware.port) as base:  # a new agent: no session, so the in-session ping fails
+        assert base.wait_connected(15.0)
+    assert firmware.reboots == reboots + 1 and firmware.failures[-1] == "in-session ping failed"
+
+
+truncated = st.integers(1, 40).map(lambda n: encode_frame(bytes(range(40)))[:n])
+
+
+def corrupt(payload: bytes, at: int) -> bytes:
+    """A frame of ``payload`` with one byte after the flag flipped (a CRC error, or a bad header)."""
+    frame = bytearray(encode_frame(payload))
+    frame[1 + at % (len(frame) - 1)] ^= 0x55
+    return bytes(frame)
+
+
+corrupted = st.builds(corrupt, st.binary(min_size=4, max_size=60), st.integers(0, 200))
+
+
+@settings(max_examples=6, deadline=None)
+@given(st.lists(st.one_of(st.binary(min_size=1, max_size=200), truncated, corrupted), min_size=1, max_size=6))
+def test_garbage_truncated_and_corrupted_frames_never_break_the_session(chunks):
+    with MicroRosFirmware() as fw, MicroRosBase(fw.port) as base:
+        assert base.wait_connected(10.0)
+        for chunk in chunks:
+            fw.inject(chunk)
+            base.drive(0.1, 0.0)
+        count = base.topic_counts.get("_motors_response", 0)
+        assert wait_for(lambda: base.topic_counts.get("_motors_response", 0) > count + 3)
+        assert fw.reboots == 0 and base.connected
+
+
+def test_survives_an_unplug_and_comes_back(tmp_path):
+    link = tmp_path / "ttyROSBOT"
+    with MicroRosFirmware(link=link) as fw, MicroRosBase(str(link), backoff=(0.05, 0.2)) as base:
+        assert base.wait_connected(10.0)
+        fw.unplug()
+        assert wait_for(lambda: base.stats["port_failures"] >= 1)
+        base.drive(0.1, 0.0)  # while unplugged: dropped, not raised
+        time.sleep(0.3)
+        fw.replug()
+        assert wait_for(lambda: base.stats["reopens"] >= 1 and base.connected and base.stats["sessions"] == 2)
+        stamp = base.odometry().stamp
+        assert wait_for(lambda: base.odometry().stamp > stamp)
+
+
+def test_config_picks_the_firmware_and_its_baud_rate(firmware):
+    config = defaults().with_overrides({"base.port": firmware.port})
+    assert detect_firmware(firmware.port) == "micro-ros"
+    with RosbotBase.from_config(config) as base:
+        assert isinstance(base, MicroRosBase) and base.link.baudrate == 576000
+        assert base.wait_connected(10.0)
+    with RosbotFirmware() as ros1:
+        assert detect_firmware(ros1.port) == "rosserial"
+        with RosbotBase.from_config(config.with_overrides({"base.port": ros1.port})) as base:
+            assert type(base) is RosbotBase and base.link.baudrate == 525000 and base.wait_connected(3.0)
+    forced = config.with_overrides({"base.firmware": "micro-ros", "base.baudrate": 921600})
+    with RosbotBase.from_config(forced) as base:
+        assert isinstance(base, MicroRosBase) and base.link.baudrate == 921600
