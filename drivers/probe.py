@@ -2,8 +2,9 @@
 
 For each serial port it asks, in turn, an RPLiDAR (GET_INFO, GET_HEALTH at 115200/256000), a
 rosserial firmware (request topics at 525000/500000/460800: the ROSbot ROS 1 firmware answers with
-its topics) and listens for micro-ROS (the ROS 2 firmware, which this stack does not drive). Then it
-lists cameras (/dev/video*) and gamepads. Nothing is moved: the lidar motor is left stopped.
+its topics) and a micro-ROS one (the ROS 2 firmware pings at 576000 by itself; the probe serves it
+as an agent until it names its node and topics). Then it lists cameras (/dev/video*) and gamepads.
+Nothing is moved: the lidar motor is left stopped and no wheel command is sent.
 """
 
 from __future__ import annotations
@@ -16,8 +17,10 @@ from dataclasses import dataclass, field
 
 import serial
 
+from drivers.rosbot import rosserial, xrce_framing
 from drivers.rosbot.messages import deserialize, serialize
-from drivers.rosbot.rosserial import ID_LOG, ID_TIME, REQUEST_TOPICS, TX_STOP, FrameParser, encode_frame
+from drivers.rosbot.rosserial import ID_LOG, ID_TIME, REQUEST_TOPICS, TX_STOP
+from drivers.rosbot.xrce import Agent
 from drivers.rplidar.protocol import (
     CMD_GET_HEALTH,
     CMD_GET_INFO,
@@ -35,6 +38,7 @@ from lira_hw.config import Config
 LIDAR_BAUDS = (115200, 256000)
 ROSSERIAL_BAUDS = (525000, 500000, 460800)
 MICROROS_BAUD = 576000
+MICROROS_SESSION_TIME = 3.0  # [s] once it pings: time for its session, entities and time sync
 
 
 @dataclass
@@ -96,7 +100,7 @@ def probe_rplidar(port: str, baud: int, timeout: float) -> Finding | None:
 
 def probe_rosserial(port: str, baud: int, timeout: float) -> Finding | None:
     """The topics a rosserial firmware announces (answering its time requests), or None."""
-    parser, topics, logs = FrameParser(), {}, []
+    parser, topics, logs = rosserial.FrameParser(), {}, []
     with _open(port, baud) as ser:
         ser.reset_input_buffer()
         ser.write(REQUEST_TOPICS)
@@ -106,7 +110,7 @@ def probe_rosserial(port: str, baud: int, timeout: float) -> Finding | None:
                 if topic_id == ID_TIME:
                     t = time.time()
                     reply = {"data": {"secs": int(t), "nsecs": int(t % 1 * 1e9)}}
-                    ser.write(encode_frame(ID_TIME, serialize("std_msgs/Time", reply)))
+                    ser.write(rosserial.encode_frame(ID_TIME, serialize("std_msgs/Time", reply)))
                 elif topic_id in (0, 1, 2, 3) and payload:
                     m = deserialize("rosserial_msgs/TopicInfo", payload)
                     topics[m["topic_name"]] = (
@@ -134,46 +138,34 @@ def probe_rosserial(port: str, baud: int, timeout: float) -> Finding | None:
     return f
 
 
-def crc16_arc(data: bytes) -> int:
-    """CRC-16/ARC (the XRCE serial framing's checksum)."""
-    crc = 0
-    for byte in data:
-        crc ^= byte
-        for _ in range(8):
-            crc = (crc >> 1) ^ 0xA001 if crc & 1 else crc >> 1
-    return crc
+def probe_microros(port: str, timeout: float, baud: int = MICROROS_BAUD) -> Finding | None:
+    """The ROS 2 (micro-ROS) firmware pings for an agent by itself: be one until it names its node.
 
-
-def microros_frames(data: bytes) -> int:
-    """How many valid XRCE serial frames (7E, escaped, CRC-16/ARC) are in ``data``."""
-    count = 0
-    for chunk in data.split(b"\x7e")[1:]:
-        raw = bytearray()
-        it = iter(chunk)
-        for b in it:
-            raw.append(next(it, 0) ^ 0x20 if b == 0x7D else b)
-        if len(raw) >= 6:
-            n = raw[2] | raw[3] << 8
-            if len(raw) >= 6 + n and crc16_arc(bytes(raw[4 : 4 + n])) == (raw[4 + n] | raw[5 + n] << 8):
-                count += 1
-    return count
-
-
-def probe_microros(port: str, timeout: float) -> Finding | None:
-    """The ROS 2 (micro-ROS) firmware pings an agent by itself: listen for its frames."""
-    with _open(port, MICROROS_BAUD) as ser:
-        data = bytearray()
+    The agent only answers (session, entities, time); it never publishes, so nothing moves. Once
+    the probe lets go, the firmware's next in-session ping fails and it resets, ready for the driver.
+    """
+    parser, agent = xrce_framing.FrameParser(), Agent()
+    with _open(port, baud) as ser:
         deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            data += ser.read(4096)
-    if microros_frames(bytes(data)) == 0:
+        while time.monotonic() < deadline and not agent.synced:
+            for _, _, payload in parser.feed(ser.read(max(1, ser.in_waiting))):
+                agent.handle(payload)
+            for msg in agent.take():
+                ser.write(xrce_framing.encode_frame(msg))
+            if parser.frames == 1:
+                deadline = max(deadline, time.monotonic() + MICROROS_SESSION_TIME)
+    if not parser.frames:
         return None
-    return Finding(
-        port,
-        "micro-ros",
-        f"micro-ROS (ROS 2) firmware at {MICROROS_BAUD} baud",
-        hint="this stack drives the ROS 1 rosserial firmware: flash it (docs/robot-install.md)",
-    )
+    node = agent.node_name
+    f = Finding(port, "micro-ros", f"ROSbot ROS 2 firmware (micro-ROS) at {baud} baud")
+    if node is None:
+        f.hint = "micro-ROS frames but no session yet: the board may be resetting; probe again"
+        return f
+    f.summary += f", node {node}"
+    for direction, label in (("out", "publishes"), ("in", "subscribes")):
+        names = sorted(t.removeprefix("rt/") for d, t, _, _ in agent.endpoints() if d == direction)
+        f.details.append(f"{label}: {', '.join(names) or '-'}")
+    return f
 
 
 def identify(port: str, timeout: float, lidar_first: bool) -> Finding:
@@ -184,8 +176,9 @@ def identify(port: str, timeout: float, lidar_first: bool) -> Finding:
         )
     tries = [lambda b=b: probe_rplidar(port, b, timeout) for b in LIDAR_BAUDS]
     tries_base = [lambda b=b: probe_rosserial(port, b, timeout) for b in ROSSERIAL_BAUDS]
+    tries_base.append(lambda: probe_microros(port, timeout))
     order = [*tries, *tries_base] if lidar_first else [*tries_base, *tries]
-    for attempt in [*order, lambda: probe_microros(port, timeout)]:
+    for attempt in order:
         try:
             found = attempt()
         except (serial.SerialException, OSError, ValueError) as exc:
@@ -273,7 +266,7 @@ def run(args: argparse.Namespace, config: Config) -> int:
             Finding("gamepad", "none", "no gamepad", hint="plug in the receiver (F710: switch at D)")
         )
     console = Console(soft_wrap=True, highlight=False)
-    good = {"rosbot", "rplidar", "rosserial", "camera", "gamepad"}
+    good = {"rosbot", "micro-ros", "rplidar", "rosserial", "camera", "gamepad"}
     for f in findings + others:
         mark = "[green]ok[/]" if f.kind in good else "[yellow]--[/]"
         console.print(f"{mark} [bold]{escape(f.port)}[/]  {escape(f.summary)}")
@@ -283,5 +276,5 @@ def run(args: argparse.Namespace, config: Config) -> int:
             console.print(f"     [cyan]-> {escape(f.hint)}[/]")
     kinds = {f.kind for f in findings}
     if args.ports:
-        return 0 if all(f.kind in ("rosbot", "rplidar", "rosserial") for f in findings) else 1
-    return 0 if {"rosbot", "rplidar"} <= kinds else 1
+        return 0 if all(f.kind in ("rosbot", "micro-ros", "rplidar", "rosserial") for f in findings) else 1
+    return 0 if "rplidar" in kinds and kinds & {"rosbot", "micro-ros"} else 1

@@ -8,7 +8,7 @@ from lira_hw.cli import main
 
 
 def test_bench_drivers_reports_throughput_beside_pypi(capsys):
-    argv = ["bench", "drivers", "--json", "--samples", "7200", "--seconds", "0.3"]
+    argv = ["bench", "drivers", "--json", "--samples", "7200", "--seconds", "0.3", "--commands", "10"]
     assert main(argv) == 0
     result = json.loads(capsys.readouterr().out)
     for key in (
@@ -20,4 +20,7 @@ def test_bench_drivers_reports_throughput_beside_pypi(capsys):
         "decode_dense_samples_per_s",
     ):
         assert result[key] > 0
+    for firmware in ("microros", "rosserial"):
+        assert 0 < result[f"base_{firmware}_latency_p50_ms"] <= result[f"base_{firmware}_latency_p99_ms"]
+        assert result[f"base_{firmware}_missed"] == 0
     assert result["rplidar_ratio_vs_pypi"] == result["rplidar_samples_per_s"] / result["pypi_samples_per_s"]

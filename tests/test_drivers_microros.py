@@ -13,7 +13,10 @@ from drivers.rosbot import MicroRosBase, RosbotBase
 from drivers.rosbot.detect import detect_firmware
 from drivers.rosbot.kinematics import WHEEL_RADIUS
 from drivers.rosbot.xrce_framing import encode_frame
+from lira_hw import bus, msgs
 from lira_hw.config import defaults
+from lira_hw.interfaces import Twist
+from lira_hw.nodes.driver import DriverNode
 from sim.emulators.microros_firmware import MicroRosFirmware
 from sim.emulators.rosbot_firmware import RosbotFirmware
 from sim.emulators.sources import SyntheticRoom
@@ -190,3 +193,41 @@ def test_config_picks_the_firmware_and_its_baud_rate(firmware):
     forced = config.with_overrides({"base.firmware": "micro-ros", "base.baudrate": 921600})
     with RosbotBase.from_config(forced) as base:
         assert isinstance(base, MicroRosBase) and base.link.baudrate == 921600
+
+
+def test_the_driver_node_puts_battery_odometry_and_ranges_on_the_bus_and_drives(bus_config):
+    with MicroRosFirmware() as fw:
+        config = bus_config.with_overrides({"base.port": fw.port})  # base.firmware = auto
+        with bus.open_session(config) as session, DriverNode(config, "hw", session, kinds=("base",)):
+            battery = session.latest("battery").wait(15.0)
+            assert battery is not None and battery.voltage == pytest.approx(fw.source.battery(), abs=1e-3)
+            assert session.latest("range/fl").wait(5.0) is not None
+            cmd = session.publisher("cmd_vel")
+            deadline = time.monotonic() + 10.0
+            while fw.targets[0] <= 0 and time.monotonic() < deadline:
+                cmd.put(msgs.twist_to_msg(Twist(0.15, 0.0)))
+                time.sleep(0.05)
+            assert fw.targets == pytest.approx((0.15 / WHEEL_RADIUS,) * 4, rel=1e-6)
+            odom = session.latest("odom")
+            assert wait_for(lambda: (m := odom.wait(1.0)) is not None and msgs.msg_to_odometry(m).x > 0.01)
+        assert wait_for(lambda: last_frame(fw) == (0.0,) * 4)  # the node stopped the base on exit
+
+
+def test_fed_by_the_pybullet_world():
+    from sim.physics import SimWorld
+    from sim.world import WorldSpec
+    from sim.world_source import WorldSource
+
+    with SimWorld(WorldSpec("open", 0, ((0.0, 0.0), (20.0, 0.0)), (), painted=False)) as world:
+        source = WorldSource(world)
+        with MicroRosFirmware(source) as fw, MicroRosBase(fw.port, cmd_timeout=1.0) as base:
+            assert base.wait_connected(10.0)
+            x0 = world.pose[0]
+            while world.pose[0] - x0 < 0.3:
+                base.drive(0.2, 0.0)
+                time.sleep(0.05)
+            base.stop()
+            assert wait_for(lambda: fw.targets == (0.0,) * 4)
+            time.sleep(0.2)
+            moved, odom = world.pose[0] - x0, base.odometry()
+    assert odom.x == pytest.approx(moved, rel=0.02)

@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
-from drivers.probe import identify, microros_frames
+from drivers.probe import identify
 from lira_hw.cli import main
+from sim.emulators.microros_firmware import MicroRosFirmware
 from sim.emulators.rosbot_firmware import RosbotFirmware
 from sim.emulators.rplidar_device import RPLidarEmulator
 
@@ -26,8 +27,13 @@ def test_probe_reports_a_port_with_nothing_behind_it(tmp_path):
     assert finding.kind == "rplidar" and "health Error" in finding.summary and finding.hint
 
 
-def test_microros_frames_are_recognised():
-    # the documented XRCE framing example (payload 81 01 05 00 07 01 04 00 7E 7D 00 01)
-    frame = bytes.fromhex("7E 00 00 0C 00 81 01 05 00 07 01 04 00 7D 5E 7D 5D 00 01 F2 03")
-    assert microros_frames(b"\x01\x02" + frame + frame) == 2
-    assert microros_frames(frame[:-1] + b"\x00") == 0
+def test_probe_tells_a_micro_ros_board_from_a_rosserial_one_without_moving_either(capsys):
+    with MicroRosFirmware() as ros2, RosbotFirmware() as ros1:
+        rc = main(["probe", "--timeout", "0.3", "--no-cameras", "--no-gamepads", ros2.port, ros1.port])
+        assert ros2.wheel_frames == [] and ros2.distance == 0.0 and ros2.leds == {}
+        assert ros1.twists == [] and ros1.config_calls == []
+    out = capsys.readouterr().out
+    assert rc == 0
+    assert "ROSbot ROS 2 firmware (micro-ROS) at 576000 baud, node rosbot_ros2_firmware" in out
+    assert "subscribes: _motors_cmd, cmd_ser, led/left, led/right" in out
+    assert "ROSbot ROS 1 firmware (rosserial)" in out

@@ -2,13 +2,17 @@
 
 from __future__ import annotations
 
+import signal
 import struct
+import subprocess
+import sys
 import time
 from collections.abc import Callable
 
 import pytest
 import serial
 
+from drivers.rosbot.detect import detect_firmware
 from drivers.rosbot.messages import CDR
 from drivers.rosbot.xrce import Agent
 from drivers.rosbot.xrce_framing import FrameParser, encode_frame
@@ -137,3 +141,17 @@ def test_joint_state_bytes_match_the_documented_layout():
     )
     assert struct.unpack_from("<I", sample, 152)[0] == 4 and struct.unpack_from("<I", sample, 192)[0] == 4
     assert WHEEL_RADIUS == 0.0425
+
+
+def test_python_m_sim_emulators_offers_the_micro_ros_firmware(tmp_path):
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "sim.emulators", "--firmware", "micro-ros", "--dir", str(tmp_path)],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert "ROSbot micro-ros firmware on" in proc.stdout.readline()
+        assert detect_firmware(str(tmp_path / "ttyROSBOT")) == "micro-ros"
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        proc.wait(timeout=10)

@@ -1,4 +1,5 @@
-"""``lira-hw bench drivers``: RPLiDAR decode throughput and CPU, beside the ``rplidar`` package (PyPI 0.9.2).
+"""``lira-hw bench drivers``: RPLiDAR decode throughput and CPU, beside the ``rplidar`` package (PyPI 0.9.2),
+and the base's command latency, cmd_vel on the bus to the wheel frame on the wire (``tools.base_latency``).
 
 1. Pure decode (no port): standard, express legacy and dense streams through our decoders and the
    revolution assembler, fed in 4 KiB reads.
@@ -21,6 +22,8 @@ import struct
 import threading
 import time
 
+import numpy as np
+
 from lira_hw.config import Config
 
 SPR = 360  # samples per revolution
@@ -30,6 +33,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Sample count and pty run length."""
     parser.add_argument("--samples", type=int, default=360 * 500, help="samples per decode run")
     parser.add_argument("--seconds", type=float, default=2.0, help="length of each pty run")
+    parser.add_argument("--commands", type=int, default=200, help="cmd_vel messages per base latency run")
 
 
 def _timed(fn) -> tuple[float, float]:
@@ -144,6 +148,18 @@ def pty_pypi(blob: bytes, seconds: float) -> dict[str, float]:
     return {"samples_per_s": count / (t1 - t0), "cpu_s_per_msample": (c1 - c0) / count * 1e6}
 
 
+def base_latency_figures(config: Config, firmware: str, commands: int) -> dict[str, float]:
+    """p50 / p99 [ms] of cmd_vel on the bus to the frame on the wire, and the commands lost."""
+    from lira_hw.bus import free_port
+    from tools.base_latency import measure
+
+    isolated = config.with_overrides({"bus.port": free_port(), "robot.name": f"bench{free_port()}"})
+    latencies, missed = measure(isolated, firmware, commands)
+    key = "base_" + firmware.replace("-", "")
+    p50, p99 = np.percentile(latencies * 1e3, [50, 99]) if len(latencies) else (float("nan"),) * 2
+    return {f"{key}_latency_p50_ms": float(p50), f"{key}_latency_p99_ms": float(p99), f"{key}_missed": missed}
+
+
 def run(args: argparse.Namespace, config: Config) -> int:
     """Run the decode and pty benchmarks; print a table, or one JSON object with ``--json``."""
     from rich.console import Console
@@ -155,12 +171,15 @@ def run(args: argparse.Namespace, config: Config) -> int:
     result: dict[str, float] = {}
     blob = standard_scan_bytes(SyntheticRoom(), SPR * 50, SPR)
     with Progress(transient=True, disable=args.json) as progress:
-        task = progress.add_task("decoding", total=3)
+        task = progress.add_task("decoding", total=5)
         result.update(decode_runs(args.samples))
         progress.update(task, advance=1, description="our driver through a pty")
         ours = pty_ours(blob, args.seconds)
         progress.update(task, advance=1, description="rplidar 0.9.2 through a pty")
         pypi = pty_pypi(blob, args.seconds)
+        for firmware in ("micro-ros", "rosserial"):
+            progress.update(task, advance=1, description=f"cmd_vel to the {firmware} wheel frame")
+            result.update(base_latency_figures(config, firmware, args.commands))
         progress.update(task, advance=1)
     result["rplidar_samples_per_s"] = ours["samples_per_s"]
     result["rplidar_cpu_s_per_msample"] = ours["cpu_s_per_msample"]
@@ -194,6 +213,20 @@ def run(args: argparse.Namespace, config: Config) -> int:
     )
     console = Console()
     console.print(table)
+    base = Table(
+        title=f"Base: cmd_vel on the bus to the wheel frame on the wire ({args.commands} commands at 20 Hz)"
+    )
+    for column in ("firmware", "p50 [ms]", "p99 [ms]", "lost"):
+        base.add_column(column, justify="left" if column == "firmware" else "right")
+    for firmware in ("micro-ros", "rosserial"):
+        key = "base_" + firmware.replace("-", "")
+        base.add_row(
+            firmware,
+            f"{result[f'{key}_latency_p50_ms']:.2f}",
+            f"{result[f'{key}_latency_p99_ms']:.2f}",
+            str(result[f"{key}_missed"]),
+        )
+    console.print(base)
     ours_pct, pypi_pct = result["rplidar_cpu_percent_at_2k_per_s"], result["pypi_cpu_percent_at_2k_per_s"]
     console.print(
         f"ratio vs PyPI: {result['rplidar_ratio_vs_pypi']:.1f}x; CPU at a real A2's 2000 samples/s: "

@@ -16,6 +16,7 @@ import threading
 from pathlib import Path
 
 from lira_hw.bus import free_port
+from sim.emulators.microros_firmware import MicroRosFirmware
 from sim.emulators.rosbot_firmware import RosbotFirmware
 from sim.emulators.rplidar_device import MODELS, RPLidarEmulator
 from sim.emulators.sources import SyntheticRoom
@@ -27,21 +28,32 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--dir", type=Path, default=Path(tempfile.gettempdir()) / "lira-emulators")
     parser.add_argument("--lidar-model", choices=sorted(MODELS), default="a2")
     parser.add_argument("--garbage", type=float, default=0.0, help="chance of junk in each lidar write")
+    parser.add_argument(
+        "--firmware",
+        choices=("rosserial", "micro-ros"),
+        default="rosserial",
+        help="the base's firmware: ROS 1 (rosserial) or ROS 2 (micro-ROS, as ROSbot 2R / 2 PRO ship)",
+    )
     args = parser.parse_args(argv)
     args.dir.mkdir(parents=True, exist_ok=True)
     room = SyntheticRoom()
     base_link, lidar_link = args.dir / "ttyROSBOT", args.dir / "ttyRPLIDAR"
     done = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: done.set())
+    firmware = MicroRosFirmware if args.firmware == "micro-ros" else RosbotFirmware
     with (
-        RosbotFirmware(room, link=base_link),
+        firmware(room, link=base_link),
         RPLidarEmulator(room, model=args.lidar_model, garbage=args.garbage, link=lidar_link),
     ):
-        print(f"ROSbot firmware on {base_link}, RPLiDAR {args.lidar_model.upper()} on {lidar_link}")
+        lidar = f"RPLiDAR {args.lidar_model.upper()} on {lidar_link}"
+        print(f"ROSbot {args.firmware} firmware on {base_link}, {lidar}")
         print(f"try: lira-hw probe {base_link} {lidar_link}")
         own_bus = f"--set bus.port={free_port()} --set robot.name=emulated"  # never a real robot's bus
         print(f"     lira-hw --set base.port={base_link} --set lidar.port={lidar_link} {own_bus} \\")
-        print("         up --backend hw    # a bus of its own: give teach, echo and pub the same --set")
+        print(
+            "         up --backend hw    # a bus of its own: give teach, echo and pub the same --set",
+            flush=True,
+        )
         with contextlib.suppress(KeyboardInterrupt):
             done.wait()
     return 0
