@@ -38,7 +38,7 @@ from lira_hw.config import Config
 LIDAR_BAUDS = (115200, 256000)
 ROSSERIAL_BAUDS = (525000, 500000, 460800)
 MICROROS_BAUD = 576000
-MICROROS_SESSION_TIME = 3.0  # [s] once it pings: time for its session, entities and time sync
+MICROROS_SESSION_TIME = 10.0  # [s] once it pings: time for its session (a reset and a retry included)
 
 
 @dataclass

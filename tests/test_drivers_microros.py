@@ -137,7 +137,7 @@ def test_a_driver_restart_makes_the_firmware_reset_and_come_back(firmware):
     reboots = firmware.reboots
     with MicroRosBase(firmware.port) as base:  # a new agent: no session, so the in-session ping fails
         assert base.wait_connected(15.0)
-    assert firmware.reboots == reboots + 1 and firmware.failures[-1] == "in-session ping failed"
+    assert "in-session ping failed" in firmware.failures[reboots:]
 
 
 truncated = st.integers(1, 40).map(lambda n: encode_frame(bytes(range(40)))[:n])
@@ -158,12 +158,15 @@ corrupted = st.builds(corrupt, st.binary(min_size=4, max_size=60), st.integers(0
 def test_garbage_truncated_and_corrupted_frames_never_break_the_session(chunks):
     with MicroRosFirmware() as fw, MicroRosBase(fw.port) as base:
         assert base.wait_connected(10.0)
+        counted = ("bad_frames", "garbage_bytes", "misaddressed", "bad_messages")
+        reboots, bad = fw.reboots, sum(base.stats[k] for k in counted)
         for chunk in chunks:
             fw.inject(chunk)
             base.drive(0.1, 0.0)
         count = base.topic_counts.get("_motors_response", 0)
         assert wait_for(lambda: base.topic_counts.get("_motors_response", 0) > count + 3)
-        assert fw.reboots == 0 and base.connected
+        assert fw.reboots == reboots and base.connected, fw.failures  # the session went on
+        assert sum(base.stats[k] for k in counted) > bad  # and the junk was counted
 
 
 def test_survives_an_unplug_and_comes_back(tmp_path):

@@ -30,6 +30,7 @@ import serial
 from drivers.rosbot.detect import BAUDS, MICROROS, ROSSERIAL, detect_firmware
 from drivers.rosbot.messages import deserialize, layout_for, serialize
 from drivers.rosbot.microros import MicroRosBase
+from drivers.rosbot.readings import LatestReadings
 from drivers.rosbot.rosserial import (
     ID_LOG,
     ID_PUBLISHER,
@@ -51,8 +52,6 @@ from lira_hw.timing import wait_until
 
 log = logging.getLogger(__name__)
 
-RANGE_NAMES = ("fl", "fr", "rl", "rr")
-
 
 @dataclass(frozen=True)
 class TopicInfo:
@@ -65,7 +64,7 @@ class TopicInfo:
     buffer_size: int
 
 
-class RosbotBase(Base):
+class RosbotBase(LatestReadings, Base):
     """A Husarion ROSbot 2 (CORE2 with the ROS 1 rosserial firmware) on a serial port."""
 
     def __init__(
@@ -95,16 +94,10 @@ class RosbotBase(Base):
         )
         self.topic_counts: dict[str, int] = {}
         self.firmware_log: deque[str] = deque(maxlen=20)
-        self.button_presses: deque[tuple[float, int]] = deque(maxlen=20)
         self._in: dict[int, TopicInfo] = {}  # firmware publishers by id
         self._out: dict[str, TopicInfo] = {}  # firmware subscribers by name
-        self._state_lock = threading.Lock()
         self._pose: Odometry | None = None
         self._velocity = (0.0, 0.0)
-        self._voltage: float | None = None
-        self._range: dict[str, Range] = {}
-        self._imu_value: Imu | None = None
-        self._joints: tuple[float, dict[str, float]] | None = None
         self._config_reply: tuple[str, int] | None = None
         self._config_cond = threading.Condition()
         self._leds: bool | None = None
@@ -113,6 +106,7 @@ class RosbotBase(Base):
         self._last_unknown_renegotiation = -math.inf
         self._reader_stop = threading.Event()
         self._reader: threading.Thread | None = None
+        self._init_readings()
         super().__init__(**base_kwargs)
 
     @classmethod
@@ -156,22 +150,7 @@ class RosbotBase(Base):
     @property
     def stats(self) -> dict[str, int]:
         """Counters: frames, garbage bytes, bad frames, negotiations, dropped commands ..."""
-        p = self.parser
-        return {
-            "frames": p.frames,
-            "garbage_bytes": p.garbage_bytes,
-            "bad_frames": p.bad_frames,
-            **self.counts,
-        }
-
-    def joint_states(self) -> tuple[float, dict[str, float]] | None:
-        """(stamp, wheel angle [rad] by joint name), once the firmware sends them (``EJSM 1``)."""
-        with self._state_lock:
-            return self._joints
-
-    def wait_connected(self, timeout: float) -> bool:
-        """Wait until the firmware announced its topics; False after ``timeout`` s."""
-        return wait_until(lambda: self.connected or self._closed or self._lost, timeout) and self.connected
+        return self._link_stats(self.parser, self.counts)
 
     def configure(self, command: str, data: str = "", timeout: float = 1.0) -> tuple[str, int] | None:
         """Call the firmware's ``config`` service (e.g. ``"SLED", "2 1"``); (data, result) or None.
@@ -234,18 +213,6 @@ class RosbotBase(Base):
     def _odometry(self) -> Odometry:
         with self._state_lock:
             return self._pose or Odometry(stamp=0.0)
-
-    def _battery(self) -> float | None:
-        with self._state_lock:
-            return self._voltage
-
-    def _ranges(self) -> list[Range]:
-        with self._state_lock:
-            return [self._range[n] for n in RANGE_NAMES if n in self._range]
-
-    def _imu(self) -> Imu | None:
-        with self._state_lock:
-            return self._imu_value
 
     def _indicate(self, querying: bool) -> None:
         if querying != self._leds and "config" in self._out:

@@ -17,11 +17,11 @@ import math
 import struct
 import threading
 import time
-from collections import deque
 from typing import Any
 
 from drivers.rosbot.kinematics import WHEELS, SkidSteer, WheelOdometry
 from drivers.rosbot.messages import CDR
+from drivers.rosbot.readings import LatestReadings
 from drivers.rosbot.xrce import Agent
 from drivers.rosbot.xrce_framing import FrameParser, encode_frame
 from drivers.serial_link import SerialLink
@@ -33,8 +33,8 @@ log = logging.getLogger(__name__)
 
 BAUDRATE = 576000
 MOTORS_CMD = "_motors_cmd"
-RANGE_NAMES = ("fl", "fr", "rl", "rr")
 BUTTONS = {"button/left": 1, "button/right": 2}
+AGENT_ADDRESS = 0  # framing address of the agent
 GYRO_MAX_AGE = 0.2  # [s] an IMU sample older than this does not turn the odometry
 
 
@@ -44,7 +44,7 @@ def ros_type(dds_type: str) -> str:
     return f"{parts[0]}/{parts[-1].rstrip('_')}" if len(parts) >= 2 else dds_type
 
 
-class MicroRosBase(Base):
+class MicroRosBase(LatestReadings, Base):
     """A Husarion ROSbot 2 / 2R / 2 PRO (CORE2 with the micro-ROS firmware) on a serial port."""
 
     def __init__(
@@ -66,25 +66,21 @@ class MicroRosBase(Base):
         self._agent_lock = threading.RLock()
         self.agent = Agent(self._on_sample)
         self.counts: dict[str, int] = dict.fromkeys(
-            ("sent_commands", "dropped_commands", "bad_samples", "reopens", "sessions"), 0
+            ("sent_commands", "dropped_commands", "bad_samples", "misaddressed", "reopens", "sessions"), 0
         )
         self.topic_counts: dict[str, int] = {}
-        self.button_presses: deque[tuple[float, int]] = deque(maxlen=20)
-        self._state_lock = threading.Lock()
         self._odom = WheelOdometry(self.kinematics)
         self._odometry_value = Odometry(stamp=0.0)
         self._wheels = (0.0, 0.0, 0.0, 0.0)
         self._last_sent = -math.inf
-        self._voltage: float | None = None
-        self._range: dict[str, Range] = {}
-        self._imu_value: Imu | None = None
         self._gyro: list[float] = []  # IMU yaw rates since the last joint state
         self._gyro_at = -math.inf
-        self._joints: tuple[float, dict[str, float]] | None = None
         self._leds: bool | None = None
         self._session_seen = 0
+        self._client_address = 0  # the firmware's framing address (0; the stock serial transport uses 1)
         self._reader_stop = threading.Event()
         self._reader: threading.Thread | None = None
+        self._init_readings()
         super().__init__(**base_kwargs)
 
     @classmethod
@@ -112,29 +108,7 @@ class MicroRosBase(Base):
     @property
     def stats(self) -> dict[str, int]:
         """Counters: frames, garbage bytes, bad frames, sessions, pings, commands, reopens ..."""
-        p = self.parser
-        return {
-            "frames": p.frames,
-            "garbage_bytes": p.garbage_bytes,
-            "bad_frames": p.bad_frames,
-            **self.agent.counts,
-            **self.counts,
-            "port_failures": self.link.failures,
-        }
-
-    def joint_states(self) -> tuple[float, dict[str, float]] | None:
-        """(stamp, wheel angle [rad] by joint name) from the latest ``/_motors_response``."""
-        with self._state_lock:
-            return self._joints
-
-    def wait_connected(self, timeout: float) -> bool:
-        """Wait until the firmware's session is up; False after ``timeout`` s."""
-        deadline = time.monotonic() + timeout
-        while not self.connected:
-            if time.monotonic() > deadline or self._closed:
-                return False
-            time.sleep(0.01)
-        return True
+        return self._link_stats(self.parser, self.agent.counts, self.counts)
 
     # --- Base ------------------------------------------------------------------------------------
 
@@ -159,18 +133,6 @@ class MicroRosBase(Base):
     def _odometry(self) -> Odometry:
         with self._state_lock:
             return self._odometry_value
-
-    def _battery(self) -> float | None:
-        with self._state_lock:
-            return self._voltage
-
-    def _ranges(self) -> list[Range]:
-        with self._state_lock:
-            return [self._range[n] for n in RANGE_NAMES if n in self._range]
-
-    def _imu(self) -> Imu | None:
-        with self._state_lock:
-            return self._imu_value
 
     def _indicate(self, querying: bool) -> None:
         if querying == self._leds:
@@ -197,7 +159,7 @@ class MicroRosBase(Base):
         """Frame and write what the agent has to say; False when the port took none of it."""
         ok = True
         for msg in self.agent.take():
-            ok = self.link.write(encode_frame(msg)) and ok
+            ok = self.link.write(encode_frame(msg, AGENT_ADDRESS, self._client_address)) and ok
         return ok
 
     def _run(self) -> None:
@@ -220,7 +182,11 @@ class MicroRosBase(Base):
             data = self.link.read(4096)
             if data:
                 with self._agent_lock:
-                    for _src, _dst, payload in self.parser.feed(data):
+                    for src, dst, payload in self.parser.feed(data):
+                        if dst != AGENT_ADDRESS:
+                            self.counts["misaddressed"] += 1  # not for the agent (a corrupted address)
+                            continue
+                        self._client_address = src
                         self.agent.handle(payload)
                     self._flush()
                 self._check_session()

@@ -140,6 +140,7 @@ class MicroRosFirmware(PtyDevice):
         self.leds: dict[str, bool] = {}
         self.servo_commands: list[tuple[int, ...]] = []
         self.distance = 0.0  # [m] the body travelled (what the driver's odometry should find)
+        self.create_rtts: list[float] = []  # [s] CREATE to its STATUS, every entity of every session
         self.yaw = 0.0  # [rad] what the IMU's orientation integrates
         self._last_tick = time.monotonic()
         self._boot(time.monotonic())
@@ -161,6 +162,7 @@ class MicroRosFirmware(PtyDevice):
         self._awaiting: tuple[str, object] | None = None
         self._deadline = math.inf
         self._accept_until = math.inf  # a ping's answer counts until then
+        self._sent_at = now  # when the CREATE now awaiting its STATUS went out
         self._plan: list[tuple[str, bytes]] = []  # (kind, CREATE payload) or ("read", READ_DATA payload)
         self._ids: dict[str, int] = {}
         self.writers: dict[str, bytes] = {}  # topic -> datawriter ObjectId
@@ -381,6 +383,7 @@ class MicroRosFirmware(PtyDevice):
             self._transition("entities", now)
         elif sid == _STATUS and waiting is not None and waiting[0] == "status" and p[:2] == waiting[1]:
             if p[4] in (0x00, 0x01):
+                self.create_rtts.append(now - self._sent_at)
                 self._awaiting = None
                 self._next_entity(now)
             else:
@@ -474,6 +477,7 @@ class MicroRosFirmware(PtyDevice):
                 self._send(_REL, _sub(_READ_DATA, body))
                 continue
             self._send(_REL, _sub(_CREATE, body, 0x07))
+            self._sent_at = now
             self._awaiting, self._deadline = ("status", body[:2]), now + self.entity_timeout
             return
         self.state = "sync"
