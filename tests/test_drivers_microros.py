@@ -83,6 +83,28 @@ def test_odometry_within_one_percent_of_the_emulated_distance_over_two_metres():
     assert abs(odom.yaw - 0.1 / 0.4 * truth) < 0.05  # the gyro turned it: 0.1 rad/s at 0.4 m/s
 
 
+@pytest.mark.parametrize("gyro", [True, False])
+def test_the_gyro_turns_the_odometry_where_the_wheels_slip(gyro):
+    """On a floor where the body turns 20 % less than the wheel geometry says, only the gyro gets it right."""
+    with (
+        MicroRosFirmware(body_track=0.186 * 1.45 * 1.25) as fw,
+        MicroRosBase(fw.port, gyro_yaw=gyro, cmd_timeout=1.0) as base,
+    ):
+        assert base.wait_connected(10.0)
+        yaw0 = fw.yaw
+        while fw.yaw - yaw0 < 1.5:
+            base.drive(0.0, 1.0)
+            time.sleep(0.05)
+        base.stop()
+        assert wait_for(lambda: fw.targets == (0.0,) * 4)
+        time.sleep(0.3)
+        turned, odom = fw.yaw - yaw0, base.odometry().yaw
+    if gyro:
+        assert odom == pytest.approx(turned, abs=0.1)
+    else:
+        assert odom == pytest.approx(turned * 1.25, abs=0.1)  # the wheels alone overestimate the turn
+
+
 def test_battery_ranges_imu_and_buttons(firmware, base):
     assert wait_for(lambda: base.battery() is not None and len(base.ranges()) == 4 and base.imu() is not None)
     assert base.battery() == pytest.approx(firmware.source.battery(), abs=1e-3)

@@ -66,8 +66,8 @@ class WheelOdometry:
         """Drop the wheel reference (the next sample starts a new one; the pose is kept)."""
         self._last = None
 
-    def update(self, stamp: float, positions: list[float], yaw_rate: float | None = None) -> None:
-        """Integrate to wheel ``positions`` [rad] at ``stamp`` [s]; ``yaw_rate`` [rad/s] from an IMU turns."""
+    def update(self, stamp: float, positions: list[float], yaw_step: float | None = None) -> None:
+        """Integrate to wheel ``positions`` [rad] at ``stamp`` [s]; ``yaw_step`` [rad] from a gyro turns."""
         if len(positions) != 4 or not all(math.isfinite(p) for p in positions):
             return
         last, self._last = self._last, (stamp, list(positions))
@@ -75,8 +75,8 @@ class WheelOdometry:
             return
         dt = stamp - last[0]
         ds, dyaw = self.kinematics.body_twist([p - q for p, q in zip(positions, last[1], strict=True)])
-        if yaw_rate is not None and math.isfinite(yaw_rate):
-            dyaw = yaw_rate * dt
+        if yaw_step is not None and math.isfinite(yaw_step):
+            dyaw = yaw_step
         self.x, self.y, yaw = unicycle(self.x, self.y, self.yaw, ds, dyaw, 1.0)
         self.yaw = wrap_angle(yaw)
         self.linear, self.angular = ds / dt, dyaw / dt

@@ -35,7 +35,13 @@ BAUDRATE = 576000
 MOTORS_CMD = "_motors_cmd"
 BUTTONS = {"button/left": 1, "button/right": 2}
 AGENT_ADDRESS = 0  # framing address of the agent
-GYRO_MAX_AGE = 0.2  # [s] an IMU sample older than this does not turn the odometry
+GYRO_MAX_GAP = 1.0  # [s] IMU samples further apart (or older) than this do not turn the odometry
+
+
+def header_stamp(m: dict[str, Any]) -> float:
+    """A ROS 2 header's stamp [s] (0 before the firmware synchronised its clock)."""
+    t = m["header"]["stamp"]
+    return t["sec"] + t["nanosec"] * 1e-9
 
 
 def ros_type(dds_type: str) -> str:
@@ -73,7 +79,9 @@ class MicroRosBase(LatestReadings, Base):
         self._odometry_value = Odometry(stamp=0.0)
         self._wheels = (0.0, 0.0, 0.0, 0.0)
         self._last_sent = -math.inf
-        self._gyro: list[float] = []  # IMU yaw rates since the last joint state
+        self._gyro_yaw = 0.0  # [rad] the IMU's yaw rate integrated over the firmware's stamps
+        self._gyro_mark = 0.0  # its value at the last joint state
+        self._gyro_stamp: float | None = None
         self._gyro_at = -math.inf
         self._leds: bool | None = None
         self._session_seen = 0
@@ -230,19 +238,24 @@ class MicroRosBase(LatestReadings, Base):
                     stamp, (o["x"], o["y"], o["z"], o["w"]), (w["x"], w["y"], w["z"]),
                     (a["x"], a["y"], a["z"]), m["header"]["frame_id"] or "imu",
                 )  # fmt: skip
-                self._gyro.append(w["z"])
-                self._gyro_at = time.monotonic()
+                self._integrate_gyro(header_stamp(m), w["z"])
             elif topic in BUTTONS and m["data"]:
                 self.button_presses.append((stamp, BUTTONS[topic]))
+
+    def _integrate_gyro(self, stamp: float, rate: float) -> None:
+        """Add the yaw turned since the previous IMU sample (firmware time; unsynchronised stamps are 0)."""
+        last, self._gyro_stamp = self._gyro_stamp, stamp
+        if last is not None and 0 < stamp - last < GYRO_MAX_GAP and math.isfinite(rate):
+            self._gyro_yaw += rate * (stamp - last)
+            self._gyro_at = time.monotonic()
 
     def _on_joints(self, stamp: float, m: dict[str, Any]) -> None:
         by_name = dict(zip(m["name"], m["position"], strict=False))
         self._joints = (stamp, by_name)
         positions = [by_name.get(f"{w}_wheel_joint", math.nan) for w in WHEELS]
-        gyro = None
-        if self.gyro_yaw and self._gyro and time.monotonic() - self._gyro_at < GYRO_MAX_AGE:
-            gyro = sum(self._gyro) / len(self._gyro)
-        self._gyro = []
+        yaw_step = self._gyro_yaw - self._gyro_mark
+        self._gyro_mark = self._gyro_yaw
+        fresh = self.gyro_yaw and time.monotonic() - self._gyro_at < GYRO_MAX_GAP
         odom = self._odom
-        odom.update(stamp, positions, gyro)
+        odom.update(header_stamp(m) or stamp, positions, yaw_step if fresh else None)
         self._odometry_value = Odometry(stamp, odom.x, odom.y, odom.yaw, odom.linear, odom.angular)

@@ -120,6 +120,7 @@ class MicroRosFirmware(PtyDevice):
         boot_pings: int = 30,
         fail_delay: float = 2.0,
         motor_watchdog: float = 1.0,
+        body_track: float = BODY_TRACK,
         link: str | Path | None = None,
         seed: int = 0,
     ) -> None:
@@ -131,6 +132,7 @@ class MicroRosFirmware(PtyDevice):
         self.boot_ping_period, self.boot_pings = boot_ping_period, boot_pings
         self.fail_delay = fail_delay
         self.motor_watchdog = motor_watchdog
+        self.body_track = body_track  # [m] how the body turns for a wheel speed difference (the floor's grip)
         self.rng = random.Random(seed)
         self.reboots = 0
         self.sessions = 0  # times the whole creation and time sync succeeded
@@ -557,7 +559,7 @@ class MicroRosFirmware(PtyDevice):
             self.positions[i] += w * dt
         rr, rl, fr, fl = self.targets
         right, left = (rr + fr) / 2 * WHEEL_RADIUS, (rl + fl) / 2 * WHEEL_RADIUS
-        self.source.step(dt, (right + left) / 2, (right - left) / BODY_TRACK)
+        self.source.step(dt, (right + left) / 2, (right - left) / self.body_track)
         self.distance += abs(self.source.velocity()[0]) * dt
         self.yaw += self.source.velocity()[1] * dt
 
