@@ -147,12 +147,14 @@ def probe_microros(port: str, timeout: float, baud: int = MICROROS_BAUD) -> Find
     parser, agent = xrce_framing.FrameParser(), Agent()
     with _open(port, baud) as ser:
         deadline = time.monotonic() + timeout
+        heard = False
         while time.monotonic() < deadline and not agent.synced:
             for _, _, payload in parser.feed(ser.read(max(1, ser.in_waiting))):
                 agent.handle(payload)
             for msg in agent.take():
                 ser.write(xrce_framing.encode_frame(msg))
-            if parser.frames == 1:
+            if parser.frames and not heard:
+                heard = True
                 deadline = max(deadline, time.monotonic() + MICROROS_SESSION_TIME)
     if not parser.frames:
         return None
