@@ -35,6 +35,16 @@ def base(firmware):
         yield b
 
 
+def drive_until(base: MicroRosBase, fw: MicroRosFirmware, linear: float, angular: float, done) -> None:
+    """Drive at (linear, angular) until ``done()``, stop, and let a few joint states at rest come in."""
+    while not done():
+        base.drive(linear, angular)
+        time.sleep(0.05)
+    base.stop()
+    assert wait_for(lambda: fw.targets == (0.0,) * 4)
+    time.sleep(0.3)
+
+
 def last_frame(firmware: MicroRosFirmware) -> tuple[float, ...]:
     return firmware.wheel_frames[-1][1] if firmware.wheel_frames else ()
 
@@ -71,12 +81,7 @@ def test_odometry_within_one_percent_of_the_emulated_distance_over_two_metres():
     with MicroRosFirmware(room) as fw, MicroRosBase(fw.port, max_linear=0.5, cmd_timeout=1.0) as base:
         assert base.wait_connected(10.0)
         start = fw.distance
-        while fw.distance - start < 2.0:
-            base.drive(0.4, 0.1)
-            time.sleep(0.05)
-        base.stop()
-        assert wait_for(lambda: fw.targets == (0.0,) * 4)
-        time.sleep(0.3)  # a few joint states at rest
+        drive_until(base, fw, 0.4, 0.1, lambda: fw.distance - start >= 2.0)
         odom, truth = base.odometry(), fw.distance - start
         moved = base._odom.distance
     assert truth > 2.0 and abs(moved - truth) / truth < 0.01
@@ -92,12 +97,7 @@ def test_the_gyro_turns_the_odometry_where_the_wheels_slip(gyro):
     ):
         assert base.wait_connected(10.0)
         yaw0 = fw.yaw
-        while fw.yaw - yaw0 < 1.5:
-            base.drive(0.0, 1.0)
-            time.sleep(0.05)
-        base.stop()
-        assert wait_for(lambda: fw.targets == (0.0,) * 4)
-        time.sleep(0.3)
+        drive_until(base, fw, 0.0, 1.0, lambda: fw.yaw - yaw0 >= 1.5)
         turned, odom = fw.yaw - yaw0, base.odometry().yaw
     if gyro:
         assert odom == pytest.approx(turned, abs=0.1)
@@ -248,11 +248,6 @@ def test_fed_by_the_pybullet_world():
         with MicroRosFirmware(source) as fw, MicroRosBase(fw.port, cmd_timeout=1.0) as base:
             assert base.wait_connected(10.0)
             x0 = world.pose[0]
-            while world.pose[0] - x0 < 0.3:
-                base.drive(0.2, 0.0)
-                time.sleep(0.05)
-            base.stop()
-            assert wait_for(lambda: fw.targets == (0.0,) * 4)
-            time.sleep(0.2)
+            drive_until(base, fw, 0.2, 0.0, lambda: world.pose[0] - x0 >= 0.3)
             moved, odom = world.pose[0] - x0, base.odometry()
     assert odom.x == pytest.approx(moved, rel=0.02)
