@@ -150,10 +150,12 @@ def pty_pypi(blob: bytes, seconds: float) -> dict[str, float]:
 
 def base_latency_figures(config: Config, firmware: str, commands: int) -> dict[str, float]:
     """p50 / p99 [ms] of cmd_vel on the bus to the frame on the wire, and the commands lost."""
-    from lira_hw.bus import free_port
+    from lira_hw.bus import isolate
     from tools.base_latency import measure
 
-    isolated = config.with_overrides({"bus.port": free_port(), "robot.name": f"bench{free_port()}"})
+    # A bus of its own (no remote endpoints) where this process is the wall-clock teleoperator of a hw
+    # driver node on an emulated firmware: its commands must not be marked simulated, or the node drops them.
+    isolated = isolate(config)[0].with_overrides({"bus.simulated": False})
     latencies, missed = measure(isolated, firmware, commands)
     key = "base_" + firmware.replace("-", "")
     p50, p99 = np.percentile(latencies * 1e3, [50, 99]) if len(latencies) else (float("nan"),) * 2
