@@ -15,7 +15,8 @@ from drivers.rosbot.kinematics import WHEEL_RADIUS
 from drivers.rosbot.xrce_framing import encode_frame
 from lira_hw import bus, msgs
 from lira_hw.config import defaults
-from lira_hw.interfaces import Twist
+from lira_hw.errors import DeviceError, DeviceLost
+from lira_hw.interfaces import DeviceState, Twist
 from lira_hw.nodes.driver import DriverNode
 from sim.emulators.microros_firmware import MicroRosFirmware
 from sim.emulators.rosbot_firmware import RosbotFirmware
@@ -191,18 +192,23 @@ def test_garbage_truncated_and_corrupted_frames_never_break_the_session(chunks):
         assert sum(base.stats[k] for k in counted) > bad  # and the junk was counted
 
 
-def test_survives_an_unplug_and_comes_back(tmp_path):
+def test_an_unplug_is_reported_at_once_and_a_new_base_on_the_replugged_port_is_served(tmp_path):
     link = tmp_path / "ttyROSBOT"
-    with MicroRosFirmware(link=link) as fw, MicroRosBase(str(link), backoff=(0.05, 0.2)) as base:
-        assert base.wait_connected(10.0)
-        fw.unplug()
-        assert wait_for(lambda: base.stats["port_failures"] >= 1)
-        base.drive(0.1, 0.0)  # while unplugged: dropped, not raised
-        time.sleep(0.3)
-        fw.replug()
-        assert wait_for(lambda: base.stats["reopens"] >= 1 and base.connected and base.stats["sessions"] == 2)
-        stamp = base.odometry().stamp
-        assert wait_for(lambda: base.odometry().stamp > stamp)
+    with MicroRosFirmware(link=link) as fw:
+        with MicroRosBase(str(link)) as base:
+            assert base.wait_connected(10.0) and base.state is DeviceState.UP
+            fw.unplug()
+            assert wait_for(lambda: base.state is DeviceState.DOWN)  # the pty read fails at once
+            with pytest.raises(DeviceLost, match="read failed"):
+                base.drive(0.1, 0.0)  # the caller learns the base is gone; nothing is silently dropped
+        assert base.state is DeviceState.CLOSED  # closing a lost base is fine
+        with pytest.raises(DeviceError, match="is the CORE2 connected"):
+            MicroRosBase(str(link))  # still unplugged
+        fw.replug()  # a freshly powered board: boot pings, a new session
+        with MicroRosBase(str(link)) as again:
+            assert again.wait_connected(10.0) and again.state is DeviceState.UP
+            stamp = again.odometry().stamp
+            assert wait_for(lambda: again.odometry().stamp > stamp)
 
 
 def test_config_picks_the_firmware_and_its_baud_rate(firmware):

@@ -48,7 +48,6 @@ from lira_hw.config import Config
 from lira_hw.errors import DeviceError, DeviceLost
 from lira_hw.geometry import yaw_of_quaternion
 from lira_hw.interfaces import Base, DeviceState, Imu, Odometry, Range, Twist
-from lira_hw.timing import wait_until
 
 log = logging.getLogger(__name__)
 

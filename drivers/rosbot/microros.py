@@ -7,7 +7,9 @@ at once and repeated every ``command_period`` so the firmware's 1 s motor watchd
 the command stands; ``/_motors_response`` joint states become odometry (the IMU's yaw rate turns it,
 since skid-steer wheels slip in turns). The query light is ``/led/left`` and ``/led/right``.
 A firmware reset is a new session the agent serves again; garbage and bad frames are skipped and
-counted; a vanished port is reopened with backoff.
+counted. The base is CONNECTING until the firmware's session is up (and again after a reset) and DOWN
+once the port is gone: then every call raises ``DeviceLost`` and the driver node's supervisor opens
+it anew.
 """
 
 from __future__ import annotations
@@ -26,8 +28,8 @@ from drivers.rosbot.xrce import Agent
 from drivers.rosbot.xrce_framing import FrameParser, encode_frame
 from drivers.serial_link import SerialLink
 from lira_hw.config import Config
-from lira_hw.errors import DeviceError
-from lira_hw.interfaces import Base, Imu, Odometry, Range, Twist
+from lira_hw.errors import DeviceLost
+from lira_hw.interfaces import Base, DeviceState, Imu, Odometry, Range, Twist
 
 log = logging.getLogger(__name__)
 
@@ -61,10 +63,9 @@ class MicroRosBase(LatestReadings, Base):
         kinematics: SkidSteer | None = None,
         gyro_yaw: bool = True,
         command_period: float = 0.1,
-        backoff: tuple[float, float] = (0.2, 2.0),
         **base_kwargs: Any,
     ) -> None:
-        self.link = SerialLink(port, baudrate, timeout=0.01, backoff=backoff)
+        self.link = SerialLink(port, baudrate, timeout=0.01)
         self.parser = FrameParser()
         self.kinematics = kinematics or SkidSteer()
         self.gyro_yaw = gyro_yaw
@@ -72,7 +73,7 @@ class MicroRosBase(LatestReadings, Base):
         self._agent_lock = threading.RLock()
         self.agent = Agent(self._on_sample)
         self.counts: dict[str, int] = dict.fromkeys(
-            ("sent_commands", "dropped_commands", "bad_samples", "misaddressed", "reopens", "sessions"), 0
+            ("sent_commands", "dropped_commands", "bad_samples", "misaddressed", "sessions"), 0
         )
         self.topic_counts: dict[str, int] = {}
         self._odom = WheelOdometry(self.kinematics)
@@ -115,16 +116,13 @@ class MicroRosBase(LatestReadings, Base):
 
     @property
     def stats(self) -> dict[str, int]:
-        """Counters: frames, garbage bytes, bad frames, sessions, pings, commands, reopens ..."""
+        """Counters: frames, garbage bytes, bad frames, sessions, pings, commands ..."""
         return self._link_stats(self.parser, self.agent.counts, self.counts)
 
     # --- Base ------------------------------------------------------------------------------------
 
     def _open(self) -> None:
-        if not self.link.open():
-            raise DeviceError(
-                f"ROSbot base: {self.link.last_error} (is the CORE2 connected? try `lira-hw probe`)"
-            )
+        self.link.open("ROSbot base", "is the CORE2 connected?")
         self._reader = threading.Thread(target=self._run, name="rosbot-microros", daemon=True)
         self._reader.start()
 
@@ -133,6 +131,9 @@ class MicroRosBase(LatestReadings, Base):
         if self._reader is not None:
             self._reader.join(timeout=2.0)
         self.link.close()
+
+    def _link_state(self) -> DeviceState:
+        return DeviceState.UP if self.connected else DeviceState.CONNECTING
 
     def _drive(self, cmd: Twist) -> None:
         self._wheels = self.kinematics.wheel_speeds(cmd.linear, cmd.angular)
@@ -155,25 +156,26 @@ class MicroRosBase(LatestReadings, Base):
     # --- the agent ------------------------------------------------------------------------------
 
     def _send_wheels(self) -> None:
-        """``/_motors_cmd`` with the current wheel speeds [rad/s, RR RL FR FL], now."""
+        """``/_motors_cmd`` with the current wheel speeds [rad/s, RR RL FR FL], now (``DeviceLost``: gone)."""
         with self._agent_lock:
             sample = CDR.serialize("std_msgs/Float32MultiArray", {"data": list(self._wheels)})
-            ok = self.agent.publish(MOTORS_CMD, sample)
+            ok = self.agent.publish(MOTORS_CMD, sample)  # False while no session takes them
             self._last_sent = time.monotonic()
-            ok = self._flush() and ok
+            self._flush()
         self.counts["sent_commands" if ok else "dropped_commands"] += 1
 
-    def _flush(self) -> bool:
-        """Frame and write what the agent has to say; False when the port took none of it."""
-        ok = True
+    def _flush(self) -> None:
+        """Frame and write what the agent has to say (``DeviceLost`` when the port is gone)."""
         for msg in self.agent.take():
-            ok = self.link.write(encode_frame(msg, AGENT_ADDRESS, self._client_address)) and ok
-        return ok
+            self.link.write(encode_frame(msg, AGENT_ADDRESS, self._client_address))
 
     def _run(self) -> None:
         while not self._reader_stop.is_set():
             try:
                 self._serve()
+            except DeviceLost as exc:  # the port is gone: say so, and leave the reopening to the owner
+                self._lose(str(exc))
+                return
             except Exception:  # a bug must not end the reader: log it, forget the session, go on
                 log.exception("ROSbot micro-ROS reader failed; waiting for the firmware's next session")
                 self.counts["bad_samples"] += 1
@@ -181,12 +183,6 @@ class MicroRosBase(LatestReadings, Base):
 
     def _serve(self) -> None:
         while not self._reader_stop.is_set():
-            if not self.link.is_open:
-                if not self.link.open():
-                    self._reader_stop.wait(0.05)
-                    continue
-                self.counts["reopens"] += 1
-                self.parser = FrameParser()
             data = self.link.read(4096)
             if data:
                 with self._agent_lock:
