@@ -198,6 +198,7 @@ def test_a_session_from_a_new_client_key_replaces_everything():
 frames = st.lists(st.binary(min_size=0, max_size=120).map(encode_frame), min_size=1, max_size=6)
 
 
+@settings(deadline=None)  # a loaded machine is not a failure
 @given(
     frames, st.lists(st.binary(max_size=40).map(lambda b: b.replace(b"\x7e", b"")), min_size=6, max_size=6)
 )
@@ -210,6 +211,7 @@ def test_parser_recovers_every_frame_between_garbage(payloads, garbage):
     assert [encode_frame(p) for _, _, p in got] == payloads
 
 
+@settings(deadline=None)
 @given(
     st.binary(max_size=300),
     st.integers(1, len(PING_FRAME) - 1),
@@ -226,7 +228,7 @@ def test_parser_survives_anything_and_resyncs_within_a_frame(junk, cut, at, flip
     assert out[-2:] == [(0, 0, PING_FRAME[5:-2])] * 2
 
 
-@settings(max_examples=300)
+@settings(max_examples=300, deadline=None)
 @given(st.lists(st.binary(max_size=80), max_size=8))
 def test_agent_never_raises_on_malformed_messages(messages):
     agent, _, _ = session(CREATE_CLIENT, PARTICIPANT, TOPIC, DATAREADER, READ_DATA)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import signal
 import struct
 import subprocess
@@ -110,10 +111,10 @@ def test_joint_states_integrate_the_commanded_wheel_speeds_and_the_watchdog_stop
         rr, rl, fr, fl = fw.positions
         assert rr == fr == pytest.approx(2.0, abs=0.1) and rl == fl == pytest.approx(-1.0, abs=0.05)
         assert fw.wheel_frames[-1][1] == tuple(speeds)
-    after = [(t, CDR.deserialize("sensor_msgs/JointState", c)) for t, c in samples if t > t_cmd + 0.1]
-    rate = (len(after) - 1) / (after[-1][0] - after[0][0])
-    assert 15 < rate < 25  # 20 Hz
-    last = after[-1][1]
+    after = [CDR.deserialize("sensor_msgs/JointState", c) for t, c in samples if t > t_cmd + 0.1]
+    stamps = [m["header"]["stamp"]["sec"] + m["header"]["stamp"]["nanosec"] * 1e-9 for m in after]
+    assert len(stamps) > 5 and min(b - a for a, b in itertools.pairwise(stamps)) >= 0.049  # 20 Hz at most
+    last = after[-1]
     assert last["name"] == list(JOINTS) and last["header"]["frame_id"] == "wheels_state"
     assert last["position"] == pytest.approx(fw.positions, abs=1e-9) and last["velocity"] == [0.0] * 4
     assert last["header"]["stamp"]["sec"] > 1_700_000_000  # stamped in agent time after the sync

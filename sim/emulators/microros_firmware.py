@@ -424,6 +424,7 @@ class MicroRosFirmware(PtyDevice):
                     return
                 if any(math.isnan(v) for v in values):
                     values = [0.0] * 4
+                self._move(now)  # the old speeds ran until this command came
                 self.targets = tuple(values)
                 self._last_cmd = now
                 self.wheel_frames.append((now, self.targets))
@@ -496,8 +497,7 @@ class MicroRosFirmware(PtyDevice):
         self._due = {}
 
     def tick(self, now: float) -> None:
-        dt, self._last_tick = now - self._last_tick, now
-        self._move(now, dt)
+        self._move(now)
         state = self.state
         if state == "reset":
             if now >= self._wake:
@@ -552,9 +552,19 @@ class MicroRosFirmware(PtyDevice):
                 self._due[topic] = now + 1.0 / rate
                 getattr(self, f"_send_{topic}")(now)
 
-    def _move(self, now: float, dt: float) -> None:
-        if now - self._last_cmd > self.motor_watchdog and any(self.targets):
+    def _move(self, now: float) -> None:
+        """Run the motors from the last tick to ``now``, stopping them where the 1 s watchdog expires."""
+        start, self._last_tick = self._last_tick, now
+        expiry = self._last_cmd + self.motor_watchdog
+        if any(self.targets) and expiry < now:
+            self._spin(max(0.0, expiry - start))
             self.targets = (0.0, 0.0, 0.0, 0.0)  # check_speed_watchdog: no command for 1 s
+            start = max(start, expiry)
+        self._spin(now - start)
+
+    def _spin(self, dt: float) -> None:
+        if dt <= 0:
+            return
         for i, w in enumerate(self.targets):
             self.positions[i] += w * dt
         rr, rl, fr, fl = self.targets
