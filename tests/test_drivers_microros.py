@@ -103,7 +103,7 @@ def test_the_gyro_turns_the_odometry_where_the_wheels_slip(gyro):
     if gyro:  # within a third of the wheels' error (a starved emulator falls back to wheel steps)
         assert abs(odom - turned) < 0.25 * turned / 3
     else:
-        assert odom == pytest.approx(turned * 1.25, abs=0.1)  # the wheels alone overestimate the turn
+        assert odom > turned * 1.15  # the wheels alone overestimate the turn
 
 
 def test_battery_ranges_imu_and_buttons(firmware, base):

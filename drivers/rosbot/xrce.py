@@ -278,6 +278,8 @@ class Agent:
             raise ValueError("shorter than a header")
         session, stream, seq = struct.unpack_from("<BBH", data)
         offset = 4 if session >= 0x80 else 8
+        if len(data) < offset:
+            raise ValueError("shorter than its header (a session below 0x80 carries a client key)")
         subs = split_submessages(data, offset)
         if stream == STREAM_NONE:
             for sub in subs:
