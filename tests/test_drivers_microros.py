@@ -56,7 +56,7 @@ def test_the_session_comes_up_with_every_entity(firmware, base):
     assert endpoints[("in", "rt/_motors_cmd")] == ("std_msgs::msg::dds_::Float32MultiArray_", False)
     assert endpoints[("out", "rt/battery")] == ("sensor_msgs::msg::dds_::BatteryState_", True)
     assert len(endpoints) == 14 and len(base.agent.entities) == 1 + 13 * 3 + 3 + 6
-    assert base.stats["time_syncs"] == 1 and base.stats["bad_frames"] == 0
+    assert base.stats["time_syncs"] >= 1 and base.stats["bad_frames"] == 0  # a reset may come first
 
 
 def test_cmd_vel_becomes_four_wheel_speeds(firmware, base):

@@ -47,7 +47,7 @@ from drivers.serial_link import SerialLink
 from lira_hw.config import Config
 from lira_hw.errors import DeviceError, DeviceLost
 from lira_hw.geometry import yaw_of_quaternion
-from lira_hw.interfaces import Base, DeviceState, Imu, Odometry, Range, Twist
+from lira_hw.interfaces import Base, Imu, Odometry, Range, Twist
 
 log = logging.getLogger(__name__)
 
@@ -103,8 +103,6 @@ class RosbotBase(LatestReadings, Base):
         self._negotiated_at = -math.inf
         self._last_time_request = -math.inf
         self._last_unknown_renegotiation = -math.inf
-        self._reader_stop = threading.Event()
-        self._reader: threading.Thread | None = None
         self._init_readings()
         super().__init__(**base_kwargs)
 
@@ -178,20 +176,13 @@ class RosbotBase(LatestReadings, Base):
     # --- Base -----------------------------------------------------------------------------
 
     def _open(self) -> None:
-        self.link.open("ROSbot base", "is the CORE2 connected?")
-        self._reader = threading.Thread(target=self._run, name="rosbot-reader", daemon=True)
-        self._reader.start()
+        self._start_reader("rosbot-reader")
 
     def _close(self) -> None:
-        self._reader_stop.set()
-        if self._reader is not None:
-            self._reader.join(timeout=2.0)
+        self._stop_reader()
         with contextlib.suppress(DeviceError):  # a lost port has nobody to tell
             self.link.write(TX_STOP)
         self.link.close()
-
-    def _link_state(self) -> DeviceState:
-        return DeviceState.UP if self.connected else DeviceState.CONNECTING
 
     def _on_lost(self) -> None:
         self._forget_topics()

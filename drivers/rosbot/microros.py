@@ -29,7 +29,7 @@ from drivers.rosbot.xrce_framing import FrameParser, encode_frame
 from drivers.serial_link import SerialLink
 from lira_hw.config import Config
 from lira_hw.errors import DeviceLost
-from lira_hw.interfaces import Base, DeviceState, Imu, Odometry, Range, Twist
+from lira_hw.interfaces import Base, Imu, Odometry, Range, Twist
 
 log = logging.getLogger(__name__)
 
@@ -87,8 +87,6 @@ class MicroRosBase(LatestReadings, Base):
         self._leds: bool | None = None
         self._session_seen = 0
         self._client_address = 0  # the firmware's framing address (0; the stock serial transport uses 1)
-        self._reader_stop = threading.Event()
-        self._reader: threading.Thread | None = None
         self._init_readings()
         super().__init__(**base_kwargs)
 
@@ -122,18 +120,11 @@ class MicroRosBase(LatestReadings, Base):
     # --- Base ------------------------------------------------------------------------------------
 
     def _open(self) -> None:
-        self.link.open("ROSbot base", "is the CORE2 connected?")
-        self._reader = threading.Thread(target=self._run, name="rosbot-microros", daemon=True)
-        self._reader.start()
+        self._start_reader("rosbot-microros")
 
     def _close(self) -> None:
-        self._reader_stop.set()
-        if self._reader is not None:
-            self._reader.join(timeout=2.0)
+        self._stop_reader()
         self.link.close()
-
-    def _link_state(self) -> DeviceState:
-        return DeviceState.UP if self.connected else DeviceState.CONNECTING
 
     def _drive(self, cmd: Twist) -> None:
         self._wheels = self.kinematics.wheel_speeds(cmd.linear, cmd.angular)

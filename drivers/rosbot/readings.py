@@ -2,16 +2,19 @@
 
 The rosserial and the micro-ROS base fill the same fields from their own messages; this mixin
 serves them through ``Base`` (battery, ranges, IMU), adds the wheel joint states and button
-presses, waits for the firmware, and assembles the framing counters every driver reports.
+presses, runs the reader thread, waits for the firmware, and assembles the framing counters every
+driver reports.
 """
 
 from __future__ import annotations
 
 import threading
 from collections import deque
+from collections.abc import Callable
 from typing import Any
 
-from lira_hw.interfaces import Imu, Range
+from drivers.serial_link import SerialLink
+from lira_hw.interfaces import DeviceState, Imu, Range
 from lira_hw.timing import wait_until
 
 RANGE_NAMES = ("fl", "fr", "rl", "rr")
@@ -21,16 +24,34 @@ class LatestReadings:
     """The latest battery, ranges, IMU, joint states and button presses of a ROSbot firmware."""
 
     connected: bool
+    link: SerialLink
     _closed: bool
     _lost: str
+    _run: Callable[[], None]
 
     def _init_readings(self) -> None:
+        self._reader_stop = threading.Event()
+        self._reader: threading.Thread | None = None
         self._state_lock = threading.Lock()
         self._voltage: float | None = None
         self._range: dict[str, Range] = {}
         self._imu_value: Imu | None = None
         self._joints: tuple[float, dict[str, float]] | None = None
         self.button_presses: deque[tuple[float, int]] = deque(maxlen=20)
+
+    def _start_reader(self, name: str) -> None:
+        """Open the port and start the reader thread (``_run``)."""
+        self.link.open("ROSbot base", "is the CORE2 connected?")
+        self._reader = threading.Thread(target=self._run, name=name, daemon=True)
+        self._reader.start()
+
+    def _stop_reader(self) -> None:
+        self._reader_stop.set()
+        if self._reader is not None:
+            self._reader.join(timeout=2.0)
+
+    def _link_state(self) -> DeviceState:
+        return DeviceState.UP if self.connected else DeviceState.CONNECTING
 
     def joint_states(self) -> tuple[float, dict[str, float]] | None:
         """(stamp, wheel angle [rad] by joint name) from the latest joint states the firmware sent."""
