@@ -1,4 +1,8 @@
-"""The ROSbot base over rosserial: the host side of the ROS 1 firmware (rosbot-stm32-firmware).
+"""The ROSbot base: ``from_config`` picks the firmware's protocol; this class is the rosserial one.
+
+``base.firmware`` chooses (``auto`` tells them apart from the first bytes on the line): the ROS 2
+firmware (rosbot_ros2_firmware, as ROSbot 2R / 2 PRO ship) is served by ``microros.MicroRosBase``,
+the ROS 1 firmware (rosbot-stm32-firmware) by ``RosbotBase`` over rosserial, below.
 
 A reader thread negotiates topics (request topics, read TopicInfo, map ids by topic name and type),
 answers time requests, decodes pose, velocity, battery, ranges, imu, buttons and joint_states into
@@ -21,7 +25,12 @@ from collections import deque
 from dataclasses import dataclass
 from typing import Any
 
+import serial
+
+from drivers.rosbot.detect import BAUDS, MICROROS, ROSSERIAL, detect_firmware
 from drivers.rosbot.messages import deserialize, layout_for, serialize
+from drivers.rosbot.microros import MicroRosBase
+from drivers.rosbot.readings import LatestReadings
 from drivers.rosbot.rosserial import (
     ID_LOG,
     ID_PUBLISHER,
@@ -38,12 +47,9 @@ from drivers.serial_link import SerialLink
 from lira_hw.config import Config
 from lira_hw.errors import DeviceError, DeviceLost
 from lira_hw.geometry import yaw_of_quaternion
-from lira_hw.interfaces import Base, DeviceState, Imu, Odometry, Range, Twist
-from lira_hw.timing import wait_until
+from lira_hw.interfaces import Base, Imu, Odometry, Range, Twist
 
 log = logging.getLogger(__name__)
-
-RANGE_NAMES = ("fl", "fr", "rl", "rr")
 
 
 @dataclass(frozen=True)
@@ -57,7 +63,7 @@ class TopicInfo:
     buffer_size: int
 
 
-class RosbotBase(Base):
+class RosbotBase(LatestReadings, Base):
     """A Husarion ROSbot 2 (CORE2 with the ROS 1 rosserial firmware) on a serial port."""
 
     def __init__(
@@ -87,31 +93,42 @@ class RosbotBase(Base):
         )
         self.topic_counts: dict[str, int] = {}
         self.firmware_log: deque[str] = deque(maxlen=20)
-        self.button_presses: deque[tuple[float, int]] = deque(maxlen=20)
         self._in: dict[int, TopicInfo] = {}  # firmware publishers by id
         self._out: dict[str, TopicInfo] = {}  # firmware subscribers by name
-        self._state_lock = threading.Lock()
         self._pose: Odometry | None = None
         self._velocity = (0.0, 0.0)
-        self._voltage: float | None = None
-        self._range: dict[str, Range] = {}
-        self._imu_value: Imu | None = None
-        self._joints: tuple[float, dict[str, float]] | None = None
         self._config_reply: tuple[str, int] | None = None
         self._config_cond = threading.Condition()
         self._leds: bool | None = None
         self._negotiated_at = -math.inf
         self._last_time_request = -math.inf
         self._last_unknown_renegotiation = -math.inf
-        self._reader_stop = threading.Event()
-        self._reader: threading.Thread | None = None
+        self._init_readings()
         super().__init__(**base_kwargs)
 
     @classmethod
-    def from_config(cls, config: Config, **kwargs: Any) -> RosbotBase:
-        """The base at ``base.port``/``base.baudrate`` with the configured limits and watchdogs."""
+    def from_config(cls, config: Config, **kwargs: Any) -> Base:
+        """The base at ``base.port`` for ``base.firmware`` (``auto``: whichever answers), as configured.
+
+        The micro-ROS firmware gets a ``MicroRosBase``, the rosserial one this class; both are a ``Base``.
+        """
         b = config["base"]
-        options = {k: b[k] for k in ("port", "baudrate", "max_linear", "max_angular", "cmd_timeout")}
+        firmware = b["firmware"]
+        if firmware == "auto":
+            try:
+                firmware = detect_firmware(b["port"])
+            except (serial.SerialException, OSError) as exc:
+                raise DeviceError(f"ROSbot base: cannot open {b['port']}: {exc}") from None
+            if firmware is None:
+                raise DeviceError(
+                    f"ROSbot base: no firmware answered on {b['port']} (rosserial or micro-ROS); "
+                    "is the CORE2 on? set base.firmware to skip the detection"
+                )
+            log.info("ROSbot firmware on %s: %s", b["port"], firmware)
+        if firmware == MICROROS:
+            return MicroRosBase.from_config(config, **kwargs)
+        options = {k: b[k] for k in ("port", "max_linear", "max_angular", "cmd_timeout")}
+        options["baudrate"] = b["baudrate"] or BAUDS[ROSSERIAL]
         options["sync_timeout"] = b["sync_timeout"]
         return cls(**{**options, **kwargs})
 
@@ -130,22 +147,7 @@ class RosbotBase(Base):
     @property
     def stats(self) -> dict[str, int]:
         """Counters: frames, garbage bytes, bad frames, negotiations, dropped commands ..."""
-        p = self.parser
-        return {
-            "frames": p.frames,
-            "garbage_bytes": p.garbage_bytes,
-            "bad_frames": p.bad_frames,
-            **self.counts,
-        }
-
-    def joint_states(self) -> tuple[float, dict[str, float]] | None:
-        """(stamp, wheel angle [rad] by joint name), once the firmware sends them (``EJSM 1``)."""
-        with self._state_lock:
-            return self._joints
-
-    def wait_connected(self, timeout: float) -> bool:
-        """Wait until the firmware announced its topics; False after ``timeout`` s."""
-        return wait_until(lambda: self.connected or self._closed or self._lost, timeout) and self.connected
+        return self._link_stats(self.parser, self.counts)
 
     def configure(self, command: str, data: str = "", timeout: float = 1.0) -> tuple[str, int] | None:
         """Call the firmware's ``config`` service (e.g. ``"SLED", "2 1"``); (data, result) or None.
@@ -174,20 +176,13 @@ class RosbotBase(Base):
     # --- Base -----------------------------------------------------------------------------
 
     def _open(self) -> None:
-        self.link.open("ROSbot base", "is the CORE2 connected?")
-        self._reader = threading.Thread(target=self._run, name="rosbot-reader", daemon=True)
-        self._reader.start()
+        self._start_reader("rosbot-reader")
 
     def _close(self) -> None:
-        self._reader_stop.set()
-        if self._reader is not None:
-            self._reader.join(timeout=2.0)
+        self._stop_reader()
         with contextlib.suppress(DeviceError):  # a lost port has nobody to tell
             self.link.write(TX_STOP)
         self.link.close()
-
-    def _link_state(self) -> DeviceState:
-        return DeviceState.UP if self.connected else DeviceState.CONNECTING
 
     def _on_lost(self) -> None:
         self._forget_topics()
@@ -208,18 +203,6 @@ class RosbotBase(Base):
     def _odometry(self) -> Odometry:
         with self._state_lock:
             return self._pose or Odometry(stamp=0.0)
-
-    def _battery(self) -> float | None:
-        with self._state_lock:
-            return self._voltage
-
-    def _ranges(self) -> list[Range]:
-        with self._state_lock:
-            return [self._range[n] for n in RANGE_NAMES if n in self._range]
-
-    def _imu(self) -> Imu | None:
-        with self._state_lock:
-            return self._imu_value
 
     def _indicate(self, querying: bool) -> None:
         if querying != self._leds and "config" in self._out:
