@@ -37,7 +37,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "the robot on one screen: devices, battery, link, who drives, bus keys",
     ),
     "probe": ("drivers.probe", "find and identify the robot's devices"),
-    "bench": ("tools.bench", "benchmarks: bus, sim, learn, drivers, record"),
+    "bench": ("tools.bench", "benchmarks: bus, sim, learn, drivers, record, soak"),
     "keys": ("lira_hw.keys", "make the certificates of a keyed bus: a CA, robots, teachers, observers"),
     "config": ("lira_hw.cli", "print the effective config"),
 }

@@ -195,6 +195,12 @@ SCHEMA: dict[str, dict[str, Key]] = {
             "tick on the sim's clock topic, the wall clock, or (auto) the wall's until a clock comes",
             choices=("auto", "sim", "wall"),
         ),
+        "autosave": Key(
+            60.0,
+            "with teach --save: also save the novice this often [s] and after each human correction "
+            "(0: only after corrections and on exit)",
+            non_negative,
+        ),
     },
     "sim": {
         "world": Key("paper-course", "world layout", choices=("line", "forest", "paper-course")),

@@ -8,6 +8,7 @@ simulator, never a reason to guess that time is the wall's again.
 
 from __future__ import annotations
 
+import logging
 import math
 import threading
 import time
@@ -16,6 +17,8 @@ from typing import Any
 from lira_hw import bus, msgs
 
 MODES = ("auto", "sim", "wall")
+RESTART_FRESH = 1.0  # [s] a clock message this recent, earlier than the last tick, is a restarted simulator
+LOG = logging.getLogger(__name__)
 
 
 class TimeSource:
@@ -58,9 +61,24 @@ class TimeSource:
     def _sim_tick(self, timeout: float) -> float | None:
         msg = self._clock.wait(timeout=timeout, newer_than=self._last + 1e-6)
         if msg is None:
+            if self._went_back():
+                self._last = -math.inf  # a restarted simulator (a new lap): its clock from its start
             return None
         self._last = msgs.seconds(msg.clock)
         return self._last
+
+    def _went_back(self) -> bool:
+        """The clock is being published again, earlier than the last tick: a simulator restarted."""
+        value = self._clock.get()
+        if value is None or self._clock.age() > RESTART_FRESH:
+            return False
+        now = msgs.seconds(value[0].clock)
+        if now >= self._last - 1e-6:
+            return False
+        LOG.warning(
+            "the clock went back from %.2f s to %.2f s: following the restarted simulator", self._last, now
+        )
+        return True
 
     def age(self, latest: bus.Latest, msg: Any, now: float) -> float:
         """How old ``msg`` (the latest of ``latest``) is at tick time ``now``."""

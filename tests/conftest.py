@@ -72,21 +72,9 @@ def policy_dir(tmp_path_factory):
 
     Trained once per test session: fitting imports TensorFlow, which takes seconds.
     """
-    import numpy as np
+    from lira_hw.learning.synthetic import save_synthetic_set
 
-    from lira_hw.learning.policy import make_novice, train_expert
-    from lira_hw.learning.policy_set import save_policy_set
-    from lira_hw.learning.synthetic import camera_demos, lidar_demos
-
-    config = config_mod.defaults()
-    rng = np.random.default_rng(0)
-    experts = [
-        train_expert("lidar", *lidar_demos(150, config, rng), config),
-        train_expert("camera", *camera_demos(150, config, rng), config),
-    ]
-    path = tmp_path_factory.mktemp("policies") / "set"
-    save_policy_set(path, experts, make_novice(experts, config), config)
-    return path
+    return save_synthetic_set(tmp_path_factory.mktemp("policies") / "set", config_mod.defaults())
 
 
 def pytest_terminal_summary(terminalreporter) -> None:

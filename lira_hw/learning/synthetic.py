@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -67,3 +68,17 @@ def camera_demos(
         steer = float(np.clip(-(1.2 * offset + 0.8 * heading), -1.0, 1.0))
         actions.append([max_v * (1.0 - 0.4 * abs(steer)), steer * 0.6 * max_w])
     return np.array(views), np.array(actions)
+
+
+def save_synthetic_set(path: Path, config: Mapping[str, Any], demos: int = 150, seed: int = 0) -> Path:
+    """A policy set at ``path``: LiDAR and camera experts cloned from synthetic demonstrations, an empty
+    novice. For tests and benchmarks that need experts without a simulator run (fitting imports TF)."""
+    from lira_hw.learning.policy import make_novice, train_expert
+    from lira_hw.learning.policy_set import save_policy_set
+
+    rng = np.random.default_rng(seed)
+    experts = [
+        train_expert("lidar", *lidar_demos(demos, config, rng), config),
+        train_expert("camera", *camera_demos(demos, config, rng), config),
+    ]
+    return save_policy_set(path, experts, make_novice(experts, config), config)

@@ -20,6 +20,7 @@ from typing import Any
 from lira_hw import bus, msgs
 from lira_hw.config import Config
 from lira_hw.config import choices as config_choices
+from lira_hw.errors import LiraError
 from lira_hw.gamepad_profile import get_profile
 from lira_hw.interfaces import Twist
 from lira_hw.learning.observation import camera_view, lidar_view
@@ -168,7 +169,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--strategy", choices=config_choices("teach.strategy"), help="default: teach.strategy"
     )
-    parser.add_argument("--save", metavar="DIR", help="write the taught policy set here on exit")
+    parser.add_argument(
+        "--save",
+        metavar="DIR",
+        help="keep the taught policy set here: saved while teaching (teach.autosave) and on exit; "
+        "a set already there is resumed",
+    )
     parser.add_argument(
         "--train-expert", choices=("lidar", "camera"), help="train this expert by demonstration in the sim"
     )
@@ -181,8 +187,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace, config: Config) -> int:
     """Train an expert, or teach the novice on the bus until Ctrl-C."""
-    from lira_hw.learning.policy_set import load_policy_set, save_policy_set
+    from lira_hw.learning.policy_set import load_policy_set
     from lira_hw.learning.strategy import make_strategy
+    from lira_hw.nodes.autosave import Autosaver, resume
 
     policies = Path(args.policies or config["teach"]["policies"])
     if args.train_expert:
@@ -191,7 +198,11 @@ def run(args: argparse.Namespace, config: Config) -> int:
         report = train_and_store(args.train_expert, config, policies, world_name=args.world, seed=args.seed)
         print(table([report]))
         return 0 if report.success else 1
-    policy_set = load_policy_set(policies, config)
+    if args.save:
+        policy_set, origin = resume(policies, args.save, config)
+        LOG.warning(origin)
+    else:
+        policy_set = load_policy_set(policies, config)
     from lira_hw.learning.encoders import single_threaded  # torch: loaded with the policies
 
     single_threaded()
@@ -199,13 +210,21 @@ def run(args: argparse.Namespace, config: Config) -> int:
         args.strategy or config["teach"]["strategy"], policy_set.experts, policy_set.novice, config
     )
     stop = threading.Event()
-    with bus.open_session(config, "lira_teach") as session:
-        session.claim("teach")
-        node = TeachNode(session, config, strategy)
-        LOG.warning("teaching with %s on %s (Ctrl-C to stop)", strategy.name, session.prefix)
-        with contextlib.suppress(KeyboardInterrupt):  # run() commands zero; save what was taught
-            node.run(stop, args.max_ticks)
-    if args.save:
-        save_policy_set(args.save, policy_set.experts, strategy.novice, config)
+    saver = None
+    try:
+        with bus.open_session(config, "lira_teach") as session:
+            session.claim("teach")  # a refused second teach node saves nothing
+            saver = Autosaver(args.save, policy_set.experts, strategy.novice, config) if args.save else None
+            node = TeachNode(session, config, strategy)
+            node.on_tick = saver.on_tick if saver else None
+            LOG.warning("teaching with %s on %s (Ctrl-C to stop)", strategy.name, session.prefix)
+            with contextlib.suppress(KeyboardInterrupt):  # run() commands zero; save what was taught
+                node.run(stop, args.max_ticks)
+    finally:
+        if saver is not None:
+            saver.close()
+    if saver is not None:
+        if not saver.last_ok:
+            raise LiraError(f"could not save the taught policies to {args.save} (see the log above)")
         print(f"saved the taught policies to {args.save} (novice: {strategy.novice.size} points)")
     return 0

@@ -1,0 +1,352 @@
+"""``lira-hw bench soak``: the teaching stack run for minutes at full lockstep speed, watched for leaks.
+
+Three processes, as on a robot: a driver node (the simulator in lockstep with the scripted teacher,
+driving the course lap after lap), a teach node (``lira-hw teach --save``, so autosave runs too) and a
+recorder (``lira-hw record``). Every process's resident memory, open file descriptors and threads are
+sampled (psutil) at every lap's end; growth is the last lap's end against the first's, so start-up
+and the novice's first lap of learning do not count. The novice's data is capped
+(``--novice-points``, full within the first lap), so later growth is a leak, not learning. Then the
+MCAP is read back: every tick's clock must have its decision (``lost_decisions``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from lira_hw import bus, msgs
+from lira_hw.config import Config
+from lira_hw.logs import Log
+
+PROCESSES = ("driver", "teach", "recorder")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--minutes``, the course, the policies and the novice's cap."""
+    parser.add_argument("--minutes", type=float, default=5.0, help="wall time to run (default: 5)")
+    parser.add_argument("--length", type=float, default=20.0, help="course length per lap [m] (default: 20)")
+    parser.add_argument("--world", default="paper-course", help="world of the laps (default: paper-course)")
+    parser.add_argument(
+        "--policies", metavar="DIR", help="experts to teach with (default: a synthetic set made for the run)"
+    )
+    parser.add_argument(
+        "--novice-points", type=int, default=300, help="cap on the novice's data (learning.max_points)"
+    )
+    parser.add_argument("--keep", metavar="DIR", help="keep the log and the taught set here")
+
+
+# ---------------------------------------------------------------------------------------------
+# The driver process: lap after lap of the simulated course
+
+
+def drive_laps(config: Config, stop: threading.Event) -> None:
+    """Run the course of ``[sim]`` again and again in lockstep; one JSON line per lap on stdout."""
+    from sim.node import SimNode
+
+    limit = int(config["sim"]["length"] / (config["base"]["max_linear"] / 3) * config["teach"]["rate"]) + 100
+    lap = 0
+    while not stop.is_set():
+        node = SimNode(config, gamepad="teacher", stop=stop)
+        node.run(max_ticks=limit)
+        lap += 1
+        done = bool(node.truth.done)
+        print(
+            json.dumps({"lap": lap, "ticks": node.ticks, "done": done, "stopped": stop.is_set()}), flush=True
+        )
+
+
+def _driver_main() -> None:
+    from lira_hw import config as config_mod
+
+    parser = argparse.ArgumentParser(description="the soak benchmark's driver node: laps in lockstep")
+    parser.add_argument("--set", action="append", default=[])
+    a = parser.parse_args()
+    config = config_mod.load(None, a.set).with_overrides({"sim.lockstep": True})
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    drive_laps(config, stop)
+
+
+# ---------------------------------------------------------------------------------------------
+# The benchmark
+
+
+@dataclass
+class Sample:
+    """One process at one moment."""
+
+    rss_mb: float
+    fds: int
+    threads: int
+
+
+@dataclass
+class Watch:
+    """Samples of the three processes at every lap's end, and the laps the driver reported."""
+
+    laps: list[dict[str, Any]] = field(default_factory=list)
+    at_lap_end: list[dict[str, Sample]] = field(default_factory=list)
+    peak_rss_mb: dict[str, float] = field(default_factory=dict)
+
+
+def run(args: argparse.Namespace, config: Config) -> int:
+    """Run the soak; print a table or one JSON object; 0 when nothing leaked and nothing was lost."""
+    from rich.console import Console
+
+    console = Console(stderr=True)
+    with tempfile.TemporaryDirectory(prefix="lira-soak-") as tmp:
+        out = Path(args.keep) if args.keep else Path(tmp)
+        out.mkdir(parents=True, exist_ok=True)
+        policies = (
+            Path(args.policies) if args.policies else _synthetic_policies(Path(tmp) / "experts", console)
+        )
+        result = soak(config, args, policies, out, console)
+    if args.json:
+        print(json.dumps(result, indent=2))
+    else:
+        _table(result, console)
+    ok = (
+        result["rss_growth_mb"] <= 5
+        and result["fd_growth"] == 0
+        and result["thread_growth"] == 0
+        and result["lost_decisions"] == 0
+    )
+    return 0 if ok else 1
+
+
+def soak(config: Config, args: argparse.Namespace, policies: Path, out: Path, console: Any) -> dict[str, Any]:
+    """Start the three processes, watch them for ``args.minutes``, stop them, read the log back."""
+    import psutil
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from tools.bench_record import _free_port
+
+    port, robot = _free_port(), f"soak{os.getpid()}"
+    own = {
+        "bus.port": port,
+        "robot.name": robot,
+        "sim.world": args.world,
+        "sim.length": args.length,
+        "learning.max_points": args.novice_points,
+    }
+    common = [*(["--config", args.config] if args.config else [])]
+    for item in [*args.set, *(f"{k}={v}" for k, v in own.items())]:
+        common += ["--set", item]
+    log_path, taught = out / "soak.mcap", out / "taught"
+    watch = Watch()
+    procs: dict[str, subprocess.Popen[str]] = {}
+    started = time.monotonic()
+    load_start = os.getloadavg()
+    psutil.cpu_percent()  # starts the machine-wide CPU measurement
+    with bus.open_session(config.with_overrides(own)) as hub, contextlib.ExitStack() as cleanup:
+        cleanup.callback(_kill_all, procs)
+        decisions = hub.latest("decision")
+        procs["recorder"] = _spawn(["lira_hw.cli", "record", "-o", str(log_path)], common, out)
+        procs["teach"] = _spawn(
+            ["lira_hw.cli", "teach", "--policies", str(policies), "--save", str(taught)], common, out
+        )
+        _await_presence(hub, {"recorder": procs["recorder"], "teach": procs["teach"]})
+        procs["driver"] = _spawn(["tools.bench_soak"], common, out, stdout=subprocess.PIPE)
+        handles = {name: psutil.Process(p.pid) for name, p in procs.items()}
+
+        def novice_size() -> int | None:
+            value = decisions.get()
+            return None if value is None else int(value[0].novice_size)
+
+        def on_laps() -> None:
+            assert procs["driver"].stdout is not None
+            for line in procs["driver"].stdout:
+                lap = json.loads(line)
+                if lap["stopped"]:
+                    continue  # cut short by the end of the soak: not a lap
+                lap["novice_points"] = novice_size()
+                watch.laps.append(lap)
+                watch.at_lap_end.append({name: _sample(h) for name, h in handles.items()})
+
+        reader = threading.Thread(target=on_laps, name="soak-laps", daemon=True)
+        reader.start()
+        seconds = args.minutes * 60.0
+        columns = (TextColumn("{task.description}"), BarColumn(), TimeElapsedColumn())
+        with Progress(*columns, console=console) as bar:
+            task = bar.add_task("soak", total=seconds)
+            while (elapsed := time.monotonic() - started) < seconds:
+                for name, h in handles.items():
+                    if procs[name].poll() is not None:
+                        raise RuntimeError(f"the {name} process exited early; see {out}/soak-{name}.log")
+                    rss = _sample(h).rss_mb
+                    watch.peak_rss_mb[name] = max(watch.peak_rss_mb.get(name, 0.0), rss)
+                last = watch.at_lap_end[-1] if watch.at_lap_end else None
+                memory = ", ".join(f"{n} {s.rss_mb:.0f} MB" for n, s in last.items()) if last else "-"
+                bar.update(
+                    task,
+                    completed=elapsed,
+                    description=f"soak: {len(watch.laps)} laps, novice {novice_size()}, {memory}",
+                )
+                time.sleep(1.0)
+        for name in PROCESSES:  # the driver first; the teach node's last decisions reach the log
+            _stop(procs[name])
+            if name == "driver":
+                reader.join(10)
+                time.sleep(1.0)
+    wall = time.monotonic() - started
+    checked = check_log(log_path)
+    return _result(args, watch, checked, wall, load_start, psutil.cpu_percent())
+
+
+def check_log(path: Path) -> dict[str, Any]:
+    """Ticks (distinct clocks, lap by lap) and those without a decision; whether the log is whole."""
+    log = Log(path)
+    laps: list[tuple[set[float], set[float]]] = []
+    latest = float("-inf")
+    for m, msg in log.messages(["clock", "decision"]):
+        if m.topic == "clock":
+            t = round(msgs.seconds(msg.clock), 6)
+            if not laps or t < latest:  # the clock starts again: a new lap
+                laps.append((set(), set()))
+            latest = t
+            laps[-1][0].add(t)
+        elif laps:
+            laps[-1][1].add(round(msgs.seconds(msg.stamp), 6))
+    summary = log.summary()
+    return {
+        "ticks": sum(len(clocks) for clocks, _ in laps),
+        "lost_decisions": sum(len(clocks - decided) for clocks, decided in laps),
+        "log_laps": len(laps),
+        "log_messages": summary.messages,
+        "log_mb": round(summary.size / 1e6, 1),
+        "log_complete": not summary.truncated,
+        "log_malformed": sum(log.malformed.values()),
+    }
+
+
+def _result(
+    args: argparse.Namespace,
+    watch: Watch,
+    checked: dict[str, Any],
+    wall: float,
+    load_start: tuple[float, ...],
+    cpu_percent: float,
+) -> dict[str, Any]:
+    if len(watch.at_lap_end) < 2:
+        raise RuntimeError(
+            f"only {len(watch.laps)} laps in {args.minutes} min: run longer or shorten --length"
+        )
+    first, last = watch.at_lap_end[0], watch.at_lap_end[-1]
+    growth = {name: _growth(first[name], last[name]) for name in PROCESSES}
+    return {
+        "minutes": args.minutes,
+        "laps": len(watch.laps),
+        "ticks": checked["ticks"],
+        "rss_growth_mb": round(max(g["rss_mb"] for g in growth.values()), 2),
+        "fd_growth": max(g["fds"] for g in growth.values()),
+        "thread_growth": max(g["threads"] for g in growth.values()),
+        "lost_decisions": checked["lost_decisions"],
+        "ticks_per_second": round(checked["ticks"] / wall, 1),
+        "course_m": args.length,
+        "laps_finished": sum(lap["done"] for lap in watch.laps),
+        "novice_points_after_first_lap": watch.laps[0]["novice_points"],
+        "novice_points_at_end": watch.laps[-1]["novice_points"],
+        "growth_by_process": growth,
+        "after_first_lap": {name: vars(s) for name, s in first.items()},
+        "peak_rss_mb": {name: round(v, 1) for name, v in watch.peak_rss_mb.items()},
+        **{k: v for k, v in checked.items() if k not in ("ticks", "lost_decisions")},
+        "wall_s": round(wall, 1),
+        "load_average_start": [round(v, 2) for v in load_start],
+        "load_average_end": [round(v, 2) for v in os.getloadavg()],
+        "machine_cpu_percent": cpu_percent,
+        "cpus": os.cpu_count(),
+    }
+
+
+def _growth(first: Sample, last: Sample) -> dict[str, Any]:
+    return {
+        "rss_mb": round(last.rss_mb - first.rss_mb, 2),
+        "fds": last.fds - first.fds,
+        "threads": last.threads - first.threads,
+    }
+
+
+def _sample(process: Any) -> Sample:
+    with process.oneshot():
+        return Sample(process.memory_info().rss / 1e6, process.num_fds(), process.num_threads())
+
+
+def _spawn(
+    module_args: list[str], common: list[str], out: Path, stdout: int | None = None
+) -> subprocess.Popen[str]:
+    name = "driver" if module_args[0] == "tools.bench_soak" else module_args[1]
+    errors = (out / f"soak-{name}.log").open("w")
+    try:
+        return subprocess.Popen(
+            [sys.executable, "-m", *module_args, *common],
+            stdout=stdout if stdout is not None else subprocess.DEVNULL,
+            stderr=errors,
+            text=True,
+            env={**os.environ, "PYTHONUNBUFFERED": "1"},
+        )
+    finally:
+        errors.close()  # the child has its own copy
+
+
+def _await_presence(
+    hub: bus.Session, procs: dict[str, subprocess.Popen[str]], timeout: float = 180.0
+) -> None:
+    deadline = time.monotonic() + timeout
+    while not set(procs) <= hub.alive(0.5):
+        for name, p in procs.items():
+            if p.poll() is not None:
+                raise RuntimeError(f"the {name} process exited with {p.returncode} at start")
+        if time.monotonic() > deadline:
+            raise TimeoutError(f"{', '.join(procs)} did not come up within {timeout:.0f} s")
+        time.sleep(0.2)
+
+
+def _stop(proc: subprocess.Popen[str], timeout: float = 60.0) -> None:
+    proc.send_signal(signal.SIGTERM)
+    try:
+        proc.wait(timeout)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+
+
+def _kill_all(procs: dict[str, subprocess.Popen[str]]) -> None:
+    for proc in procs.values():
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+
+
+def _table(result: dict[str, Any], console: Any) -> None:
+    from rich.table import Table
+
+    table = Table(title=f"soak: {result['minutes']} min, {result['laps']} laps, {result['ticks']} ticks")
+    table.add_column("figure")
+    table.add_column("value", justify="right")
+    for key, value in result.items():
+        table.add_row(key, json.dumps(value) if isinstance(value, dict | list) else str(value))
+    console.print(table)
+
+
+def _synthetic_policies(path: Path, console: Any) -> Path:
+    """Experts cloned from synthetic demonstrations, for a soak without ``--policies``."""
+    from lira_hw import config as config_mod
+    from lira_hw.learning.synthetic import save_synthetic_set
+
+    console.print("training synthetic experts for the soak (no --policies given)")
+    return save_synthetic_set(path, config_mod.defaults())
+
+
+if __name__ == "__main__":
+    _driver_main()
