@@ -452,6 +452,13 @@ class SimWorld:
         self.close()
 
 
+# PyBullet keeps a reference to every list and number it is handed as mesh or shape data and never
+# releases them, so a world rebuilt lap after lap leaked its meshes (0.2 MB a paper-course). The mesh
+# lists are made once per course and handed over again: nothing new is kept. Never mutate them.
+_MESHES = 16  # courses whose meshes are kept
+
+
+@functools.lru_cache(maxsize=_MESHES)
 def ribbon(spec: WorldSpec, z: float) -> tuple[list[list[float]], list[int]]:
     """Triangle mesh of the painted line: a strip ``line_width`` wide along the centre line.
 
@@ -469,6 +476,7 @@ def ribbon(spec: WorldSpec, z: float) -> tuple[list[list[float]], list[int]]:
     return verts.tolist(), idx.reshape(-1).tolist()
 
 
+@functools.lru_cache(maxsize=_MESHES)
 def prisms(obstacles: tuple[Obstacle, ...], sides: int = 16) -> tuple[list[list[float]], list[int]]:
     """One triangle mesh of every obstacle: boxes as 4-sided prisms, cylinders as ``sides``-sided ones."""
     verts: list[list[float]] = []
@@ -493,12 +501,18 @@ def prisms(obstacles: tuple[Obstacle, ...], sides: int = 16) -> tuple[list[list[
 
 def obstacle_shapes(p: ModuleType, cid: int, obstacles: tuple[Obstacle, ...]) -> int:
     """One compound collision shape of every obstacle."""
-    return p.createCollisionShapeArray(
-        [p.GEOM_CYLINDER if o.shape == "cylinder" else p.GEOM_BOX for o in obstacles],
-        halfExtents=[[o.length / 2, o.width / 2, o.height / 2] for o in obstacles],
-        radii=[o.width / 2 for o in obstacles],
-        lengths=[o.height for o in obstacles],
-        collisionFramePositions=[[o.x, o.y, o.height / 2] for o in obstacles],
-        collisionFrameOrientations=[[0.0, 0.0, math.sin(o.yaw / 2), math.cos(o.yaw / 2)] for o in obstacles],
-        physicsClientId=cid,
-    )
+    return p.createCollisionShapeArray(**_obstacle_shape_args(p, obstacles), physicsClientId=cid)
+
+
+@functools.lru_cache(maxsize=_MESHES)
+def _obstacle_shape_args(p: ModuleType, obstacles: tuple[Obstacle, ...]) -> dict[str, list[Any]]:
+    return {
+        "shapeTypes": [p.GEOM_CYLINDER if o.shape == "cylinder" else p.GEOM_BOX for o in obstacles],
+        "halfExtents": [[o.length / 2, o.width / 2, o.height / 2] for o in obstacles],
+        "radii": [o.width / 2 for o in obstacles],
+        "lengths": [o.height for o in obstacles],
+        "collisionFramePositions": [[o.x, o.y, o.height / 2] for o in obstacles],
+        "collisionFrameOrientations": [
+            [0.0, 0.0, math.sin(o.yaw / 2), math.cos(o.yaw / 2)] for o in obstacles
+        ],
+    }
