@@ -3,10 +3,11 @@
 Three processes, as on a robot: a driver node (the simulator in lockstep with the scripted teacher,
 driving the course lap after lap), a teach node (``lira-hw teach --save``, so autosave runs too) and a
 recorder (``lira-hw record``). Every process's resident memory, open file descriptors and threads are
-sampled (psutil) at every lap's end; growth is the last lap's end against the first's, so start-up
-and the novice's first lap of learning do not count. The novice's data is capped
-(``--novice-points``, full within the first lap), so later growth is a leak, not learning. Then the
-MCAP is read back: every tick's clock must have its decision (``lost_decisions``).
+sampled (psutil) at every lap's end (once the next lap's world is built); growth is the last lap's end
+against the first's, so start-up and the novice's first lap of learning do not count. The novice's
+data is capped (``--novice-points``, full within the first lap), so later growth is a leak, not
+learning. Then the MCAP is read back: every tick's clock must have its decision (``lost_decisions``;
+``sim_step_timeouts`` counts the ticks the simulator stepped without waiting any longer for one).
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ from typing import Any
 
 from lira_hw import bus, msgs
 from lira_hw.config import Config
+from lira_hw.errors import LiraError
 from lira_hw.logs import Log
 
 PROCESSES = ("driver", "teach", "recorder")
@@ -35,7 +37,9 @@ PROCESSES = ("driver", "teach", "recorder")
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """``--minutes``, the course, the policies and the novice's cap."""
     parser.add_argument("--minutes", type=float, default=5.0, help="wall time to run (default: 5)")
-    parser.add_argument("--length", type=float, default=20.0, help="course length per lap [m] (default: 20)")
+    parser.add_argument(
+        "--length", type=float, default=0.0, help="course length per lap [m] (default: the world's own)"
+    )
     parser.add_argument("--world", default="paper-course", help="world of the laps (default: paper-course)")
     parser.add_argument(
         "--policies", metavar="DIR", help="experts to teach with (default: a synthetic set made for the run)"
@@ -51,19 +55,24 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def drive_laps(config: Config, stop: threading.Event) -> None:
-    """Run the course of ``[sim]`` again and again in lockstep; one JSON line per lap on stdout."""
-    from sim.node import SimNode
+    """Run the course of ``[sim]`` again and again in lockstep; one JSON line per lap on stdout.
 
-    limit = int(config["sim"]["length"] / (config["base"]["max_linear"] / 3) * config["teach"]["rate"]) + 100
-    lap = 0
-    while not stop.is_set():
-        node = SimNode(config, gamepad="teacher", stop=stop)
-        node.run(max_ticks=limit)
+    A lap's line comes once the next lap's world is built, so that every sample of the processes is
+    taken at the same point of the cycle (PyBullet takes 30 MB once, when its second world is built).
+    """
+    from sim.node import SimNode
+    from tools.laps import tick_limit
+
+    node, lap = SimNode(config, gamepad="teacher", stop=stop), 0
+    while True:
+        node.run(max_ticks=tick_limit(node.world.spec.length, config))
         lap += 1
-        done = bool(node.truth.done)
-        print(
-            json.dumps({"lap": lap, "ticks": node.ticks, "done": done, "stopped": stop.is_set()}), flush=True
-        )
+        line = {"lap": lap, "ticks": node.ticks, "timeouts": node.timeouts, "done": bool(node.truth.done)}
+        if stop.is_set():
+            print(json.dumps({**line, "stopped": True}), flush=True)
+            return
+        node = SimNode(config, gamepad="teacher", stop=stop)
+        print(json.dumps({**line, "stopped": False}), flush=True)
 
 
 def _driver_main() -> None:
@@ -139,6 +148,7 @@ def soak(config: Config, args: argparse.Namespace, policies: Path, out: Path, co
         "sim.world": args.world,
         "sim.length": args.length,
         "learning.max_points": args.novice_points,
+        "teach.clock": "sim",  # as in tools.laps: between laps the teach node waits for the next clock
     }
     common = [*(["--config", args.config] if args.config else [])]
     for item in [*args.set, *(f"{k}={v}" for k, v in own.items())]:
@@ -183,7 +193,7 @@ def soak(config: Config, args: argparse.Namespace, policies: Path, out: Path, co
             while (elapsed := time.monotonic() - started) < seconds:
                 for name, h in handles.items():
                     if procs[name].poll() is not None:
-                        raise RuntimeError(f"the {name} process exited early; see {out}/soak-{name}.log")
+                        raise LiraError(f"the {name} process exited early; see {out}/soak-{name}.log")
                     rss = _sample(h).rss_mb
                     watch.peak_rss_mb[name] = max(watch.peak_rss_mb.get(name, 0.0), rss)
                 last = watch.at_lap_end[-1] if watch.at_lap_end else None
@@ -239,9 +249,7 @@ def _result(
     cpu_percent: float,
 ) -> dict[str, Any]:
     if len(watch.at_lap_end) < 2:
-        raise RuntimeError(
-            f"only {len(watch.laps)} laps in {args.minutes} min: run longer or shorten --length"
-        )
+        raise LiraError(f"only {len(watch.laps)} laps in {args.minutes} min: run longer or shorten --length")
     first, last = watch.at_lap_end[0], watch.at_lap_end[-1]
     growth = {name: _growth(first[name], last[name]) for name in PROCESSES}
     return {
@@ -255,9 +263,13 @@ def _result(
         "ticks_per_second": round(checked["ticks"] / wall, 1),
         "course_m": args.length,
         "laps_finished": sum(lap["done"] for lap in watch.laps),
+        "sim_step_timeouts": sum(lap["timeouts"] for lap in watch.laps),
         "novice_points_after_first_lap": watch.laps[0]["novice_points"],
         "novice_points_at_end": watch.laps[-1]["novice_points"],
         "growth_by_process": growth,
+        "rss_mb_by_lap": _series(watch, "rss_mb"),
+        "threads_by_lap": _series(watch, "threads"),
+        "fds_by_lap": _series(watch, "fds"),
         "after_first_lap": {name: vars(s) for name, s in first.items()},
         "peak_rss_mb": {name: round(v, 1) for name, v in watch.peak_rss_mb.items()},
         **{k: v for k, v in checked.items() if k not in ("ticks", "lost_decisions")},
@@ -267,6 +279,13 @@ def _result(
         "machine_cpu_percent": cpu_percent,
         "cpus": os.cpu_count(),
     }
+
+
+def _series(watch: Watch, what: str, points: int = 12) -> dict[str, list[float]]:
+    """``what`` of each process at (up to ``points``) evenly spaced lap ends: the trend, not just the ends."""
+    n = len(watch.at_lap_end)
+    laps = sorted({round(i * (n - 1) / (points - 1)) for i in range(points)})
+    return {name: [round(getattr(watch.at_lap_end[i][name], what), 1) for i in laps] for name in PROCESSES}
 
 
 def _growth(first: Sample, last: Sample) -> dict[str, Any]:
@@ -306,9 +325,9 @@ def _await_presence(
     while not set(procs) <= hub.alive(0.5):
         for name, p in procs.items():
             if p.poll() is not None:
-                raise RuntimeError(f"the {name} process exited with {p.returncode} at start")
+                raise LiraError(f"the {name} process exited with {p.returncode} at start")
         if time.monotonic() > deadline:
-            raise TimeoutError(f"{', '.join(procs)} did not come up within {timeout:.0f} s")
+            raise LiraError(f"{', '.join(procs)} did not come up within {timeout:.0f} s")
         time.sleep(0.2)
 
 

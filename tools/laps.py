@@ -120,7 +120,7 @@ def run_lap(
     started = time.monotonic()
     sim = SimNode(config, gamepad=gamepad, stop=stop)
     lap.course_length = sim.world.spec.length
-    limit = max_ticks or _tick_limit(lap.course_length, config)
+    limit = max_ticks or tick_limit(lap.course_length, config)
     with bus.open_session(config) as session:
         truth = session.latest("ground_truth")
         node = TeachNode(session, config, strategy)
@@ -145,7 +145,7 @@ def run_lap(
     return lap
 
 
-def _tick_limit(length: float, config: Config) -> int:
+def tick_limit(length: float, config: Config) -> int:
     """A lap that takes longer than driving the course at a third of the top speed has failed."""
     return int(length / (config["base"]["max_linear"] / 3) * config["teach"]["rate"]) + 100
 

@@ -1,0 +1,188 @@
+"""Faults between the robot and its teacher in real time: the laptop's link cut, and a starved machine.
+
+The robot is ``lira-hw up --backend mock`` (the driver node of a real robot: the base's own watchdog on
+the wall clock, odometry at 20 Hz), the person is the test holding the deadman and pushing the stick.
+For the link, the robot listens on an explicit endpoint (``bus.listen``) and the laptop's teach node
+connects to it (``bus.connect``, its own loopback port) through a TCP link the test cuts and restores;
+the test watches from the robot's side. Stop times are the base's odometry stamps (wall clock) against
+the moment of the cut.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+from conftest import free_port, wait_for
+from link import Link
+from test_driver_node_process import lira_hw
+from test_faults import START, Seen, Watcher
+
+from lira_hw import bus, msgs
+from lira_hw import config as config_mod
+from lira_hw.gamepad_profile import get_profile
+from lira_hw.interfaces import GamepadState
+
+ROBOT_ONLY_BASE = ["--set", "gamepad.enabled=false"]
+
+
+def _sets(**values) -> list[str]:
+    out = []
+    for key, value in values.items():
+        out += ["--set", f"{key.replace('__', '.')}={value}"]
+    return out
+
+
+class Person:
+    """The test at the gamepad: deadman held, stick forward, 20 Hz, until ``stop()``."""
+
+    def __init__(self, session: bus.Session, profile: str) -> None:
+        self._pub = session.publisher("joy")
+        self._profile = get_profile(profile)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._hold, daemon=True)
+        self._thread.start()
+
+    def _hold(self) -> None:
+        while not self._stop.wait(0.05):
+            now = time.time()
+            axes, buttons = self._profile.encode(GamepadState(now, linear=1.0, deadman=True))
+            self._pub.put(msgs.joy_to_msg(now, axes, buttons))
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join()
+
+
+def _stop_all(*procs: subprocess.Popen | None) -> None:
+    for proc in procs:
+        if proc is not None and proc.poll() is None:
+            proc.send_signal(signal.SIGTERM)
+            try:
+                proc.wait(15)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+
+
+def _first_stop(watcher: Watcher, after: float) -> Seen | None:
+    """The first odometry stamped after ``after`` (wall clock) that shows the base standing."""
+    with watcher.lock:
+        later = [o for o in watcher.odom if o.stamp > after]
+    return next((o for o in later if msgs.msg_to_odometry(o.msg).linear == 0.0), None)
+
+
+def _is_moving(odom: Seen) -> bool:
+    return msgs.msg_to_odometry(odom.msg).linear != 0.0
+
+
+def _report(what: str, **figures) -> None:
+    rounded = {k: round(v, 3) if isinstance(v, float) else v for k, v in figures.items()}
+    print(f"\n{what}: {json.dumps(rounded)}")
+
+
+def test_cutting_the_laptop_link_stops_the_base_and_teaching_resumes_when_it_returns(policy_dir):
+    """The open connection is reset, and for 3 s every reconnect is refused; then the link comes back."""
+    robot_port, endpoint = free_port(), free_port()
+    robot = config_mod.load(None, [f"bus.port={robot_port}", "robot.name=linked"])  # the test's side
+    link = Link(endpoint)
+    laptop_sets = _sets(
+        bus__port=free_port(), robot__name="linked", bus__connect=f'["tcp/127.0.0.1:{link.port}"]'
+    )
+    robot_sets = _sets(
+        bus__port=robot_port, robot__name="linked", bus__listen=f'["tcp/127.0.0.1:{endpoint}"]'
+    )
+    cmd_timeout, rate = robot["base"]["cmd_timeout"], robot["base"]["rate"]
+    driver = teach = None
+    watcher = Watcher()
+    with bus.open_session(robot) as session:
+        watcher.attach(session)
+        person = Person(session, robot["gamepad"]["profile"])
+        try:
+            driver = lira_hw(
+                "up", "--backend", "mock", *ROBOT_ONLY_BASE, *robot_sets, stdout=subprocess.DEVNULL
+            )
+            assert wait_for(lambda: "base" in session.alive(0.2), START)
+            teach = lira_hw(
+                "teach", "--policies", str(policy_dir), *laptop_sets, "--set", "teach.clock=wall",
+                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+            )  # fmt: skip
+            assert wait_for(watcher.moving, START), "the laptop never drove the robot"
+            cut = time.time()
+            link.cut()
+            assert wait_for(lambda: _first_stop(watcher, cut) is not None, 10.0)
+            stop = _first_stop(watcher, cut)
+            time.sleep(3.0)  # the laptop's reconnects are refused meanwhile
+            with watcher.lock:
+                moved_while_cut = [o for o in watcher.odom if o.stamp > stop.stamp and _is_moving(o)]
+            restored = time.time()
+            link.restore()
+            assert wait_for(watcher.moving, 30.0), "teaching did not resume when the link came back"
+            resumed = time.time() - restored
+        finally:
+            person.stop()
+            link.close()
+            _stop_all(teach, driver)
+    _report(
+        "laptop link cut",
+        base_stopped_after_cut_s=stop.stamp - cut,
+        moving_samples_while_cut=len(moved_while_cut),
+        teaching_resumed_after_restore_s=resumed,
+        link_connections=link.connections,
+    )
+    # The first odometry showing the stop: cmd_timeout after the last command, plus the watchdog's and
+    # the odometry's periods (50 ms each).
+    assert stop.stamp - cut <= cmd_timeout + 1.0 / rate + 0.05
+    assert not moved_while_cut
+    assert link.connections >= 2  # the laptop came back through the link, not around it
+
+
+def test_a_starved_machine_never_drives_the_base_on_a_stale_command(policy_dir):
+    """Two busy loops per core beside the driver node and the teach node for 10 s of driving: every
+    odometry sample that shows the base moving has a command from the person decided at most
+    ``cmd_timeout`` (plus the teach node's period) before it."""
+    config = config_mod.load(None, [f"bus.port={free_port()}", "robot.name=starved"])
+    sets = _sets(bus__port=config["bus"]["port"], robot__name="starved")
+    cmd_timeout, period = config["base"]["cmd_timeout"], 1.0 / config["teach"]["rate"]
+    hogs: list[subprocess.Popen] = []
+    driver = teach = None
+    watcher = Watcher()
+    with bus.open_session(config) as session:
+        watcher.attach(session)
+        person = Person(session, config["gamepad"]["profile"])
+        try:
+            driver = lira_hw("up", "--backend", "mock", *ROBOT_ONLY_BASE, *sets, stdout=subprocess.DEVNULL)
+            teach = lira_hw(
+                "teach", "--policies", str(policy_dir), *sets, "--set", "teach.clock=wall",
+                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+            )  # fmt: skip
+            assert wait_for(watcher.moving, START), "the teach node never drove the base"
+            hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(4)]
+            started = time.time()
+            time.sleep(10.0)
+            ended = time.time()
+        finally:
+            for hog in hogs:
+                hog.kill()
+                hog.wait()
+            person.stop()
+            _stop_all(teach, driver)
+    with watcher.lock:
+        moving = [o.stamp for o in watcher.odom if started <= o.stamp <= ended and _is_moving(o)]
+        decided = sorted(d.stamp for d in watcher.decisions if d.msg.source == "human" and d.msg.linear > 0)
+    ages = [t - max((s for s in decided if s <= t), default=float("-inf")) for t in moving]
+    gaps = [b - a for a, b in itertools.pairwise(decided) if started <= a <= ended]
+    _report(
+        "starved machine (4 busy loops on 2 cores)",
+        odometry_samples_moving=len(moving),
+        oldest_command_driven_on_s=max(ages, default=0.0),
+        longest_gap_between_decisions_s=max(gaps, default=0.0),
+        decisions=len(gaps) + 1,
+    )
+    assert moving  # it did drive while starved
+    assert max(ages) <= cmd_timeout + period + 0.1
