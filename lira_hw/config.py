@@ -322,7 +322,10 @@ def load(path: str | Path | None = None, overrides: Iterable[str] = ()) -> Confi
             if not isinstance(values, dict):
                 raise ConfigError(section, "must be a [section] table")
             flat.update({f"{section}.{key}": value for key, value in values.items()})
-        config = config.with_overrides(flat)
+        try:
+            config = config.with_overrides(flat)
+        except ConfigError as exc:
+            raise ConfigError(exc.key, f"{exc.reason} (in {path})") from None
     return config.with_overrides(dict(parse_override(text) for text in overrides))
 
 

@@ -52,6 +52,11 @@ class LogNotFound(LiraError, FileNotFoundError):
     """There is no MCAP log at the path given."""
 
 
+class BadLog(LiraError, ValueError):
+    """A file given as a log cannot be read as one: unreadable, not MCAP, cut before any message, or
+    holding nothing lira-hw decodes."""
+
+
 class RelearnError(LiraError, ValueError):
     """A log holds nothing to relearn from, or the logs and expert sets do not make a policy set."""
 

@@ -24,9 +24,12 @@ from mcap.records import Channel, Chunk, Message, Schema
 from mcap.stream_reader import StreamReader, breakup_chunk
 
 from lira_hw import msgs
-from lira_hw.errors import LogNotFound, ProtocolError
+from lira_hw.errors import BadLog, LogNotFound, ProtocolError
 
 PathLike = str | Path
+
+
+MAGIC = b"\x89MCAP0\r\n"  # every MCAP file starts (and a complete one ends) with these bytes
 
 
 # What a torn tail can raise inside the mcap reader: short reads, bad lengths, broken compressed
@@ -106,7 +109,27 @@ def log_files(paths: PathLike | Iterable[PathLike]) -> list[Path]:
         if not found:
             raise LogNotFound(f"no MCAP log at {item}")
         files.extend(found)
+    for file in files:
+        _check_magic(file)
     return files
+
+
+def _check_magic(path: Path) -> None:
+    """``BadLog`` unless ``path`` can be opened and starts like an MCAP file."""
+    try:
+        with path.open("rb") as f:
+            head = f.read(len(MAGIC))
+    except OSError as exc:
+        raise BadLog(f"cannot read {path}: {exc.strerror}") from None
+    if not head:
+        raise BadLog(f"{path} is empty: not an MCAP log")
+    if head != MAGIC:
+        raise BadLog(f"{path} is not an MCAP log (it does not start with the MCAP magic bytes)")
+
+
+def _msgtype(schema: str, encoding: str) -> str:
+    """The message type lira-hw reads a channel as: its schema's name for CDR, else marked foreign."""
+    return schema if encoding == "cdr" else f"{schema or 'no schema'} [{encoding or 'no encoding'}]"
 
 
 def _natural(path: Path) -> list[Any]:
@@ -133,7 +156,8 @@ class Log:
                     if topic and (wanted is None or topic in wanted):
                         yield LogMessage(topic, msgtype, record.log_time, record.publish_time, record.data)
                 elif isinstance(record, Channel):
-                    channels[record.id] = (bus_topic(record.topic), schemas.get(record.schema_id, ""))
+                    msgtype = _msgtype(schemas.get(record.schema_id, ""), record.message_encoding)
+                    channels[record.id] = (bus_topic(record.topic), msgtype)
                 elif isinstance(record, Schema):
                     schemas[record.id] = record.name
 
@@ -146,13 +170,23 @@ class Log:
                 self.malformed[m.topic] += 1
 
     def summary(self) -> LogSummary:
-        """Topics, counts, span and compression: from the files' summary sections, or by reading them."""
+        """Topics, counts, span and compression: from the files' summary sections, or by reading them.
+
+        ``BadLog`` for a file cut before its first message, or a log with topics none of which
+        lira-hw decodes (a foreign log that has some is read for what it has).
+        """
         summary = LogSummary(files=list(self.files))
         for path in self.files:
             summary.size += path.stat().st_size
+            before = summary.messages
             if not self._add_indexed(path, summary):
                 self._add_scanned(path, summary)
+            if path in self.truncated and summary.messages == before:
+                raise BadLog(f"{path} is cut short before its first message: nothing in it can be read")
         summary.truncated = list(self.truncated)
+        if summary.topics and not any(t.msgtype in msgs.typestore.types for t in summary.topics.values()):
+            found = ", ".join(f"{ros_topic(n)} ({t.msgtype})" for n, t in sorted(summary.topics.items()))
+            raise BadLog(f"{', '.join(map(str, self.files))} holds nothing lira-hw decodes: {found}")
         return summary
 
     # -- reading
@@ -188,7 +222,8 @@ class Log:
         for cid, count in stats.channel_message_counts.items():
             channel = index.channels[cid]
             schema = index.schemas.get(channel.schema_id)
-            _count(summary, bus_topic(channel.topic), schema.name if schema else "", count)
+            msgtype = _msgtype(schema.name if schema else "", channel.message_encoding)
+            _count(summary, bus_topic(channel.topic), msgtype, count)
         if stats.message_count:
             _span(summary, stats.message_start_time, stats.message_end_time)
         summary.compression.update(c.compression or "none" for c in index.chunk_indexes)
@@ -208,7 +243,7 @@ class Log:
                 summary.compression.add(r.compression or "none")
             elif isinstance(r, Channel):
                 channels[r.id] = bus_topic(r.topic)
-                _count(summary, channels[r.id], schemas.get(r.schema_id, ""), 0)
+                _count(summary, channels[r.id], _msgtype(schemas.get(r.schema_id, ""), r.message_encoding), 0)
             elif isinstance(r, Schema):
                 schemas[r.id] = r.name
 

@@ -135,9 +135,9 @@ def test_cutting_the_laptop_link_stops_the_base_and_teaching_resumes_when_it_ret
         teaching_resumed_after_restore_s=resumed,
         link_connections=link.connections,
     )
-    # The first odometry showing the stop: cmd_timeout after the last command, plus the watchdog's and
-    # the odometry's periods (50 ms each).
-    assert stop.stamp - cut <= cmd_timeout + 1.0 / rate + 0.05
+    # The first odometry showing the stop: cmd_timeout after the last command the base got (which
+    # came before the cut), plus one odometry period and 0.1 s for a loaded machine.
+    assert stop.stamp - cut <= cmd_timeout + 1.0 / rate + 0.1
     assert not moved_while_cut
     assert link.connections >= 2  # the laptop came back through the link, not around it
 

@@ -58,6 +58,7 @@ def run_info(args: argparse.Namespace) -> int:
 def run_recover(args: argparse.Namespace) -> int:
     """Rewrite the readable part of a log into one complete file; say what was kept and skipped."""
     log = Log(args.files)
+    log.summary()  # BadLog for a file with nothing readable in it
     out = Path(args.output) if args.output else log.files[0].with_suffix(".recovered.mcap")
     written, skipped = recover(log, out, args.compression)
     cut = f" (cut short: {', '.join(map(str, log.truncated))})" if log.truncated else ""

@@ -17,6 +17,7 @@ import os
 import platform
 import shutil
 import tempfile
+import zipfile
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -145,6 +146,8 @@ def _swap_in(tmp: Path, path: Path) -> None:
 
 
 def _manifest(path: Path) -> dict[str, Any]:
+    if path.exists() and not path.is_dir():
+        raise PolicyError(f"{path} is a file: a policy set is a directory (with {MANIFEST})")
     if not path.is_dir():
         raise PolicyError(f"policy set {path} does not exist (train experts or relearn first)")
     try:
@@ -169,7 +172,7 @@ def _policy(path: Path, entry: dict[str, Any], encoders: dict[str, Encoder], cap
             X, Y = data["X"], data["Y"]
     except FileNotFoundError:
         raise PolicyError(f"{file} is missing") from None
-    except (OSError, ValueError, KeyError) as exc:
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
         raise PolicyError(f"{file} is not readable GP data: {exc}") from None
     try:
         hyper = Hyperparameters.from_dict(entry["hyperparameters"])

@@ -48,7 +48,7 @@ def resume(policies: str | Path, save: str | Path | None, config: Config) -> tup
     if save is not None:
         save = Path(save)
         _restore_interrupted(save)
-        if save.is_dir():
+        if save.exists():  # a set to resume; anything else there is refused before teaching starts
             found = load_policy_set(save, config)
             return found, f"resuming from {save} (novice: {found.novice.size} points)"
     found = load_policy_set(policies, config)

@@ -55,10 +55,16 @@ class McapFile:
     """
 
     def __init__(self, path: Path, compression: str = "lz4", chunk_size: int = 1 << 20) -> None:
-        path.parent.mkdir(parents=True, exist_ok=True)
         self.path = path
         self.chunk_size = chunk_size
-        self._file: IO[bytes] = path.open("wb")
+        blocking = next((p for p in path.parents if p.exists()), None)
+        if blocking is not None and not blocking.is_dir():
+            raise LiraError(f"cannot write {path}: {blocking} is a file, not a directory")
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            self._file: IO[bytes] = path.open("wb")
+        except OSError as exc:
+            raise LiraError(f"cannot write {path}: {exc.strerror}") from None
         # Chunks are closed here, never by the writer (it would close one only past chunk_size).
         self._writer = Writer(self._file, chunk_size=1 << 62, compression=COMPRESSION[compression])
         self._writer.start(profile="ros2", library=f"lira-hw/{lira_hw.__version__}")
@@ -378,6 +384,8 @@ def run(args: argparse.Namespace, config: Config) -> int:
     from rich.live import Live
 
     console = Console(stderr=True)
+    if args.output and Path(args.output).exists():
+        raise LiraError(f"{args.output} exists: not writing over it; give another --output")
     with bus.open_session(config, "lira_recorder") as session:
         recorder = Recorder(
             session,
