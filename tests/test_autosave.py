@@ -1,0 +1,103 @@
+"""Autosave of the taught novice: when a correction ends, every ``teach.autosave`` seconds while it
+changed, on close; resumed by the next teach node; a save cut between its two renames is put back."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+import time
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+from conftest import wait_for
+
+from lira_hw import config as config_mod
+from lira_hw.learning.policy_set import load_policy_set
+from lira_hw.nodes.autosave import Autosaver, resume
+
+
+def _tick(label_source: str | None):
+    """What ``Autosaver.on_tick`` reads of a tick: its decision's label and who gave it."""
+    if label_source is None:
+        return SimpleNamespace(decision=None)
+    return SimpleNamespace(decision=SimpleNamespace(label=(0.1, 0.0), label_source=label_source))
+
+
+def _teach(novice, n: int, rng) -> None:
+    for _ in range(n):
+        novice.gp.add(rng.normal(size=novice.gp.dim), np.array([0.5, 0.0]))
+
+
+@pytest.fixture
+def taught(policy_dir, tmp_path):
+    config = config_mod.defaults().with_overrides({"teach.autosave": 3600.0})
+    policies = load_policy_set(policy_dir, config)
+    return config, policies, tmp_path / "taught"
+
+
+def _saved_points(path: Path) -> int:
+    return load_policy_set(path).novice.size
+
+
+def test_a_correction_that_ends_is_saved_in_the_background(taught):
+    config, policies, path = taught
+    saver = Autosaver(path, policies.experts, policies.novice, config)
+    rng = np.random.default_rng(0)
+    try:
+        for _ in range(3):
+            _teach(policies.novice, 4, rng)
+            saver.on_tick(_tick("human"))
+        assert saver.saves == 0  # still correcting
+        saver.on_tick(_tick("expert:lidar"))  # the person let go
+        assert wait_for(lambda: saver.saves == 1, 60.0)
+        assert _saved_points(path) == 12
+        _teach(policies.novice, 5, rng)
+    finally:
+        saver.close()
+    assert saver.saves == 2 and saver.last_ok and _saved_points(path) == 17  # and once more on close
+
+
+def test_labels_are_saved_every_autosave_seconds_and_nothing_when_nothing_changed(taught):
+    config, policies, path = taught
+    saver = Autosaver(
+        path, policies.experts, policies.novice, config.with_overrides({"teach.autosave": 0.05})
+    )
+    try:
+        time.sleep(0.1)  # the period is over
+        saver.on_tick(_tick(None))  # stale sensors: nothing learnt, nothing to save
+        time.sleep(0.3)
+        assert saver.saves == 0
+        _teach(policies.novice, 3, np.random.default_rng(1))
+        saver.on_tick(_tick("expert:camera"))  # a label from an expert
+        assert wait_for(lambda: saver.saves == 1, 60.0)
+    finally:
+        saver.close()
+    assert _saved_points(path) == 3
+
+
+def test_a_new_teach_node_resumes_from_the_saved_set(taught, policy_dir):
+    config, policies, path = taught
+    _, origin = resume(policy_dir, path, config)
+    assert origin == f"teaching from {policy_dir} (novice: 0 points)"
+    _teach(policies.novice, 7, np.random.default_rng(2))
+    Autosaver(path, policies.experts, policies.novice, config).close()
+    resumed, origin = resume(policy_dir, path, config)
+    assert origin == f"resuming from {path} (novice: 7 points)"
+    np.testing.assert_array_equal(resumed.novice.gp.inputs, policies.novice.gp.inputs)
+
+
+def test_a_save_killed_between_its_renames_is_put_back(taught, policy_dir):
+    config, policies, path = taught
+    _teach(policies.novice, 4, np.random.default_rng(3))
+    Autosaver(path, policies.experts, policies.novice, config).close()
+    # What a kill between "old set aside" and "new set in place" leaves: the old set moved aside and
+    # the unfinished new one in a temporary directory.
+    aside = Path(tempfile.mkdtemp(prefix=f".{path.name}.old-", dir=path.parent))
+    os.rmdir(aside)
+    os.rename(path, aside)
+    Path(tempfile.mkdtemp(prefix=f".{path.name}.tmp-", dir=path.parent))
+    _, origin = resume(policy_dir, path, config)
+    assert origin == f"resuming from {path} (novice: 4 points)"
+    assert sorted(p.name for p in path.parent.iterdir()) == [path.name]
