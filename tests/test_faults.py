@@ -110,14 +110,19 @@ class Teaching:
         return killed
 
     def close(self) -> None:
-        for proc in self.procs.values():
-            if proc.poll() is None:
-                proc.send_signal(signal.SIGTERM)
-                try:
-                    proc.wait(15)
-                except subprocess.TimeoutExpired:
-                    proc.kill()
-                    proc.wait()
+        stop_all(*self.procs.values())
+
+
+def stop_all(*procs: subprocess.Popen | None) -> None:
+    """SIGTERM each process still running (a suite run in the background ignores SIGINT), then wait."""
+    for proc in procs:
+        if proc is not None and proc.poll() is None:
+            proc.send_signal(signal.SIGTERM)
+            try:
+                proc.wait(15)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
 
 
 @pytest.fixture(scope="module", params=[True, False], ids=["lockstep", "realtime"])
@@ -141,7 +146,7 @@ def lap(request, policy_dir, tmp_path_factory):
             rig.close()
 
 
-def _report(what: str, **figures) -> None:
+def report(what: str, **figures) -> None:
     rounded = {k: round(v, 3) if isinstance(v, float) else v for k, v in figures.items()}
     print(f"\n{what}: {json.dumps(rounded)}")
 
@@ -156,7 +161,7 @@ def test_sigkilled_recorder_leaves_a_log_that_reads_back_up_to_its_last_chunk(la
     kept = [msgs.seconds(msg.stamp) for _, msg in log.messages(["decision"])]
     per_chunk = _decisions_per_chunk(rig.log)
     lost = len(seen) - len(kept)
-    _report(
+    report(
         f"recorder SIGKILL ({rig.argv['driver'][-1]})",
         decisions_seen=len(seen),
         decisions_kept=len(kept),
@@ -199,7 +204,7 @@ def test_sigkilled_teach_node_stops_the_base_and_a_new_one_resumes_what_was_save
     stop = stopped()
     manifest = json.loads((rig.save / "manifest.json").read_text())
     saved = next(p["points"] for p in manifest["policies"] if p["name"] == manifest["novice"])
-    _report(
+    report(
         f"teach node SIGKILL ({rig.argv['driver'][-1]})",
         base_stopped_after_last_command_sim_s=stop.stamp - last.stamp,
         stop_seen_after_kill_wall_s=stop.arrived - killed,
@@ -214,7 +219,7 @@ def test_sigkilled_teach_node_stops_the_base_and_a_new_one_resumes_what_was_save
     rig.start("teach")  # the same --save directory
     assert wait_for(lambda: len(watcher.taught()) > count and watcher.moving(), START), rig.stderr("teach")
     resumed = watcher.taught()[count]
-    _report("resumed", first_decision_novice_points=int(resumed.msg.novice_size))
+    report("resumed", first_decision_novice_points=int(resumed.msg.novice_size))
     assert f"resuming from {rig.save} (novice: {saved} points)" in rig.stderr("teach")
     assert resumed.msg.novice_size >= saved
 
@@ -235,7 +240,7 @@ def test_sigkilled_driver_node_makes_the_teach_node_stop_and_a_new_one_is_picked
     time.sleep(0.5)
     with watcher.lock:
         commands = [c for c in watcher.commands if c.arrived > said.arrived]
-    _report(
+    report(
         f"driver node SIGKILL ({rig.argv['driver'][-1]})",
         teach_node_said_why_after_wall_s=said.arrived - killed,
         reason=said.msg.reason,
@@ -252,6 +257,6 @@ def test_sigkilled_driver_node_makes_the_teach_node_stop_and_a_new_one_is_picked
         return bool(fresh) and watcher.moving()
 
     assert wait_for(driving_again, START), rig.stderr("driver")
-    _report("driver restarted", teaching_again_after_wall_s=time.monotonic() - restarted)
+    report("driver restarted", teaching_again_after_wall_s=time.monotonic() - restarted)
     assert teach.poll() is None and rig.procs["teach"] is teach  # the same teach node throughout
     assert "following the restarted simulator" in rig.stderr("teach")

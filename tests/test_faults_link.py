@@ -10,18 +10,19 @@ the moment of the cut.
 
 from __future__ import annotations
 
+import contextlib
 import itertools
-import json
-import signal
 import subprocess
 import sys
 import threading
 import time
+from collections.abc import Iterator
+from pathlib import Path
 
 from conftest import free_port, wait_for
 from link import Link
 from test_driver_node_process import lira_hw
-from test_faults import START, Seen, Watcher
+from test_faults import START, Seen, Watcher, report, stop_all
 
 from lira_hw import bus, msgs
 from lira_hw import config as config_mod
@@ -59,15 +60,31 @@ class Person:
         self._thread.join()
 
 
-def _stop_all(*procs: subprocess.Popen | None) -> None:
-    for proc in procs:
-        if proc is not None and proc.poll() is None:
-            proc.send_signal(signal.SIGTERM)
-            try:
-                proc.wait(15)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
+@contextlib.contextmanager
+def driving_by_hand(
+    config, robot_sets: list[str], laptop_sets: list[str], policy_dir: Path
+) -> Iterator[tuple[Watcher, bus.Session]]:
+    """The robot's driver node (mock) and a teach node, the test at the gamepad and watching on the
+    bus of ``config``; yields once the teach node drives the base."""
+    driver = teach = None
+    watcher = Watcher()
+    with bus.open_session(config) as session:
+        watcher.attach(session)
+        person = Person(session, config["gamepad"]["profile"])
+        try:
+            driver = lira_hw(
+                "up", "--backend", "mock", *ROBOT_ONLY_BASE, *robot_sets, stdout=subprocess.DEVNULL
+            )
+            assert wait_for(lambda: "base" in session.alive(0.2), START)
+            teach = lira_hw(
+                "teach", "--policies", str(policy_dir), *laptop_sets, "--set", "teach.clock=wall",
+                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+            )  # fmt: skip
+            assert wait_for(watcher.moving, START), "the teach node never drove the base"
+            yield watcher, session
+        finally:
+            person.stop()
+            stop_all(teach, driver)
 
 
 def _first_stop(watcher: Watcher, after: float) -> Seen | None:
@@ -79,11 +96,6 @@ def _first_stop(watcher: Watcher, after: float) -> Seen | None:
 
 def _is_moving(odom: Seen) -> bool:
     return msgs.msg_to_odometry(odom.msg).linear != 0.0
-
-
-def _report(what: str, **figures) -> None:
-    rounded = {k: round(v, 3) if isinstance(v, float) else v for k, v in figures.items()}
-    print(f"\n{what}: {json.dumps(rounded)}")
 
 
 def test_cutting_the_laptop_link_stops_the_base_and_teaching_resumes_when_it_returns(policy_dir):
@@ -98,21 +110,8 @@ def test_cutting_the_laptop_link_stops_the_base_and_teaching_resumes_when_it_ret
         bus__port=robot_port, robot__name="linked", bus__listen=f'["tcp/127.0.0.1:{endpoint}"]'
     )
     cmd_timeout, rate = robot["base"]["cmd_timeout"], robot["base"]["rate"]
-    driver = teach = None
-    watcher = Watcher()
-    with bus.open_session(robot) as session:
-        watcher.attach(session)
-        person = Person(session, robot["gamepad"]["profile"])
-        try:
-            driver = lira_hw(
-                "up", "--backend", "mock", *ROBOT_ONLY_BASE, *robot_sets, stdout=subprocess.DEVNULL
-            )
-            assert wait_for(lambda: "base" in session.alive(0.2), START)
-            teach = lira_hw(
-                "teach", "--policies", str(policy_dir), *laptop_sets, "--set", "teach.clock=wall",
-                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-            )  # fmt: skip
-            assert wait_for(watcher.moving, START), "the laptop never drove the robot"
+    try:
+        with driving_by_hand(robot, robot_sets, laptop_sets, policy_dir) as (watcher, _):
             cut = time.time()
             link.cut()
             assert wait_for(lambda: _first_stop(watcher, cut) is not None, 10.0)
@@ -124,11 +123,9 @@ def test_cutting_the_laptop_link_stops_the_base_and_teaching_resumes_when_it_ret
             link.restore()
             assert wait_for(watcher.moving, 30.0), "teaching did not resume when the link came back"
             resumed = time.time() - restored
-        finally:
-            person.stop()
-            link.close()
-            _stop_all(teach, driver)
-    _report(
+    finally:
+        link.close()
+    report(
         "laptop link cut",
         base_stopped_after_cut_s=stop.stamp - cut,
         moving_samples_while_cut=len(moved_while_cut),
@@ -150,18 +147,8 @@ def test_a_starved_machine_never_drives_the_base_on_a_stale_command(policy_dir):
     sets = _sets(bus__port=config["bus"]["port"], robot__name="starved")
     cmd_timeout, period = config["base"]["cmd_timeout"], 1.0 / config["teach"]["rate"]
     hogs: list[subprocess.Popen] = []
-    driver = teach = None
-    watcher = Watcher()
-    with bus.open_session(config) as session:
-        watcher.attach(session)
-        person = Person(session, config["gamepad"]["profile"])
+    with driving_by_hand(config, sets, sets, policy_dir) as (watcher, _):
         try:
-            driver = lira_hw("up", "--backend", "mock", *ROBOT_ONLY_BASE, *sets, stdout=subprocess.DEVNULL)
-            teach = lira_hw(
-                "teach", "--policies", str(policy_dir), *sets, "--set", "teach.clock=wall",
-                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-            )  # fmt: skip
-            assert wait_for(watcher.moving, START), "the teach node never drove the base"
             hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(4)]
             started = time.time()
             time.sleep(10.0)
@@ -170,14 +157,12 @@ def test_a_starved_machine_never_drives_the_base_on_a_stale_command(policy_dir):
             for hog in hogs:
                 hog.kill()
                 hog.wait()
-            person.stop()
-            _stop_all(teach, driver)
     with watcher.lock:
         moving = [o.stamp for o in watcher.odom if started <= o.stamp <= ended and _is_moving(o)]
         decided = sorted(d.stamp for d in watcher.decisions if d.msg.source == "human" and d.msg.linear > 0)
     ages = [t - max((s for s in decided if s <= t), default=float("-inf")) for t in moving]
     gaps = [b - a for a, b in itertools.pairwise(decided) if started <= a <= ended]
-    _report(
+    report(
         "starved machine (4 busy loops on 2 cores)",
         odometry_samples_moving=len(moving),
         oldest_command_driven_on_s=max(ages, default=0.0),
