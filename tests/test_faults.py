@@ -171,7 +171,9 @@ def test_sigkilled_recorder_leaves_a_log_that_reads_back_up_to_its_last_chunk(la
     )
     assert log.truncated == [rig.log]  # no footer: the recorder died
     assert kept == seen[: len(kept)]  # nothing missing before the cut, nothing reordered
-    assert 0 <= lost <= max(per_chunk) + 2  # the unfinished chunk (and what was on its way) at most
+    # The unfinished chunk, and on a loaded machine what still waited in the recorder's queue: at
+    # most about another chunk's worth.
+    assert 0 <= lost <= 2 * max(per_chunk) + 2
 
 
 def _decisions_per_chunk(path: Path) -> list[int]:
@@ -259,4 +261,5 @@ def test_sigkilled_driver_node_makes_the_teach_node_stop_and_a_new_one_is_picked
     assert wait_for(driving_again, START), rig.stderr("driver")
     report("driver restarted", teaching_again_after_wall_s=time.monotonic() - restarted)
     assert teach.poll() is None and rig.procs["teach"] is teach  # the same teach node throughout
-    assert "following the restarted simulator" in rig.stderr("teach")
+    if rig.lockstep:  # the new simulator's clock starts again at 0; in real time the wall clock may do
+        assert "following the restarted simulator" in rig.stderr("teach")

@@ -25,7 +25,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from lira_hw import msgs
-from lira_hw.errors import ProtocolError, RelearnError
+from lira_hw.errors import BadLog, ProtocolError, RelearnError
 from lira_hw.learning.observation import camera_view, lidar_view
 from lira_hw.logs import Log, PathLike
 from lira_hw.nodes.teach import SENSORS
@@ -152,7 +152,10 @@ def read_log(
     stamped before the previous one starts a new run, paired only with sensors of its own run (those
     stamped too early for any later decision of the run before).
     """
-    log = Log(path)
+    try:
+        log = Log(path)
+    except BadLog as exc:  # not an MCAP log, unreadable: a log without decisions, said plainly
+        raise RelearnError(f"{exc}; nothing written") from None
     report = LogReport(str(path))
     stale_after = float(config["teach"]["stale_after"])
     topic_sensor = {topic: sensor for sensor, topic in SENSORS.items()}

@@ -12,6 +12,7 @@ import argparse
 import contextlib
 import logging
 import threading
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -66,6 +67,7 @@ class TeachNode:
 
     def tick(self, stamp: float) -> Tick:
         """Decide at ``stamp`` (the time source's time) from the latest data; publish the outcome."""
+        started = time.monotonic()
         obs, why = self._observation(stamp)
         if obs is None:
             self.stale_ticks += 1
@@ -75,11 +77,13 @@ class TeachNode:
             )
         else:
             decision = self.strategy.decide(obs, self._human(stamp))
-            command = Twist(decision.linear, decision.angular)
-            result = Tick(stamp, decision, command, decision.reason)
-            self._publish(
-                stamp, command, msgs.decision_msg(stamp, **decision.to_msg_fields()), decision.queried
-            )
+            fields = decision.to_msg_fields()
+            took = time.monotonic() - started
+            if not self.time.sim and took > self.stale_after:  # a starved machine: the command is stale
+                fields.update(linear=0.0, angular=0.0, reason=f"{decision.reason}; took {took:.2f} s: stop")
+            command = Twist(fields["linear"], fields["angular"])
+            result = Tick(stamp, decision, command, fields["reason"])
+            self._publish(stamp, command, msgs.decision_msg(stamp, **fields), decision.queried)
         self.ticks += 1
         if self.on_tick is not None:
             self.on_tick(result)
