@@ -100,4 +100,5 @@ def test_a_save_killed_between_its_renames_is_put_back(taught, policy_dir):
     Path(tempfile.mkdtemp(prefix=f".{path.name}.tmp-", dir=path.parent))
     _, origin = resume(policy_dir, path, config)
     assert origin == f"resuming from {path} (novice: 4 points)"
+    Autosaver(path, policies.experts, policies.novice, config).close()  # the new teach node's
     assert sorted(p.name for p in path.parent.iterdir()) == [path.name]

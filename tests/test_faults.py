@@ -86,7 +86,7 @@ class Teaching:
         self.argv = {
             "recorder": ["record", "-o", str(self.log)],
             "teach": ["teach", "--policies", str(policy_dir), "--save", str(self.save)],
-            "driver": ["up", "--backend", "sim", "--lockstep" if lockstep else "--realtime"],
+            "driver": ["up", "--backend", "sim", "--join", "--lockstep" if lockstep else "--realtime"],
         }
         self.procs: dict[str, subprocess.Popen] = {}
         self.starts: dict[str, int] = {}
