@@ -138,7 +138,7 @@ def lap(request, policy_dir, tmp_path_factory):
             rig.start("recorder")
             assert wait_for(lambda: "recorder" in session.alive(0.2), START), rig.stderr("recorder")
             rig.start("teach")
-            assert wait_for(lambda: "teach" in session.alive(0.2), START), rig.stderr("teach")
+            assert wait_for(lambda: "teach" in session.nodes(0.2), START), rig.stderr("teach")
             rig.start("driver")
             assert wait_for(watcher.moving, START), rig.stderr("driver")
             yield rig, watcher, session

@@ -322,7 +322,7 @@ def _await_presence(
     hub: bus.Session, procs: dict[str, subprocess.Popen[str]], timeout: float = 180.0
 ) -> None:
     deadline = time.monotonic() + timeout
-    while not set(procs) <= hub.alive(0.5):
+    while not set(procs) <= hub.alive(0.5) | set(hub.nodes(0.5)):  # the recorder's presence, the teach claim
         for name, p in procs.items():
             if p.poll() is not None:
                 raise LiraError(f"the {name} process exited with {p.returncode} at start")
