@@ -228,29 +228,18 @@ def test_sigkilled_teach_node_stops_the_base_and_a_new_one_resumes_what_was_save
     assert resumed.msg.novice_size >= saved
 
 
-def test_sigkilled_driver_node_makes_the_teach_node_stop_and_a_new_one_is_picked_up(lap):
+def test_sigkilled_driver_node_leaves_the_teach_node_commanding_nothing_and_a_new_one_is_picked_up(lap):
+    """A silent clock is a paused simulator (lira_hw.time_source): the teach node decides nothing
+    until the clock comes back, so it sends no command that moves the base."""
     rig, watcher, _ = lap
     teach = rig.procs["teach"]
     assert wait_for(watcher.moving, START)
     killed = rig.kill("driver")
-
-    def first_stop() -> Seen | None:
-        with watcher.lock:
-            stops = (d for d in watcher.decisions if d.arrived > killed and "stale or" in d.msg.reason)
-            return next(stops, None)
-
-    assert wait_for(lambda: first_stop() is not None, 30.0)
-    said = first_stop()
-    time.sleep(0.5)
+    time.sleep(2.0)
     with watcher.lock:
-        commands = [c for c in watcher.commands if c.arrived > said.arrived]
-    report(
-        f"driver node SIGKILL ({rig.argv['driver'][-1]})",
-        teach_node_said_why_after_wall_s=said.arrived - killed,
-        reason=said.msg.reason,
-        zero_commands_after=len(commands),
-    )
-    assert commands and all(msgs.msg_to_twist(c.msg).is_zero() for c in commands)
+        commands = [c for c in watcher.commands if c.arrived > killed + 0.1]
+    report(f"driver node SIGKILL ({rig.argv['driver'][-1]})", commands_after_kill=len(commands))
+    assert all(msgs.msg_to_twist(c.msg).is_zero() for c in commands)
 
     restarted = time.monotonic()
     rig.start("driver")
