@@ -15,6 +15,8 @@ import numpy as np
 
 from lira_hw.learning._blas import forward_solve
 
+D2_NEGLIGIBLE = 2 * 150 * math.log(10)  # squared scaled distance where k falls below 1e-150 of its peak
+
 
 @dataclass(frozen=True)
 class Hyperparameters:
@@ -264,7 +266,9 @@ class OnlineGP:
         else:
             d2 = (A**2).sum(1)[:, None] + (B**2).sum(1)[None, :] - 2.0 * A @ B.T
             np.maximum(d2, 0.0, out=d2)
-        return self.hyper.signal_variance * np.exp(-0.5 * d2)
+        # Beyond D2_NEGLIGIBLE k is below 1e-150 of the signal variance: zero, exactly. The values
+        # would be subnormal floats soon after, and arithmetic on those is ~100x slower on x86.
+        return self.hyper.signal_variance * np.exp(-0.5 * np.where(d2 > D2_NEGLIGIBLE, np.inf, d2))
 
     def _at(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """k*, v = L^-1 k* and the mean at x, from the last prediction when it was at x."""
