@@ -2,11 +2,14 @@
 
 Lockstep (``sim.lockstep``): per control period it publishes every sensor, then ``clock``, waits for
 the first ``cmd_vel`` after that clock (and, once a teach node publishes decisions, for its decision
-too, so the teacher's next move never depends on which message won a race), then steps one period;
-with no command within ``sim.step_timeout`` it steps anyway and the base's watchdog applies, except
-at tick 0, which it offers again until a controller answers, so a slow-starting teach node misses
-nothing. A controller answers each clock once (command, then its decision stamped with the clock's
-time). Realtime: the same cycle paced by the wall clock. In lockstep a run repeats exactly for a seed.
+too, so the teacher's next move never depends on which message won a race), then steps one period.
+While a teach node is alive (its presence token ``alive/teach``) it waits as long as it takes, so a
+slow machine gives the same run as a fast one; with no command within ``sim.step_timeout`` and no
+teach node alive (a plain controller, or a teach node that died) it steps anyway and the base's
+watchdog applies, except at tick 0, which it offers again until a controller answers, so a
+slow-starting teach node misses nothing. A controller answers each clock once (command, then its
+decision stamped with the clock's time). Realtime: the same cycle paced by the wall clock. In
+lockstep a run repeats exactly for a seed.
 """
 
 from __future__ import annotations
@@ -22,8 +25,8 @@ from lira_hw.config import Config
 from lira_hw.gamepad_profile import GamepadProfile, get_profile
 from lira_hw.interfaces import Gamepad, Twist
 from sim.devices import SimBase, SimCamera, SimLidar, acquire_world, release_world
+from sim.gamepad import TeacherGamepad
 from sim.physics import GroundTruth
-from sim.teacher import TeacherGamepad
 
 LOG = logging.getLogger(__name__)
 GAMEPADS = ("teacher", "hw", "none")
@@ -105,6 +108,7 @@ class SimNode:
         self.truth = self.world.ground_truth()
         self.ticks = 0
         self.timeouts = 0  # periods stepped without a cmd_vel once a controller answered (lockstep)
+        self.slow_ticks = 0  # step_timeouts waited out for a teach node that is alive but slow
         self._cmd = _Arrivals()
         self._decision = _Arrivals()
         self._await_decisions = False
@@ -119,7 +123,12 @@ class SimNode:
     def _on_decision(self, msg: Any) -> None:
         if isinstance(self.gamepad, TeacherGamepad):
             self.gamepad.observe_decision(
-                msgs.seconds(msg.stamp), msg.queried, msg.policy_names, msg.policy_linear, msg.policy_angular
+                msgs.seconds(msg.stamp),
+                msg.queried,
+                msg.policy_names,
+                msg.policy_linear,
+                msg.policy_angular,
+                msg.long_term_expert,
             )
         self._decision.put(msg)
 
@@ -168,7 +177,7 @@ class SimNode:
             if self.truth.done or (max_ticks is not None and self.ticks >= max_ticks):
                 break
             if self.lockstep:
-                if not self._await_tick(seen_cmd, seen_decision) and self.ticks == 0:
+                if not self._await_tick(session, seen_cmd, seen_decision) and self.ticks == 0:
                     if not waiting:
                         LOG.info("lockstep: waiting for a controller to answer the clock on cmd_vel")
                     waiting = True
@@ -180,22 +189,29 @@ class SimNode:
             self.ticks += 1
         self.base.stop()
 
-    def _await_tick(self, seen_cmd: int, seen_decision: int) -> bool:
+    def _await_tick(self, session: bus.Session, seen_cmd: int, seen_decision: int) -> bool:
         """Lockstep: the tick's cmd_vel (and decision, when there is a teach node); False on timeout.
 
         At the first answered tick it also waits for a decision: if one comes, a teach node is there
         and every later tick waits for its decision too; if none, the controller is a plain one.
         """
-        if not self._cmd.wait_beyond(seen_cmd, self.step_timeout, self.stop_event):
+        if not self._arrival(session, self._cmd, seen_cmd, patient=self._answered):
             self.timeouts += self._answered  # waiting for a controller to appear is no timeout
             return False
         self._drive(self._cmd.value)
         first = not self._answered
         self._answered = True
         if self._await_decisions or first:
-            self._await_decisions = self._decision.wait_beyond(
-                seen_decision, self.step_timeout, self.stop_event
-            )
+            self._await_decisions = self._arrival(session, self._decision, seen_decision, patient=True)
+        return True
+
+    def _arrival(self, session: bus.Session, arrivals: _Arrivals, seen: int, *, patient: bool) -> bool:
+        """Wait ``step_timeout`` for the next arrival, and on (if ``patient``) while a teach node is
+        alive; False when none came (or ``stop`` was set)."""
+        while not arrivals.wait_beyond(seen, self.step_timeout, self.stop_event):
+            if not patient or self.stop_event.is_set() or "teach" not in session.alive():
+                return False
+            self.slow_ticks += 1
         return True
 
     def _pace(self, deadline: float, seen_cmd: int) -> None:

@@ -56,6 +56,9 @@ class Lap:
     course_length: float = 0.0
     wall_time: float = 0.0
     stale_ticks: int = 0
+    step_timeouts: int = 0  # lockstep periods the simulator stepped without the teach node's answer
+    interventions: Counter[str] = field(default_factory=Counter)  # the scripted user's, by reason
+    corrected_ticks: Counter[str] = field(default_factory=Counter)  # ticks it held blue, by reason
 
     @property
     def success(self) -> bool:
@@ -111,6 +114,7 @@ def run_lap(
     ``strategy`` with nobody at the gamepad, so use a strategy that drives the novice alone.
     ``gamepad="hw"`` puts a person with a real gamepad in the teacher's place, in real time.
     """
+    from sim.gamepad import TeacherGamepad
     from sim.node import SimNode
 
     gamepad = gamepad or ("teacher" if teaching else "none")
@@ -123,6 +127,7 @@ def run_lap(
     limit = max_ticks or _tick_limit(lap.course_length, config)
     with bus.open_session(config) as session:
         truth = session.latest("ground_truth")
+        session.presence("teach")  # in lockstep the simulator waits for a teach node that is alive
         node = TeachNode(session, config, strategy)
         node.on_tick = _keeper(lap, truth, progress, give_up=None if teaching else stop.set)
         recorder = _recorder(session, record)
@@ -139,6 +144,10 @@ def run_lap(
                 recorder.close()
         lap.stale_ticks = node.stale_ticks
     final = sim.truth
+    lap.step_timeouts = sim.timeouts
+    if isinstance(sim.gamepad, TeacherGamepad):
+        lap.interventions = Counter(sim.gamepad.interventions)
+        lap.corrected_ticks = Counter(sim.gamepad.corrected_ticks)
     lap.collisions = int(final.collisions)
     lap.finished = bool(final.done)
     lap.wall_time = time.monotonic() - started

@@ -31,6 +31,7 @@ LOG = logging.getLogger(__name__)
 
 SENSORS = {"lidar": "scan", "camera": "image"}  # sensor -> topic
 CLOCK_SILENCE = 1.0  # [s] of wall time without clock before ticking on the wall clock again
+SENSOR_WAIT = 5.0  # [s] of wall time to wait for a lockstep tick's sensors (sent before its clock)
 
 
 @dataclass(frozen=True)
@@ -169,7 +170,7 @@ class TeachNode:
 
     def _await_sensors(self, stamp: float, stop: threading.Event) -> None:
         """In lockstep, the sensors of tick ``stamp`` may still be on their way: wait briefly for them."""
-        deadline = time.monotonic() + self.stale_after
+        deadline = time.monotonic() + SENSOR_WAIT  # however loaded the machine, use this tick's data
         for latest in (*self.sensors.values(), self.joy):
             if latest.count == 0 and latest is self.joy:
                 continue  # no gamepad on this bus
@@ -194,28 +195,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--strategy", choices=config_choices("teach.strategy"), help="default: teach.strategy"
     )
     parser.add_argument("--save", metavar="DIR", help="write the taught policy set here on exit")
-    parser.add_argument(
-        "--train-expert", choices=("lidar", "camera"), help="train this expert by demonstration in the sim"
-    )
-    parser.add_argument(
-        "--world", help="world for --train-expert (default: forest for lidar, line for camera)"
-    )
-    parser.add_argument("--seed", type=int, help="world seed for --train-expert (default: sim.seed)")
     parser.add_argument("--max-ticks", type=int, help="stop after this many decisions")
 
 
 def run(args: argparse.Namespace, config: Config) -> int:
-    """Train an expert, or teach the novice on the bus until Ctrl-C."""
+    """Teach the novice on the bus until Ctrl-C (experts are trained with ``lira-hw expert``)."""
     from lira_hw.learning.policy_set import load_policy_set, save_policy_set
     from lira_hw.learning.strategy import make_strategy
 
     policies = Path(args.policies or config["teach"]["policies"])
-    if args.train_expert:
-        from tools.expert_training import table, train_and_store
-
-        report = train_and_store(args.train_expert, config, policies, world_name=args.world, seed=args.seed)
-        print(table([report]))
-        return 0 if report.success else 1
     policy_set = load_policy_set(policies, config)
     strategy = make_strategy(
         args.strategy or config["teach"]["strategy"], policy_set.experts, policy_set.novice, config
