@@ -189,18 +189,47 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "lookahead": Key(0.45, "pure-pursuit lookahead along the planned path [m]", positive),
         "clearance": Key(0.2, "gap the teacher keeps between the robot's side and an obstacle [m]", positive),
         "ramp": Key(1.3, "length of the swerve to and from an obstacle's passing offset [m]", positive),
-        "distance_tol": Key(0.25, "take over when this far off the planned path [m]", positive),
-        "heading_tol_deg": Key(45.0, "take over when the heading is this far off the path's [deg]", positive),
-        "min_clearance": Key(
-            0.1, "take over when the robot comes this close to an obstacle [m]", non_negative
+        "reaction": Key(
+            0.4, "the scripted user steps in this long after the robot asks or danger shows [s]", non_negative
         ),
-        "command_tol": Key(0.5, "take over when the executed command is this far off (normalised)", positive),
-        "patience": Key(
-            0.6, "a wrong command must last this long before the teacher takes over [s]", non_negative
+        "correction": Key(0.4, "a correction of the scripted user lasts at least this long [s]", positive),
+        "horizon": Key(
+            1.5, "the scripted user steps in for a collision predicted this far ahead [s]", positive
         ),
-        "hold": Key(1.0, "once in control, keep it at least this long [s]", non_negative),
+        "collision_margin": Key(
+            0.05, "a predicted gap to an obstacle below this counts as a collision [m]", non_negative
+        ),
+        "course_limit": Key(
+            0.6, "the scripted user steps in when the robot is this far from the centre line [m]", positive
+        ),
+        "stall": Key(
+            3.0, "the scripted user steps in after this long without progress along the course [s]", positive
+        ),
         "agree_tol": Key(
-            0.15, "hold green while one expert's action is this close to mine (normalised)", positive
+            0.25, "asked, the user holds green for the one expert this close to it (normalised)", positive
+        ),
+        "release_tol": Key(
+            0.5, "the user lets go of green once that expert is this far from it (normalised)", positive
+        ),
+        "distance_tol": Key(
+            0.25, "camera expert's training: take over when this far off the line [m]", positive
+        ),
+        "heading_tol_deg": Key(
+            45.0, "camera expert's training: take over when the heading is this far off [deg]", positive
+        ),
+        "min_clearance": Key(
+            0.1,
+            "experts' training: take over when the robot comes this close to an obstacle [m]",
+            non_negative,
+        ),
+        "command_tol": Key(
+            0.5, "camera expert's training: take over when the command is this far off (normalised)", positive
+        ),
+        "patience": Key(
+            0.6, "camera expert's training: a wrong command must last this long first [s]", non_negative
+        ),
+        "hold": Key(
+            1.0, "camera expert's training: once in control, keep it at least this long [s]", non_negative
         ),
     },
     "record": {

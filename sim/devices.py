@@ -20,7 +20,7 @@ from lira_hw.config import Config
 from lira_hw.errors import DeviceLost
 from lira_hw.interfaces import Base, Camera, Frame, Lidar, Odometry, Scan, Twist
 from sim.physics import SimWorld
-from sim.teacher import TeacherGamepad
+from sim.gamepad import TeacherGamepad
 
 
 @dataclass
@@ -234,7 +234,7 @@ class SimCamera(_OnWorld, Camera):
 
 
 class SimTeacherGamepad(TeacherGamepad):
-    """The scripted teacher as the sim backend's gamepad, watching the robot's shared world."""
+    """The scripted user as the sim backend's gamepad, watching the robot's shared world."""
 
     _shared_world: SimWorld | None = None
 

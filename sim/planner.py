@@ -1,26 +1,22 @@
-"""The scripted teacher: what a careful person would command, and when they would take the gamepad.
+"""The path a careful driver takes through a world, and the command that follows it.
 
-``Teacher`` plans, once per world, a lateral offset from the centre line along the progress: zero on
+``Planner`` plans, once per world, a lateral offset from the centre line along the progress: zero on
 the open line, a smooth swerve to pass each obstacle at a safe gap and back. ``desired_action(truth)``
-follows that path by pure pursuit; it depends on the ground truth alone, so demonstrations can call it
-in-process. ``TeacherGamepad`` is a ``Gamepad`` that holds blue (deadman) and steers when the robot
-asks, or when the executed command or the pose goes wrong beyond ``[teacher]`` tolerances, and holds
-green (long-term) while exactly one expert's action agrees with its own.
+follows that path by pure pursuit; it depends on the ground truth alone, so the scripted user
+(``sim.gamepad``) and the experts' demonstrators call the same code.
 """
 
 from __future__ import annotations
 
 import math
-import threading
-import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
 from lira_hw.config import Config
-from lira_hw.interfaces import Clock, Frame, Gamepad, GamepadState, Scan, Twist
-from sim.physics import GroundTruth, RobotSpec, SimWorld
+from lira_hw.interfaces import Twist
+from sim.physics import GroundTruth, RobotSpec
 from sim.world import Obstacle, WorldSpec
 
 DS = 0.05  # [m] resolution of the planned offset profile
@@ -28,25 +24,18 @@ OTHER_SIDE = 0.1  # [m] the robot has taken an obstacle's other side once that f
 
 
 @dataclass(frozen=True)
-class TeacherParams:
-    """How the teacher drives and how patient it is; see ``[teacher]`` in the config."""
+class PlannerParams:
+    """How the planned path is shaped and driven; see ``[teacher]`` in the config."""
 
     speed: float = 0.2
     lookahead: float = 0.45
     clearance: float = 0.2
     ramp: float = 1.3
-    distance_tol: float = 0.25
-    heading_tol: float = math.radians(45.0)
-    min_clearance: float = 0.1
-    command_tol: float = 0.5
-    patience: float = 0.6
-    hold: float = 1.0
-    agree_tol: float = 0.15
     max_linear: float = 0.2
     max_angular: float = math.radians(210.0)
 
     @classmethod
-    def from_config(cls, config: Config) -> TeacherParams:
+    def from_config(cls, config: Config) -> PlannerParams:
         """The parameters of ``[teacher]``, with the base's limits."""
         t, base = config["teacher"], config["base"]
         return cls(
@@ -54,13 +43,6 @@ class TeacherParams:
             lookahead=t["lookahead"],
             clearance=t["clearance"],
             ramp=t["ramp"],
-            distance_tol=t["distance_tol"],
-            heading_tol=math.radians(t["heading_tol_deg"]),
-            min_clearance=t["min_clearance"],
-            command_tol=t["command_tol"],
-            patience=t["patience"],
-            hold=t["hold"],
-            agree_tol=t["agree_tol"],
             max_linear=base["max_linear"],
             max_angular=base["max_angular"],
         )
@@ -78,15 +60,15 @@ class TeacherParams:
         return max(abs(al - bl), abs(aa - ba))
 
 
-class Teacher:
+class Planner:
     """Plans the path a careful driver takes through a world and follows it by pure pursuit.
 
     Around each obstacle it plans the better side; when the robot has already gone round the other
-    (safe) side, the teacher keeps to that side instead of dragging it across the obstacle.
+    (safe) side, it keeps to that side instead of dragging it across the obstacle.
     """
 
     def __init__(
-        self, spec: WorldSpec, params: TeacherParams = TeacherParams(), robot: RobotSpec | None = None
+        self, spec: WorldSpec, params: PlannerParams = PlannerParams(), robot: RobotSpec | None = None
     ):
         self.spec, self.params, self.robot = spec, params, robot or RobotSpec()
         self._s = np.arange(0.0, spec.length + DS, DS)
@@ -191,7 +173,7 @@ class Swerve:
 
 
 def plan_offsets(
-    spec: WorldSpec, s: np.ndarray, params: TeacherParams, robot: RobotSpec
+    spec: WorldSpec, s: np.ndarray, params: PlannerParams, robot: RobotSpec
 ) -> tuple[np.ndarray, list[Swerve]]:
     """The lateral offset profile along ``s``: a smooth swerve around each obstacle near the line.
 
@@ -265,202 +247,3 @@ def _min_gap(s: np.ndarray, offset: np.ndarray, placed: Sequence, robot: RobotSp
         if near.any():
             gap = min(gap, float(np.min(np.abs(offset[near] - d_o))) - half_d - robot.width / 2)
     return gap
-
-
-@dataclass(frozen=True)
-class ExpertView:
-    """What the teach node last said: whether it asks, and each policy's action (from ``decision``)."""
-
-    stamp: float
-    queried: bool
-    names: tuple[str, ...]
-    actions: tuple[Twist, ...]
-
-
-class TeacherGamepad(Gamepad):
-    """A ``Gamepad`` played by the scripted teacher, reading the sim's ground truth.
-
-    Feed it what the teach node does with ``observe_decision`` (the ``decision`` topic) and
-    ``observe_command`` (``cmd_vel``); every ``read()`` decides anew. ``reason`` says why it holds
-    blue, ``takeovers`` counts how often it took control.
-    """
-
-    def __init__(
-        self,
-        teacher: Teacher,
-        truth: Callable[[], GroundTruth],
-        *,
-        period: float = 0.2,
-        clock: Clock | None = None,
-    ) -> None:
-        self.teacher = teacher
-        self.params = teacher.params
-        self._truth = truth
-        self._period = period
-        self._view: ExpertView | None = None
-        self._command: Twist | None = None
-        self._feed_lock = threading.Lock()
-        self._until = -math.inf
-        self._wrong_since: float | None = None
-        self._green: str | None = None
-        self.reason = ""
-        self.takeovers = 0
-        self.world: SimWorld | None = None  # the world it watches, when made by from_config
-        self._owned_world: SimWorld | None = None
-        super().__init__(clock=clock or (lambda: truth().stamp))
-
-    @classmethod
-    def from_config(cls, config: Config, *, world: SimWorld | None = None) -> TeacherGamepad:
-        """The teacher of ``[teacher]`` watching ``world`` (or a new world of ``[sim]``, closed with it)."""
-        owned = world is None
-        world = world or SimWorld.from_config(config)
-        teacher = Teacher(world.spec, TeacherParams.from_config(config), world.robot)
-        pad = cls(teacher, world.ground_truth, period=world.period, clock=world.clock)
-        pad.world = world
-        pad._owned_world = world if owned else None
-        return pad
-
-    def observe_decision(
-        self,
-        stamp: float,
-        queried: bool,
-        names: Sequence[str],
-        linear: Sequence[float],
-        angular: Sequence[float],
-    ) -> None:
-        """What the teach node decided at ``stamp``: its query flag and every policy's action."""
-        actions = tuple(Twist(float(v), float(w)) for v, w in zip(linear, angular, strict=False))
-        with self._feed_lock:
-            self._view = ExpertView(stamp, bool(queried), tuple(names), actions)
-
-    def observe_command(self, twist: Twist) -> None:
-        """The command the robot executes (``cmd_vel``)."""
-        with self._feed_lock:
-            self._command = twist
-
-    def _open(self) -> None:
-        pass
-
-    def _close(self) -> None:
-        if self._owned_world is not None:
-            self._owned_world.close()
-
-    def _read(self) -> GamepadState:
-        truth = self._truth()
-        now, p = truth.stamp, self.params
-        desired = self.teacher.desired_action(truth)
-        with self._feed_lock:
-            view, command = self._view, self._command
-        if view is not None and view.stamp < now - 1.5 * self._period:
-            view = None  # the teach node went quiet: nothing it said still holds
-        reasons = self._reasons(truth, desired, view, command)
-        lateral, heading = self.teacher.tracking_error(truth)
-        holding = now < self._until
-        recovering = abs(lateral) > p.distance_tol / 2 or abs(heading) > p.heading_tol / 2
-        if reasons or (holding and recovering):
-            if not holding:
-                self.takeovers += 1
-            self._until = max(self._until, now + p.hold) if holding else now + p.hold
-            self.reason = ", ".join(reasons) or self.reason
-        deadman = now < self._until
-        if not deadman:
-            self.reason = ""
-        self._green = self._long_term(desired, view)
-        linear, angular = p.normalised(desired) if deadman and not truth.done else (0.0, 0.0)
-        return GamepadState(
-            stamp=now, linear=linear, angular=angular, deadman=deadman, long_term=self._green is not None
-        )
-
-    def _reasons(
-        self, truth: GroundTruth, desired: Twist, view: ExpertView | None, command: Twist | None
-    ) -> list[str]:
-        p = self.params
-        reasons = []
-        if view is not None and view.queried:
-            reasons.append("asked")
-        lateral, heading = self.teacher.tracking_error(truth)
-        if abs(lateral) > p.distance_tol:
-            reasons.append(f"{lateral:+.2f} m off the path")
-        if abs(heading) > p.heading_tol:
-            reasons.append(f"heading {math.degrees(heading):+.0f} deg off")
-        if truth.clearance < p.min_clearance:
-            reasons.append(f"{truth.clearance:.2f} m from an obstacle")
-        if command is not None and p.difference(command, desired) > p.command_tol:
-            if self._wrong_since is None:
-                self._wrong_since = truth.stamp
-            if truth.stamp - self._wrong_since >= p.patience - 1e-9:
-                reasons.append("wrong command")
-        else:
-            self._wrong_since = None
-        return reasons
-
-    def _long_term(self, desired: Twist, view: ExpertView | None) -> str | None:
-        """The expert to keep with green: the one that agrees with me, while it still does."""
-        if view is None:
-            return None
-        agreeing = [
-            name
-            for name, action in zip(view.names, view.actions, strict=False)
-            if "novice" not in name.lower()
-            and self.params.difference(action, desired) < self.params.agree_tol
-        ]
-        if self._green in agreeing:
-            return self._green
-        return agreeing[0] if len(agreeing) == 1 else None
-
-
-@dataclass(frozen=True)
-class DriveResult:
-    """How a run went: ticks, sim and wall time, RMS and largest distance to the centre line, collisions."""
-
-    ticks: int
-    sim_time: float
-    wall_time: float
-    rms_distance: float
-    max_distance: float
-    min_clearance: float
-    collisions: int
-    done: bool
-
-
-def drive(
-    world: SimWorld,
-    teacher: Teacher,
-    *,
-    max_ticks: int | None = None,
-    on_tick: Callable[[GroundTruth, Scan, Frame, Twist], None] | None = None,
-) -> DriveResult:
-    """Let the teacher alone drive ``world`` in-process until the course is done (or ``max_ticks``).
-
-    Each tick renders the sensors as the robot would see them and passes them with the teacher's
-    action to ``on_tick`` (demonstrations for behavioural cloning). Without ``max_ticks`` it gives
-    up after four times the course's length at the teacher's speed.
-    """
-    if max_ticks is None:
-        max_ticks = int(4 * world.spec.length / (teacher.params.speed * world.period))
-    start = time.perf_counter()
-    distances: list[float] = []
-    clearance, ticks = math.inf, 0
-    truth = world.ground_truth()
-    while not truth.done and ticks < max_ticks:
-        scan, frame = world.scan(), world.image()
-        action = teacher.desired_action(truth)
-        if on_tick is not None:
-            on_tick(truth, scan, frame, action)
-        distances.append(truth.distance)
-        clearance = min(clearance, truth.clearance)
-        world.command = action
-        world.step()
-        ticks += 1
-        truth = world.ground_truth()
-    d = np.asarray(distances or [0.0])
-    return DriveResult(
-        ticks=ticks,
-        sim_time=truth.stamp,
-        wall_time=time.perf_counter() - start,
-        rms_distance=float(np.sqrt(np.mean(d**2))),
-        max_distance=float(np.max(np.abs(d))),
-        min_clearance=clearance,
-        collisions=truth.collisions,
-        done=truth.done,
-    )

@@ -16,7 +16,7 @@ from lira_hw.gamepad_profile import get_profile
 from lira_hw.interfaces import Twist
 from sim.node import SimNode, run_node
 from sim.physics import GroundTruth
-from sim.teacher import Teacher, TeacherParams
+from sim.planner import Planner, PlannerParams
 from sim.world import world_from_config
 
 TOPICS = ("scan", "image", "joy", "odom", "ground_truth", "clock")
@@ -139,7 +139,7 @@ def test_run_node_reads_the_config_and_ends_when_the_course_is_done(bus_config):
         {"sim.world": "line", "sim.seed": 5, "sim.length": 6.0, "sim.lockstep": True}
     )
     spec = world_from_config(config)
-    teacher = Teacher(spec, TeacherParams.from_config(config))
+    teacher = Planner(spec, PlannerParams.from_config(config))
     truths: list[GroundTruth] = []
     with bus.open_session(config) as session:
         cmd = session.publisher("cmd_vel")

@@ -5,11 +5,11 @@ from __future__ import annotations
 import math
 
 import pytest
+from sim.teacher import Teacher, TeacherGamepad, TeacherParams, drive
 
 from lira_hw import config as config_mod
 from lira_hw.interfaces import Twist
 from sim.physics import SimWorld
-from sim.teacher import Teacher, TeacherGamepad, TeacherParams, drive
 from sim.world import QUICK_LENGTH, make_world
 
 NAMES = ("novice", "lidar", "camera")

@@ -19,9 +19,11 @@ from lira_hw import bus, msgs
 from lira_hw.config import Config
 from lira_hw.interfaces import Twist
 from sim.devices import SimBase, SimCamera, SimLidar
+from sim.drive import drive
+from sim.gamepad import TeacherGamepad
 from sim.node import SimNode
 from sim.physics import SimWorld
-from sim.teacher import Teacher, TeacherGamepad, TeacherParams, drive
+from sim.planner import Planner, PlannerParams
 from sim.world import WorldSpec
 
 
@@ -45,7 +47,7 @@ def bench_inprocess(config: Config, ticks: int) -> dict[str, float]:
         start, cpu = time.perf_counter(), time.process_time()
         for _ in range(ticks):
             lidar.read(), camera.read(), base.odometry(), pad.read()
-            action = pad.teacher.desired_action(world.ground_truth())
+            action = pad.planner.desired_action(world.ground_truth())
             base.drive(action.linear, action.angular)
             world.step()
         wall, cpu = time.perf_counter() - start, time.process_time() - cpu
@@ -116,8 +118,8 @@ def run(args: argparse.Namespace, config: Config) -> int:
         world = SimWorld.from_config(config)
         path: list[tuple[float, float]] = []
         with world:
-            teacher = Teacher(world.spec, TeacherParams.from_config(config), world.robot)
-            course = drive(world, teacher, on_tick=lambda truth, *_: path.append((truth.x, truth.y)))
+            planner = Planner(world.spec, PlannerParams.from_config(config), world.robot)
+            course = drive(world, planner, on_tick=lambda truth, *_: path.append((truth.x, truth.y)))
         if args.plot:
             plot_course(world.spec, path, args.plot, f"teacher: RMS {course.rms_distance:.2f} m to the line")
         result |= {

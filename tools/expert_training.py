@@ -11,6 +11,7 @@ world on its own". The label count is the paper's Table I.
 
 from __future__ import annotations
 
+import argparse
 import logging
 import math
 from collections.abc import Callable
@@ -25,7 +26,7 @@ from lira_hw.config import Config
 from lira_hw.interfaces import Twist
 from lira_hw.learning.observation import camera_view, lidar_view
 from lira_hw.learning.policy import GPPolicy, encode_views, train_expert
-from sim.teacher import wrap
+from sim.planner import Planner, PlannerParams, wrap
 
 LOG = logging.getLogger(__name__)
 SENSOR_WORLDS = {"lidar": "forest", "camera": "line"}
@@ -127,26 +128,50 @@ class Avoider:
 
 
 class LineFollower:
-    """The camera expert's demonstrator: the scripted teacher, which takes over when the robot strays."""
+    """The camera expert's demonstrator: pure pursuit of the line, taking over whenever the expert
+    strays (off the line beyond ``teacher.distance_tol``, heading beyond ``teacher.heading_tol_deg``,
+    or a wrong command for ``teacher.patience``), and keeping control for ``teacher.hold`` or until
+    the robot is back near the line. Strict, as behavioural cloning wants; not the novice's user."""
 
     def __init__(self, world, config: Config) -> None:
-        from sim.teacher import TeacherGamepad
-
-        self.pad = TeacherGamepad.from_config(config, world=world)
-
-    @property
-    def takeovers(self) -> int:
-        """Times the teacher took control."""
-        return self.pad.takeovers
+        t = config["teacher"]
+        self.planner = Planner(world.spec, PlannerParams.from_config(config), world.robot)
+        self.distance_tol, self.heading_tol = float(t["distance_tol"]), math.radians(t["heading_tol_deg"])
+        self.command_tol, self.patience, self.hold = (
+            float(t["command_tol"]),
+            float(t["patience"]),
+            float(t["hold"]),
+        )
+        self.min_clearance = float(t["min_clearance"])
+        self.takeovers = 0
+        self._until = -math.inf
+        self._wrong_since: float | None = None
 
     def desired(self, truth) -> Twist:
         """Pure pursuit of the line."""
-        return self.pad.teacher.desired_action(truth)
+        return self.planner.desired_action(truth)
 
     def takes_over(self, truth, executed: Twist, desired: Twist) -> bool:
-        """The teacher's own rule (off the path, heading, wrong command)."""
-        self.pad.observe_command(executed)
-        return self.pad.read().deadman
+        """True while the demonstrator holds the controls."""
+        now = truth.stamp
+        lateral, heading = self.planner.tracking_error(truth)
+        if self.planner.params.difference(executed, desired) <= self.command_tol:
+            self._wrong_since = None
+        elif self._wrong_since is None:
+            self._wrong_since = now
+        strays = (
+            abs(lateral) > self.distance_tol
+            or abs(heading) > self.heading_tol
+            or truth.clearance < self.min_clearance
+            or (self._wrong_since is not None and now - self._wrong_since >= self.patience - 1e-9)
+        )
+        holding = now < self._until
+        recovering = abs(lateral) > self.distance_tol / 2 or abs(heading) > self.heading_tol / 2
+        if strays or (holding and recovering):
+            if not holding:
+                self.takeovers += 1
+            self._until = max(self._until, now + self.hold) if holding else now + self.hold
+        return now < self._until
 
 
 DEMONSTRATORS = {"lidar": Avoider, "camera": LineFollower}
@@ -367,3 +392,19 @@ def train_and_store(
     experts.sort(key=lambda e: e.name)
     save_policy_set(policies, experts, make_novice(experts, config), config)
     return report
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``lira-hw expert``."""
+    parser.add_argument("sensor", choices=tuple(SENSOR_WORLDS), help="the expert to train")
+    parser.add_argument("--policies", metavar="DIR", help="policy set to add it to (default: teach.policies)")
+    parser.add_argument("--world", help="world to train in (default: forest for lidar, line for camera)")
+    parser.add_argument("--seed", type=int, help="world seed (default: sim.seed)")
+
+
+def run(args: argparse.Namespace, config: Config) -> int:
+    """Train the expert and store it; 0 once it drives its world alone."""
+    policies = Path(args.policies or config["teach"]["policies"])
+    report = train_and_store(args.sensor, config, policies, world_name=args.world, seed=args.seed)
+    print(table([report]))
+    return 0 if report.success else 1
