@@ -23,7 +23,8 @@ from lira_hw.errors import LiraError
 COMMANDS: dict[str, tuple[str, str]] = {
     "up": ("lira_hw.nodes.driver", "run the driver node: devices of a backend (hw, sim, mock) onto the bus"),
     "teach": ("lira_hw.nodes.teach", "run LIRA: decide and command the base at 5 Hz, ask the human"),
-    "sim": ("tools.session", "the simulated teaching session: experts, novice, log, summary and plot"),
+    "expert": ("tools.expert_training", "train one expert by demonstration in the simulator (Table I)"),
+    "sim": ("tools.sim_teaching", "the simulated teaching session: experts, novice, log, summary and plot"),
     "record": ("lira_hw.nodes.recorder", "record bus topics to MCAP"),
     "replay": ("lira_hw.nodes.replayer", "republish an MCAP log onto the bus"),
     "log": ("tools.log_info", "inspect an MCAP log"),

@@ -4,7 +4,7 @@
    the line) once, and kept in ``OUT/experts``; their label counts are Table I.
 2. For each strategy (no-expert, averaging, lira) and course seed, a new novice is taught on the
    paper-course by the scripted teacher until it drives the course alone without a collision
-   (``tools.session.teach``); labels by source are Fig. 6, the RMS distance to the centre line of its
+   (``tools.sim_teaching.teach``); labels by source are Fig. 6, the RMS distance to the centre line of its
    final lap alone is Table II.
 3. Each learned novice then drives course layouts it was never taught on (held-out seeds).
 
@@ -38,9 +38,11 @@ from rich.table import Table
 
 from lira_hw.config import Config
 from lira_hw.errors import ExperimentError, LiraError
+from lira_hw.threads import pin_numeric_threads
 
 STRATEGIES = ("no-expert", "averaging", "lira")
 QUICK = {"sim.length": 25.0}
+SEEDS = 10
 QUICK_SEEDS = 2
 HELDOUT_BASE = 1000
 SENSORS = ("lidar", "camera")
@@ -56,7 +58,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``lira-hw experiment``."""
     parser.add_argument("--out", metavar="DIR", default="runs/experiment", help="where results go")
     parser.add_argument(
-        "--seeds", type=int, help=f"course seeds per strategy (default 5; --quick {QUICK_SEEDS})"
+        "--seeds", type=int, help=f"course seeds per strategy (default {SEEDS}; --quick {QUICK_SEEDS})"
     )
     parser.add_argument(
         "--quick", action="store_true", help=f"the 25 m course and {QUICK_SEEDS} seeds, for a first look"
@@ -104,7 +106,7 @@ def _private_bus(config: Config) -> Config:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
-    return config.with_overrides({"bus.port": port, "robot.name": f"experiment{os.getpid()}"})
+    return config.with_overrides({"bus.port": port, "robot.name": f"experiment{os.getpid()}p{port}"})
 
 
 def _in_worker(what: str, fn: Callable[..., Any], *args: Any) -> Any:
@@ -160,7 +162,7 @@ def _run_job(job: Job) -> dict[str, Any]:
 def _teach_run(job: Job, config: Config, run_dir: Path, log: Any) -> dict[str, Any]:
     """The teaching part of a run: taught until the novice drives alone; kept, with the novice."""
     from lira_hw.learning.policy_set import load_policy_set, save_policy_set
-    from tools.session import Session, teach
+    from tools.sim_teaching import TeachingRecord, teach
 
     started = time.monotonic()
     experts = load_policy_set(Path(job.out) / "experts", config).experts
@@ -174,7 +176,7 @@ def _teach_run(job: Job, config: Config, run_dir: Path, log: Any) -> dict[str, A
         console=Console(file=log, width=100),
     )
     save_policy_set(run_dir / "policies", experts, strategy.novice, config)
-    summary = Session(laps=laps).summary(job.strategy)
+    summary = TeachingRecord(laps=laps).summary(job.strategy)
     final = next(lap for lap in reversed(laps) if not lap.teaching)
     result = {
         "key": job.key,
@@ -197,7 +199,11 @@ def _lap_result(lap: Any, seed: int) -> dict[str, Any]:
         "finished": lap.finished,
         "collisions": lap.collisions,
         "rms_distance_m": lap.rms_distance,
-        "wall_time_s": round(lap.wall_time, 1),
+        "max_distance_m": lap.max_distance,
+        "sim_time_s": round(lap.sim_time, 1),
+        "wall_time_s": round(lap.wall_time, 2),
+        "step_timeouts": lap.step_timeouts,
+        "lap": lap_to_json(lap),
     }
 
 
@@ -303,11 +309,12 @@ def experts_ready(
 
 
 def run(args: argparse.Namespace, config: Config) -> int:
-    """The whole experiment (resuming kept runs); 0 when every taught novice drove its course alone."""
+    """The whole experiment (resuming kept runs); 0 once its results are written, whatever they show."""
+    pin_numeric_threads()
     console = Console()
     started = time.monotonic()
     config = config.with_overrides({"sim.world": "paper-course", **(QUICK if args.quick else {})})
-    seeds = args.seeds if args.seeds is not None else (QUICK_SEEDS if args.quick else 5)
+    seeds = args.seeds if args.seeds is not None else (QUICK_SEEDS if args.quick else SEEDS)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     heldout = tuple(HELDOUT_BASE + i for i in range(args.heldout))
@@ -349,7 +356,7 @@ def run(args: argparse.Namespace, config: Config) -> int:
     console.print(f"computed {len(todo)} runs, reused {len(jobs) - len(todo)}; wall time {wall:.0f} s")
     for name, path in files.items():
         console.print(f"{name}: {path}")
-    return 0 if all(results[(j.strategy, j.seed)]["success"] for j in jobs) else 1
+    return 0
 
 
 def _experts_key(out: Path) -> str:

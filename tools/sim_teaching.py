@@ -14,9 +14,10 @@ from __future__ import annotations
 import argparse
 import json
 import time
+from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
@@ -24,9 +25,13 @@ from rich.table import Table
 
 from lira_hw.config import Config
 from lira_hw.errors import PolicyError
-from lira_hw.learning.policy import GPPolicy
+from lira_hw.threads import pin_numeric_threads
+
+if TYPE_CHECKING:  # numpy must load after pin_numeric_threads()
+    from lira_hw.learning.policy import GPPolicy
 
 QUICK = {"sim.length": 25.0}
+REASONS = ("asked", "safety", "stall")  # why the scripted user took the gamepad (sim.gamepad)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -51,8 +56,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 @dataclass
-class Session:
-    """What a session did: the expert reports, the laps, and where it wrote things."""
+class TeachingRecord:
+    """What a simulated teaching session did: the expert reports, the laps, and where it wrote things."""
 
     expert_reports: list[Any] = field(default_factory=list)
     laps: list[Any] = field(default_factory=list)
@@ -63,10 +68,13 @@ class Session:
         """The figures of the session (teaching summed over its laps, driving from the last lap alone)."""
         teaching = [lap for lap in self.laps if lap.teaching]
         final = next((lap for lap in reversed(self.laps) if not lap.teaching), None)
-        labels: dict[str, int] = {}
+        labels: Counter[str] = Counter()
+        interventions: Counter[str] = Counter()
+        corrected: Counter[str] = Counter()
         for lap in teaching:
-            for source, n in lap.labels.items():
-                labels[source] = labels.get(source, 0) + n
+            labels.update(lap.labels)
+            interventions.update(lap.interventions)
+            corrected.update(lap.corrected_ticks)
         return {
             "strategy": strategy,
             "success": bool(final and final.success),
@@ -75,14 +83,35 @@ class Session:
             "teaching_laps": len(teaching),
             "labels_human": labels.get("human", 0),
             "labels_expert": sum(n for s, n in labels.items() if s != "human"),
-            "labels_by_source": labels,
+            "labels_by_source": dict(labels),
+            "interventions": {r: interventions.get(r, 0) for r in REASONS},
+            "interventions_per_lap": [{r: lap.interventions.get(r, 0) for r in REASONS} for lap in teaching],
+            "corrected_ticks": {r: corrected.get(r, 0) for r in REASONS},
             "queries": sum(lap.queries for lap in teaching),
             "query_ticks": sum(lap.query_ticks for lap in teaching),
             "teaching_collisions": sum(lap.collisions for lap in teaching),
+            "laps": [lap_summary(lap) for lap in self.laps],
             "expert_labels_table1": {r.sensor: r.total_labels for r in self.expert_reports},
             "wall_time_s": round(self.wall_time, 1),
             "files": self.files,
         }
+
+
+def lap_summary(lap: Any) -> dict[str, Any]:
+    """One lap's figures: labels, the user's interventions by reason, sim and wall time."""
+    return {
+        "teaching": lap.teaching,
+        "finished": lap.finished,
+        "collisions": lap.collisions,
+        "success": lap.success,
+        "labels": dict(lap.labels),
+        "interventions": {r: lap.interventions.get(r, 0) for r in REASONS},
+        "corrected_ticks": {r: lap.corrected_ticks.get(r, 0) for r in REASONS},
+        "sim_time_s": round(lap.sim_time, 1),
+        "wall_time_s": round(lap.wall_time, 2),
+        "step_timeouts": lap.step_timeouts,
+        "stale_ticks": lap.stale_ticks,
+    }
 
 
 def load_or_train_experts(
@@ -161,6 +190,7 @@ def run(args: argparse.Namespace, config: Config) -> int:
     from tools.expert_training import table
     from tools.plots import plot_laps
 
+    pin_numeric_threads()
     console = Console()
     started = time.monotonic()
     overrides: dict[str, Any] = {"sim.world": "paper-course", **(QUICK if args.quick else {})}
@@ -172,7 +202,7 @@ def run(args: argparse.Namespace, config: Config) -> int:
     out.mkdir(parents=True, exist_ok=True)
     policies = Path(args.policies) if args.policies else out / "experts"
     strategy_name = args.strategy or config["teach"]["strategy"]
-    session = Session()
+    session = TeachingRecord()
 
     console.rule("experts")
     experts, session.expert_reports = load_or_train_experts(
@@ -230,6 +260,12 @@ def _table(summary: dict[str, Any]) -> Table:
         ("labels from the experts", summary["labels_expert"]),
         ("labels by source", ", ".join(f"{k} {v}" for k, v in sorted(summary["labels_by_source"].items()))),
         ("queries (ticks asking)", f"{summary['queries']} ({summary['query_ticks']})"),
+        (
+            "the user stepped in (ticks)",
+            ", ".join(
+                f"{r} {n} ({summary['corrected_ticks'][r]})" for r, n in summary["interventions"].items()
+            ),
+        ),
         ("collisions while teaching", summary["teaching_collisions"]),
         ("wall time", f"{summary['wall_time_s']:.0f} s"),
         *((k.replace("_", " "), v) for k, v in summary["files"].items()),
