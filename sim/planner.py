@@ -185,7 +185,7 @@ def plan_offsets(
     clearance.
     """
     offset = np.zeros_like(s)
-    placed = [_footprint(spec, o) for o in spec.obstacles]
+    placed = [line_footprint(spec, o) for o in spec.obstacles]
     chosen: list[tuple[np.ndarray, np.ndarray, float, float, float, float]] = []
     for s_o, d_o, half_s, half_d in placed:
         need = half_d + robot.width / 2 + params.clearance
@@ -215,8 +215,8 @@ def plan_offsets(
     return offset, swerves
 
 
-def _footprint(spec: WorldSpec, o: Obstacle) -> tuple[float, float, float, float]:
-    """An obstacle in line coordinates: progress, signed offset, half extents along and across."""
+def line_footprint(spec: WorldSpec, o: Obstacle) -> tuple[float, float, float, float]:
+    """An obstacle in line coordinates: progress, signed offset, half extents along and across [m]."""
     proj = spec.line.project(o.x, o.y)
     if o.shape == "cylinder":
         return proj.progress, proj.distance, o.width / 2, o.width / 2

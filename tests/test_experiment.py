@@ -48,7 +48,7 @@ def test_experiment_writes_the_tables_and_resumes_without_recomputing(bus_config
 
     runs = {p.stem: json.loads(p.read_text()) for p in (out / "runs").glob("*.json")}
     assert set(runs) == {"no-expert-seed0", "lira-seed0"}
-    assert rc == (0 if all(r["success"] for r in runs.values()) else 1)
+    assert rc == 0  # results written: whether every novice learnt is a result, not a failure
     for r in runs.values():
         assert r["labels_human"] + r["labels_expert"] == sum(r["labels_by_source"].values())
         assert r["teaching_laps"] >= 1
@@ -68,6 +68,11 @@ def test_experiment_writes_the_tables_and_resumes_without_recomputing(bus_config
     for figure in ("350", "455", "0.23 / 0.29 / 0.33", "0.18 / 0.23 / 0.28", "Held-out"):
         assert figure in md
     assert "no numbers" in md  # Fig. 6 has no figures in the paper: said, not invented
+    for r in runs.values():  # every intervention of the scripted user, with its reason
+        assert set(r["interventions"]) == {"asked", "safety", "stall"}
+        assert sum(lap["interventions"]["asked"] for lap in r["laps"]) == r["interventions"]["asked"]
+        assert all(lap["step_timeouts"] == 0 for lap in r["laps"])  # lockstep never stepped on a timeout
+    assert "Who stepped in, and why" in md and "Lockstep periods stepped without" in md
     human = (runs["lira-seed0"]["labels_human"], runs["no-expert-seed0"]["labels_human"])
     verdict = "yes" if human[0] < human[1] else "no"
     assert f"Does LIRA need fewer human labels than No Expert? **{verdict}**" in md
@@ -84,11 +89,11 @@ def test_experiment_writes_the_tables_and_resumes_without_recomputing(bus_config
     ]
     teach = {r["strategy"]: r for r in rows if r["kind"] == "teach"}
     assert int(teach["no-expert"]["labels_human"]) == runs["no-expert-seed0"]["labels_human"]
-    for png in ("human_labels.png", "trajectories.png"):
+    for png in ("human_labels.png", "offsets.png", "trajectories.png"):
         assert (out / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
     kept = {p: p.stat().st_mtime_ns for p in [*(out / "runs").glob("*.json"), out / "experts.json"]}
-    assert cli.main(_argv(bus_config, out, "--workers", "1")) == rc
+    assert cli.main(_argv(bus_config, out, "--workers", "1")) == 0
     second = capsys.readouterr().out
     assert "experts loaded" in second
     assert "computed 0 runs, reused 2" in second
@@ -128,13 +133,15 @@ def test_a_kept_lap_comes_back_as_the_same_lap():
 
 
 def test_findings_compare_lira_with_the_baselines_on_the_same_seeds():
-    def run(strategy, seed, human, rms):
+    def run(strategy, seed, human, rms, expert=0):
         return {
             "strategy": strategy,
             "seed": seed,
             "labels_human": human,
+            "labels_expert": expert,
             "rms_distance_m": rms,
             "success": True,
+            "heldout": [{"success": True}, {"success": seed == 0}],
         }
 
     runs = [
@@ -143,10 +150,19 @@ def test_findings_compare_lira_with_the_baselines_on_the_same_seeds():
         run("averaging", 0, 50, 0.10),
         run("averaging", 1, 60, 0.30),
         run("averaging", 2, 60, 0.01),  # no LIRA run on seed 2: not compared
-        run("lira", 0, 120, 0.15),
-        run("lira", 1, 140, 0.22),
+        run("lira", 0, 120, 0.15, expert=40),
+        run("lira", 1, 140, 0.22, expert=60),
     ]
     lines = experiment.findings(experiment.by_strategy(runs, experiment.STRATEGIES))
-    assert "fewer human labels than No Expert? **yes**: mean 130 vs 200; lower on 1 of 2 seeds" in lines[0]
-    assert "lower RMS distance than Expert Averaging? **yes**: mean 0.185 vs 0.2; lower on 1 of 2" in lines[1]
-    assert "No Expert 2/2, Expert Averaging 3/3, LIRA 2/2" in lines[2]
+    assert (
+        "fewer human labels than No Expert? **yes**: mean 130 vs 200 (ratio 0.65); lower on 1 of 2"
+        in lines[0]
+    )
+    assert (
+        "fewer human labels than Expert Averaging? **no**: mean 130 vs 55 (ratio 2.36); lower on 0 of 2"
+        in lines[1]
+    )
+    assert "lower RMS distance than Expert Averaging? **yes**: mean 0.185 vs 0.2" in lines[3]
+    assert "experts: 28% (100 of 360)" in lines[4]
+    assert "No Expert 2/2, Expert Averaging 3/3, LIRA 2/2" in lines[5]
+    assert "No Expert 3/4, Expert Averaging 4/6, LIRA 3/4" in lines[6]

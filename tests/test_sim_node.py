@@ -10,6 +10,7 @@ from collections import defaultdict
 from typing import Any
 
 import pytest
+from conftest import wait_for
 
 from lira_hw import bus, msgs
 from lira_hw.gamepad_profile import get_profile
@@ -74,10 +75,10 @@ def wavy(t: float) -> Twist:
     return Twist(0.15, math.sin(t))
 
 
-def query_at_tick_3(t: float) -> Any:
+def query_from_tick_3(t: float) -> Any:
     return msgs.decision_msg(
         t,
-        queried=round(t / 0.2) == 3,
+        queried=3 <= round(t / 0.2) <= 6,
         policy_names=["novice", "lidar", "camera"],
         policy_linear=[0.0, 0.0, 0.0],
         policy_angular=[0.0, 1.0, -1.0],
@@ -90,7 +91,7 @@ def course(bus_config):
 
 
 def test_lockstep_publishes_every_sensor_then_the_clock_and_steps_on_cmd_vel(course):
-    node, seen = run(course, wavy, decide=query_at_tick_3, check_presence=True)
+    node, seen = run(course, wavy, decide=query_from_tick_3, check_presence=True)
     assert node.ticks == 20 and node.timeouts == 0
     clocks = [msgs.seconds(m.clock) for m in seen["clock"]]
     assert clocks[-21:] == pytest.approx([0.2 * k for k in range(21)], abs=1e-9)
@@ -102,18 +103,18 @@ def test_lockstep_publishes_every_sensor_then_the_clock_and_steps_on_cmd_vel(cou
     # the wheels did what cmd_vel said: odometry integrates sin(t) turning at 0.15 m/s
     odom = msgs.msg_to_odometry(seen["odom"][-1])
     assert odom.linear == pytest.approx(0.15) and odom.angular == pytest.approx(math.sin(3.8))
-    # the teacher answered the query of tick 3 by holding blue and steering, at tick 4
+    # the teacher answered the query standing from tick 3 after its reaction time (0.4 s), at tick 5
     profile = get_profile(course["gamepad"]["profile"])
     joy = {
         round(msgs.stamp_of(m) / 0.2): profile.decode(tuple(m.axes), tuple(m.buttons), 0.0)
         for m in seen["joy"]
     }
-    assert not joy[3].deadman and joy[4].deadman and joy[4].active
+    assert not joy[4].deadman and joy[5].deadman and joy[5].active
 
 
 def test_same_seed_repeats_over_the_bus_bit_for_bit_another_seed_differs(course):
     def record(config):
-        node, seen = run(config, wavy, decide=query_at_tick_3)
+        node, seen = run(config, wavy, decide=query_from_tick_3)
         assert node.timeouts == 0
         tail = lambda name: [msgs.encode(m) for m in seen[name]][-21:]  # noqa: E731
         return {name: tail(name) for name in ("scan", "image", "joy", "odom", "ground_truth")}
@@ -131,6 +132,26 @@ def test_without_cmd_vel_it_steps_after_the_timeout_and_the_watchdog_stops_the_b
     xs = [truth_of(m).x for m in seen["ground_truth"]][-13:]
     # commands at ticks 0-2 (t = 0.4 s last), stopped once older than 0.5 s: at t = 0.9 s or 0.92 s
     assert 0.2 * 0.9 - 1e-9 <= xs[-1] <= 0.2 * 0.92 + 1e-9
+    assert xs[-1] == xs[-4] > xs[2]
+
+
+def test_a_teach_node_that_is_alive_is_waited_for_however_slow_a_dead_one_is_not(course):
+    config = course.with_overrides({"sim.step_timeout": 0.05, "base.cmd_timeout": 0.5})
+    node = SimNode(config, gamepad="none")
+    with bus.open_session(config) as session:
+        teach = session.presence("teach")
+        ctl = Controller(session, lambda t: Twist(0.2, 0.0), decide=query_from_tick_3, skip=set(range(3, 30)))
+        ctl.ready.set()
+        thread = node.start(max_ticks=12)
+        # silent from tick 3 on, but alive: the simulator waits, many step timeouts long
+        assert wait_for(lambda: node.slow_ticks >= 5, timeout=60)
+        assert node.ticks == 3 and node.timeouts == 0
+        teach.withdraw()  # the teach node dies: the simulator steps on, the watchdog stops the base
+        thread.join(timeout=60)
+        assert not thread.is_alive()
+        assert wait_for(lambda: len(ctl.seen["ground_truth"]) >= 13)
+    assert node.ticks == 12 and node.timeouts == 9
+    xs = [truth_of(m).x for m in ctl.seen["ground_truth"]]
     assert xs[-1] == xs[-4] > xs[2]
 
 

@@ -15,6 +15,7 @@ resumes where it stopped; runs are spread over worker processes, each with its o
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import faulthandler
 import hashlib
@@ -25,8 +26,8 @@ import signal
 import socket
 import statistics
 import time
-from collections.abc import Callable, Iterable, Mapping, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
+from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass
 from multiprocessing import get_context
 from pathlib import Path
@@ -47,6 +48,7 @@ QUICK_SEEDS = 2
 HELDOUT_BASE = 1000
 SENSORS = ("lidar", "camera")
 LABEL_SOURCES = ("human", "expert:lidar", "expert:camera", "average")
+REASONS = ("asked", "safety", "stall")  # why the scripted user stepped in (sim.gamepad)
 # The paper's figures (simulation column), shown beside ours.
 PAPER_TABLE1 = {"lidar": 350, "camera": 455}
 PAPER_TABLE2 = {"no-expert": (0.23, 0.29, 0.33), "averaging": (0.22, 0.28, 0.43), "lira": (0.18, 0.23, 0.28)}
@@ -70,6 +72,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--laps", type=int, default=8, help="teaching laps per run at most (default 8)")
     parser.add_argument(
         "--workers", type=int, default=min(2, os.cpu_count() or 1), help="worker processes (1: in this one)"
+    )
+    parser.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="spread the runs over the Dask distributed cluster at ADDRESS (extra 'dask'; its workers "
+        "need lira-hw installed and OUT on a file system they share)",
     )
     parser.add_argument("--retrain", action="store_true", help="train the experts even if some are stored")
     parser.add_argument("--record", action="store_true", help="write an MCAP log of every lap")
@@ -274,7 +282,7 @@ def _train_expert_job(sensor: str, sections: dict[str, dict[str, Any]], where: s
 
 
 def experts_ready(
-    config: Config, out: Path, *, retrain: bool, pool: ProcessPoolExecutor | None, say: Callable[[str], None]
+    config: Config, out: Path, *, retrain: bool, pool: Executor | None, say: Callable[[str], None]
 ) -> list[dict[str, Any]]:
     """Both experts in ``OUT/experts`` (trained now if missing or from other settings); Table I rows."""
     from lira_hw.learning.policy import make_novice
@@ -319,8 +327,8 @@ def run(args: argparse.Namespace, config: Config) -> int:
     out.mkdir(parents=True, exist_ok=True)
     heldout = tuple(HELDOUT_BASE + i for i in range(args.heldout))
     workers = max(1, args.workers)
-    ctx = get_context("spawn")
-    with ProcessPoolExecutor(workers, mp_context=ctx) if workers > 1 else _NoPool() as pool:
+    where = f"the Dask cluster at {args.scheduler}" if args.scheduler else f"{workers} worker(s)"
+    with executor(args.scheduler, workers) as pool:
         console.rule("experts (Table I)")
         with console.status("experts: loading, or training both by demonstration (minutes)"):
             experts = experts_ready(config, out, retrain=args.retrain, pool=pool, say=console.print)
@@ -339,15 +347,14 @@ def run(args: argparse.Namespace, config: Config) -> int:
                 results[(job.strategy, job.seed)] = kept
         todo = [j for j in jobs if (j.strategy, j.seed) not in results]
         length = config["sim"]["length"] or "120"
-        console.rule(f"teaching: {len(jobs)} runs on the {length} m paper-course, {workers} worker(s)")
+        console.rule(f"teaching: {len(jobs)} runs on the {length} m paper-course, {where}")
         console.print(f"reused {len(results)} kept runs, computing {len(todo)}")
         stage = time.monotonic()
         _run_jobs(todo, pool, results, console)
         if todo:
             busy = sum(results[(j.strategy, j.seed)]["wall_time_s"] for j in todo)
             console.print(
-                f"teaching stage: {time.monotonic() - stage:.0f} s wall for {busy:.0f} s of runs "
-                f"on {workers} worker(s)"
+                f"teaching stage: {time.monotonic() - stage:.0f} s wall for {busy:.0f} s of runs on {where}"
             )
     runs = [results[(j.strategy, j.seed)] for j in jobs]
     files = write_results(out, config, experts, runs, args.strategies)
@@ -369,19 +376,31 @@ def _experts_key(out: Path) -> str:
         return ""
 
 
-class _NoPool:
-    """Stands in for the process pool when everything runs in this process."""
-
-    def __enter__(self) -> None:
-        return None
-
-    def __exit__(self, *exc: object) -> None:
-        return None
+@contextlib.contextmanager
+def executor(scheduler: str | None, workers: int) -> Iterator[Executor | None]:
+    """Where the runs go: the Dask distributed cluster at ``scheduler``, else ``workers`` local worker
+    processes (spawned, each with a bus of its own), or None for this process alone."""
+    if scheduler:
+        try:
+            from distributed import Client
+        except ImportError:
+            raise LiraError("--scheduler needs Dask: pip install 'lira-hw[dask]'") from None
+        try:
+            client = Client(scheduler, timeout=10)
+        except OSError as exc:
+            raise LiraError(f"no Dask scheduler at {scheduler}: {exc}") from None
+        with client:
+            yield client.get_executor(pure=False)  # the same job twice is two runs, never one
+    elif workers > 1:
+        with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
+            yield pool
+    else:
+        yield None
 
 
 def _run_jobs(
     todo: Sequence[Job],
-    pool: ProcessPoolExecutor | None,
+    pool: Executor | None,
     results: dict[tuple[str, int], dict[str, Any]],
     console: Console,
 ) -> None:
@@ -536,15 +555,17 @@ def write_results(
     runs: Sequence[Mapping[str, Any]],
     strategies: Sequence[str],
 ) -> dict[str, Path]:
-    """results.md, results.csv, the Fig. 6 box plot and the trajectory plot; their paths by name."""
+    """results.md, results.csv, the Fig. 6 box plot, the offset and the trajectory plots; their paths."""
     from sim.world import world_from_config
-    from tools.plots import plot_label_boxes, plot_laps
+    from tools.laps import OFF_COURSE
+    from tools.plots import plot_label_boxes, plot_laps, plot_offsets
 
     groups = by_strategy(runs, strategies)
     files = {
         "results_md": out / "results.md",
         "results_csv": out / "results.csv",
         "human_labels_png": out / "human_labels.png",
+        "offsets_png": out / "offsets.png",
         "trajectories_png": out / "trajectories.png",
     }
     plot_label_boxes(
@@ -552,14 +573,28 @@ def write_results(
         files["human_labels_png"],
     )
     first = min(r["seed"] for r in runs) if runs else 0
-    shown = [(s, r) for s, g in groups.items() for r in g if r["seed"] == first]
+    shown = {
+        PAPER_NAMES.get(s, s): lap_from_json(r["final_lap"])
+        for s, g in groups.items()
+        for r in g
+        if r["seed"] == first
+    }
     if shown:
+        spec = world_from_config(config.with_overrides({"sim.seed": first}))
+        plot_offsets(
+            spec,
+            shown,
+            files["offsets_png"],
+            limit=OFF_COURSE,
+            title=f"each strategy's final lap alone on seed {first}: offset from the centre line "
+            f"(dotted: off the course at {OFF_COURSE} m)",
+        )
         plot_laps(
-            world_from_config(config.with_overrides({"sim.seed": first})),
-            [lap_from_json(r["final_lap"]) for _, r in shown],
+            spec,
+            list(shown.values()),
             files["trajectories_png"],
-            title=f"the learned novices alone on seed {first}, left to right: "
-            + ", ".join(PAPER_NAMES.get(s, s) for s, _ in shown),
+            title=f"the learned novices alone on seed {first}",
+            names=list(shown),
         )
     _write_csv(files["results_csv"], runs)
     files["results_md"].write_text(_results_md(experts, groups, runs))
@@ -625,12 +660,15 @@ def _write_csv(path: Path, runs: Sequence[Mapping[str, Any]]) -> None:
 
 
 def findings(groups: Mapping[str, Sequence[Mapping[str, Any]]]) -> list[str]:
-    """The paper's two claims checked on the same seeds: LIRA needs fewer human labels than No Expert,
-    and its policy keeps closer to the centre line (lower mean RMS) than Averaging's."""
+    """The paper's claims checked on the same seeds, each with its numbers, whichever way it came out:
+    LIRA needs fewer human labels than No Expert (Fig. 6) and keeps closer to the centre line than
+    the baselines (Table II), and how much of its teaching the experts did."""
     by_seed = {s: {r["seed"]: r for r in runs} for s, runs in groups.items()}
     lines = []
     for other, field, what in (
         ("no-expert", "labels_human", "need fewer human labels than No Expert"),
+        ("averaging", "labels_human", "need fewer human labels than Expert Averaging"),
+        ("no-expert", "rms_distance_m", "keep a lower RMS distance than No Expert"),
         ("averaging", "rms_distance_m", "keep a lower RMS distance than Expert Averaging"),
     ):
         if "lira" not in by_seed or other not in by_seed:
@@ -644,8 +682,15 @@ def findings(groups: Mapping[str, Sequence[Mapping[str, Any]]]) -> list[str]:
         mean_ours, mean_theirs = statistics.fmean(ours), statistics.fmean(theirs)
         verdict = "yes" if mean_ours < mean_theirs else "no"
         lines.append(
-            f"- Does LIRA {what}? **{verdict}**: mean {mean_ours:.3g} vs {mean_theirs:.3g}; "
-            f"lower on {wins} of {len(seeds)} seeds."
+            f"- Does LIRA {what}? **{verdict}**: mean {mean_ours:.3g} vs {mean_theirs:.3g} "
+            f"(ratio {mean_ours / mean_theirs:.2f}); lower on {wins} of {len(seeds)} seeds."
+        )
+    if groups.get("lira"):
+        expert = sum(r["labels_expert"] for r in groups["lira"])
+        total = expert + sum(r["labels_human"] for r in groups["lira"])
+        lines.append(
+            f"- Share of LIRA's labels given by the experts: {expert / max(total, 1):.0%} "
+            f"({expert} of {total})."
         )
     ok = {s: sum(r["success"] for r in runs) for s, runs in groups.items()}
     lines.append(
@@ -653,7 +698,72 @@ def findings(groups: Mapping[str, Sequence[Mapping[str, Any]]]) -> list[str]:
         + ", ".join(f"{PAPER_NAMES.get(s, s)} {n}/{len(groups[s])}" for s, n in ok.items())
         + " (a run that hit the limit is counted with the labels it took and its last lap alone)."
     )
+    held = {s: [h for r in runs for h in r["heldout"]] for s, runs in groups.items()}
+    lines.append(
+        "- Held-out layouts driven alone without a collision: "
+        + ", ".join(
+            f"{PAPER_NAMES.get(s, s)} {sum(h['success'] for h in laps)}/{len(laps)}"
+            for s, laps in held.items()
+        )
+        + "."
+    )
     return lines
+
+
+IV_HEADER = (
+    "Strategy",
+    "asked",
+    "safety",
+    "stall",
+    "asked share",
+    "per teaching lap (asked / safety / stall)",
+    "ticks held (asked / safety / stall)",
+    "queries",
+)
+
+
+def interventions_table(groups: Mapping[str, Sequence[Mapping[str, Any]]]) -> list[list[str]]:
+    """Rows: the scripted user's interventions by reason, summed over each strategy's runs."""
+    rows = []
+    for s, runs in groups.items():
+        counts = {r: sum(run["interventions"].get(r, 0) for run in runs) for r in REASONS}
+        ticks = {r: sum(run["corrected_ticks"].get(r, 0) for run in runs) for r in REASONS}
+        laps = max(1, sum(run["teaching_laps"] for run in runs))
+        total = sum(counts.values())
+        rows.append(
+            [
+                PAPER_NAMES.get(s, s),
+                *(str(counts[r]) for r in REASONS),
+                f"{counts['asked'] / max(total, 1):.0%}",
+                " / ".join(f"{counts[r] / laps:.1f}" for r in REASONS),
+                " / ".join(str(ticks[r]) for r in REASONS),
+                str(sum(run["queries"] for run in runs)),
+            ]
+        )
+    return rows
+
+
+def _all_laps(runs: Sequence[Mapping[str, Any]]) -> list[Mapping[str, Any]]:
+    """Every lap driven: teaching, alone and held-out, with its sim and wall time."""
+    return [lap for r in runs for lap in (*r.get("laps", ()), *r["heldout"]) if lap.get("sim_time_s")]
+
+
+def timing_lines(runs: Sequence[Mapping[str, Any]]) -> list[str]:
+    """How long the runs took, and how even the laps were (wall time per simulated second)."""
+    laps = _all_laps(runs)
+    if not laps:
+        return ["- No lap timings kept."]
+    rates = sorted(lap["wall_time_s"] / lap["sim_time_s"] for lap in laps)
+    median = statistics.median(rates)
+    walls = [r["wall_time_s"] for r in runs]
+    return [
+        f"- {len(runs)} runs, {statistics.fmean(walls):.0f} s wall each on average "
+        f"({min(walls):.0f}-{max(walls):.0f} s), {sum(walls) / 60:.0f} min of runs in all.",
+        f"- {len(laps)} laps: median {1000 * median:.1f} ms of wall time per simulated second; the slowest "
+        f"{1000 * rates[-1]:.1f} ms ({rates[-1] / median:.1f}x the median).",
+        f"- Lockstep periods stepped without the teach node's answer: "
+        f"{sum(lap.get('step_timeouts', 0) for lap in laps)}.",
+    ]
 
 
 def _results_md(
@@ -705,6 +815,7 @@ def print_tables(
         ("Fig. 6: labels while teaching", F6_HEADER, fig6(groups)),
         ("Table II: RMS distance to the centre line", T2_HEADER, table2(groups)),
         ("held-out courses", HO_HEADER, heldout_table(groups)),
+        ("the user stepped in", IV_HEADER, interventions_table(groups)),
     ):
         t = Table(*header, title=title)
         for row in rows:

@@ -27,33 +27,48 @@ def _pyplot() -> Any:
     return plt
 
 
+def _obstacle_patch(o: Any) -> Any:
+    """An obstacle's footprint to scale: a rotated rectangle, or a circle for a cylinder."""
+    plt = _pyplot()
+    if o.shape == "cylinder":
+        return plt.Circle((o.x, o.y), o.width / 2, color="black", zorder=2)
+    c, s = np.cos(o.yaw), np.sin(o.yaw)
+    corner = (o.x - c * o.length / 2 + s * o.width / 2, o.y - s * o.length / 2 - c * o.width / 2)
+    return plt.Rectangle(corner, o.length, o.width, angle=float(np.degrees(o.yaw)), color="black", zorder=2)
+
+
 def _course(ax: Any, spec: Any) -> None:
-    """The centre line and the obstacles of a world spec."""
+    """The centre line and the obstacles of a world spec, to scale."""
     centre = np.array(spec.centre)
-    ax.plot(centre[:, 0], centre[:, 1], color="#cccccc", lw=4, zorder=1, label="centre line")
+    ax.plot(centre[:, 0], centre[:, 1], color="#cccccc", lw=1.5, zorder=1, label="centre line")
     for o in spec.obstacles:
-        ax.add_patch(_pyplot().Circle((o.x, o.y), o.radius, color="black", zorder=2, label="_obstacle"))
+        ax.add_patch(_obstacle_patch(o))
     ax.set_aspect("equal")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
 
 
-def plot_laps(spec: Any, laps: Sequence[Any], path: Path, title: str = "") -> Path:
-    """One panel per lap: the trajectory over the course, each tick coloured by who was in control."""
+def _by_source(ax: Any, x: np.ndarray, y: np.ndarray, sources: Sequence[str], size: float = 4) -> None:
+    """Points coloured by who drove, with a legend entry per source present."""
+    for source, colour in SOURCE_COLOURS.items():
+        mask = np.array([s == source for s in sources], dtype=bool)
+        if mask.any():
+            ax.scatter(x[mask], y[mask], s=size, color=colour, zorder=3, label=source, linewidths=0)
+
+
+def plot_laps(spec: Any, laps: Sequence[Any], path: Path, title: str = "", names: Sequence[str] = ()) -> Path:
+    """One panel per lap: the trajectory over the course (obstacles to scale), each tick coloured by
+    who was in control; ``names`` head the panels."""
     plt = _pyplot()
     centre = np.array(spec.centre)
     width, height = np.ptp(centre[:, 0]) + 2.0, np.ptp(centre[:, 1]) + 2.0
     panel = (12.0, float(np.clip(12.0 * height / width, 2.5, 10.0)) + 1.0)
     fig, axes = plt.subplots(len(laps), 1, figsize=(panel[0], panel[1] * len(laps)), squeeze=False)
-    for ax, lap in zip(axes[:, 0], laps, strict=True):
+    for i, (ax, lap) in enumerate(zip(axes[:, 0], laps, strict=True)):
         _course(ax, spec)
         xy = np.array([(t.x, t.y) for t in lap.ticks]) if lap.ticks else np.zeros((0, 2))
-        sources = [t.source for t in lap.ticks]
-        for source, colour in SOURCE_COLOURS.items():
-            mask = np.array([s == source for s in sources], dtype=bool)
-            if mask.any():
-                ax.scatter(xy[mask, 0], xy[mask, 1], s=4, color=colour, zorder=3, label=source)
-        kind = "teaching" if lap.teaching else "novice alone"
+        _by_source(ax, xy[:, 0], xy[:, 1], [t.source for t in lap.ticks])
+        kind = (f"{names[i]}: " if i < len(names) else "") + ("teaching" if lap.teaching else "novice alone")
         ax.set_title(
             f"{kind}: {'finished' if lap.finished else 'not finished'}, {lap.collisions} collisions, "
             f"RMS {lap.rms_distance:.3f} m"
@@ -79,6 +94,47 @@ def plot_label_boxes(labels: Mapping[str, Sequence[float]], path: Path, ylabel: 
         ax.scatter(np.full(len(labels[name]), i), labels[name], s=12, color="#1f77b4", zorder=3)
     ax.set_ylabel(ylabel)
     ax.grid(axis="y", alpha=0.3)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_offsets(
+    spec: Any, laps: Mapping[str, Any], path: Path, *, limit: float | None = None, title: str = ""
+) -> Path:
+    """One panel per named lap: the signed distance to the centre line against the distance along the
+    course, each tick coloured by who drove, every obstacle a band where it stands (to scale)."""
+    from sim.planner import line_footprint
+
+    plt = _pyplot()
+    fig, axes = plt.subplots(len(laps), 1, figsize=(14, 2.6 * len(laps)), squeeze=False, sharex=True)
+    for ax, (name, lap) in zip(axes[:, 0], laps.items(), strict=True):
+        for o in spec.obstacles:
+            s_o, d_o, half_s, half_d = line_footprint(spec, o)
+            ax.add_patch(
+                plt.Rectangle((s_o - half_s, d_o - half_d), 2 * half_s, 2 * half_d, color="black", alpha=0.8)
+            )
+        ax.axhline(0.0, color="#cccccc", lw=1, zorder=1)
+        if limit is not None:
+            for sign in (-1, 1):
+                ax.axhline(sign * limit, color="#d62728", lw=0.8, ls=":", zorder=1)
+        s = np.array([t.progress for t in lap.ticks])
+        d = np.array([t.distance for t in lap.ticks])
+        _by_source(ax, s, d, [t.source for t in lap.ticks], size=3)
+        ax.set_ylabel("offset [m]")
+        ax.set_ylim(-1.0, 1.0)
+        ax.set_title(
+            f"{name}: {'finished' if lap.finished else 'not finished'}, {lap.collisions} collisions, "
+            f"RMS {lap.rms_distance:.3f} m",
+            fontsize=10,
+        )
+        ax.legend(loc="upper right", fontsize=7, markerscale=3, ncol=6)
+    axes[-1, 0].set_xlabel("distance along the course [m]")
+    axes[-1, 0].set_xlim(0.0, spec.length)
+    if title:
+        fig.suptitle(title)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
