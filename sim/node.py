@@ -161,6 +161,7 @@ class SimNode:
         session.subscribe("decision", self._on_decision)
         session.subscribe("leds", self._on_leds)
         period, start, waiting = self.world.period, time.monotonic(), False
+        offered: tuple[int, int] | None = None  # cmd_vel and decisions counted when tick 0 was first offered
         while not self.stop_event.is_set():
             t = self.world.clock()
             self.truth = self.world.ground_truth()
@@ -172,7 +173,10 @@ class SimNode:
                 state = self.gamepad.read()
                 axes, buttons = (state.axes, state.buttons) if state.axes else self.profile.encode(state)
                 joy.put(msgs.joy_to_msg(t, axes, buttons))
-            seen_cmd, seen_decision = self._cmd.count, self._decision.count
+            if offered is None or self.ticks > 0:
+                offered = (self._cmd.count, self._decision.count)
+            # an answer to any offer of tick 0 counts: the controller answers each clock only once
+            seen_cmd, seen_decision = offered
             pubs["clock"].put(msgs.clock_msg(t))
             if self.truth.done or (max_ticks is not None and self.ticks >= max_ticks):
                 break

@@ -56,6 +56,23 @@ def _by_source(ax: Any, x: np.ndarray, y: np.ndarray, sources: Sequence[str], si
             ax.scatter(x[mask], y[mask], s=size, color=colour, zorder=3, label=source, linewidths=0)
 
 
+def _save(fig: Any, path: Path, title: str = "") -> Path:
+    """Title, lay out, write the PNG (its folder made if need be) and close the figure."""
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    _pyplot().close(fig)
+    return path
+
+
+def _lap_title(name: str, lap: Any) -> str:
+    """What a lap panel says: whose lap, whether it finished, collisions, RMS distance to the line."""
+    finished = "finished" if lap.finished else "not finished"
+    return f"{name}: {finished}, {lap.collisions} collisions, RMS {lap.rms_distance:.3f} m"
+
+
 def plot_laps(spec: Any, laps: Sequence[Any], path: Path, title: str = "", names: Sequence[str] = ()) -> Path:
     """One panel per lap: the trajectory over the course (obstacles to scale), each tick coloured by
     who was in control; ``names`` head the panels."""
@@ -69,18 +86,9 @@ def plot_laps(spec: Any, laps: Sequence[Any], path: Path, title: str = "", names
         xy = np.array([(t.x, t.y) for t in lap.ticks]) if lap.ticks else np.zeros((0, 2))
         _by_source(ax, xy[:, 0], xy[:, 1], [t.source for t in lap.ticks])
         kind = (f"{names[i]}: " if i < len(names) else "") + ("teaching" if lap.teaching else "novice alone")
-        ax.set_title(
-            f"{kind}: {'finished' if lap.finished else 'not finished'}, {lap.collisions} collisions, "
-            f"RMS {lap.rms_distance:.3f} m"
-        )
+        ax.set_title(_lap_title(kind, lap))
         ax.legend(loc="best", fontsize=8, markerscale=3)
-    if title:
-        fig.suptitle(title)
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path, title)
 
 
 def plot_label_boxes(labels: Mapping[str, Sequence[float]], path: Path, ylabel: str = "human labels") -> Path:
@@ -94,11 +102,7 @@ def plot_label_boxes(labels: Mapping[str, Sequence[float]], path: Path, ylabel: 
         ax.scatter(np.full(len(labels[name]), i), labels[name], s=12, color="#1f77b4", zorder=3)
     ax.set_ylabel(ylabel)
     ax.grid(axis="y", alpha=0.3)
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def plot_offsets(
@@ -125,18 +129,8 @@ def plot_offsets(
         _by_source(ax, s, d, [t.source for t in lap.ticks], size=3)
         ax.set_ylabel("offset [m]")
         ax.set_ylim(-1.0, 1.0)
-        ax.set_title(
-            f"{name}: {'finished' if lap.finished else 'not finished'}, {lap.collisions} collisions, "
-            f"RMS {lap.rms_distance:.3f} m",
-            fontsize=10,
-        )
+        ax.set_title(_lap_title(name, lap), fontsize=10)
         ax.legend(loc="upper right", fontsize=7, markerscale=3, ncol=6)
     axes[-1, 0].set_xlabel("distance along the course [m]")
     axes[-1, 0].set_xlim(0.0, spec.length)
-    if title:
-        fig.suptitle(title)
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path, title)
