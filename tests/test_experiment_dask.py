@@ -1,7 +1,8 @@
 """``lira-hw experiment --scheduler``: runs spread over a Dask cluster give the labels local workers give.
 
-A tiny setting (10 m courses, one obstacle, one teaching lap, no held-out laps) keeps it short; the
-Dask side reuses the experts the local side trained, so only the 2 seeds x 3 strategies are redone.
+A tiny setting (10 m courses, one obstacle, one teaching lap, no held-out laps) keeps it short, and
+both sides start from the same small experts (conftest's ``policy_dir``, kept as the experiment keeps
+trained ones), so only the 2 seeds x 3 strategies run, once on local workers and once on Dask.
 """
 
 from __future__ import annotations
@@ -13,14 +14,15 @@ from pathlib import Path
 from distributed import LocalCluster
 
 from lira_hw import cli
+from lira_hw import config as config_mod
+from tools import experiment
+
+SETTINGS = ["sim.length=10", "sim.obstacles=1"]
 
 
 def _argv(out: Path, *extra: str) -> list[str]:
     return [
-        "--set",
-        "sim.length=10",
-        "--set",
-        "sim.obstacles=1",
+        *(arg for setting in SETTINGS for arg in ("--set", setting)),
         "experiment",
         "--out",
         str(out),
@@ -38,14 +40,28 @@ def _labels(out: Path) -> dict[str, dict[str, int]]:
     return {p.stem: json.loads(p.read_text())["labels_by_source"] for p in (out / "runs").glob("*.json")}
 
 
-def test_runs_over_a_dask_cluster_give_the_labels_of_local_workers(tmp_path, capsys):
-    local, spread = tmp_path / "local", tmp_path / "dask"
+def _with_experts(out: Path, policies: Path) -> Path:
+    """``out`` holding ``policies`` as experts trained under the experiment's settings."""
+    config = config_mod.load(None, SETTINGS).with_overrides({"sim.world": "paper-course"})
+    shutil.copytree(policies, out / "experts")  # copy2: the same times, so the same experts' key
+    reports = [
+        {"sensor": s, "world": w, "total_labels": 150, "labels": [150], "success": True}
+        for s, w in (("lidar", "forest"), ("camera", "line"))
+    ]
+    (out / "experts.json").write_text(
+        json.dumps({"key": experiment.settings_key(config), "reports": reports})
+    )
+    return out
+
+
+def test_runs_over_a_dask_cluster_give_the_labels_of_local_workers(tmp_path, policy_dir, capsys):
+    local, spread = (
+        _with_experts(tmp_path / "local", policy_dir),
+        _with_experts(tmp_path / "dask", policy_dir),
+    )
     assert cli.main(_argv(local, "--workers", "2")) == 0
     assert len(_labels(local)) == 6
-    spread.mkdir()
-    shutil.copytree(local / "experts", spread / "experts")  # copy2: same files, same times, same key
-    shutil.copy2(local / "experts.json", spread / "experts.json")
-    capsys.readouterr()
+    assert "experts loaded" in capsys.readouterr().out
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
         assert cli.main(_argv(spread, "--scheduler", cluster.scheduler_address)) == 0
     printed = capsys.readouterr().out
