@@ -19,8 +19,8 @@ from typing import Any
 from lira_hw.config import Config
 from lira_hw.errors import DeviceLost
 from lira_hw.interfaces import Base, Camera, Frame, Lidar, Odometry, Scan, Twist
-from sim.physics import SimWorld
 from sim.gamepad import TeacherGamepad
+from sim.physics import SimWorld
 
 
 @dataclass

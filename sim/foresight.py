@@ -11,7 +11,8 @@ import math
 
 import numpy as np
 
-from sim.physics import RobotSpec, unicycle
+from lira_hw.geometry import unicycle
+from sim.physics import RobotSpec
 from sim.world import WorldSpec
 
 OUTLINE_STEP = 0.02  # [m] spacing of the points that stand for the body's outline

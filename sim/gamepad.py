@@ -31,10 +31,11 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 from lira_hw.config import Config
+from lira_hw.geometry import wrap_angle
 from lira_hw.interfaces import Clock, Gamepad, GamepadState, Twist
 from sim.foresight import Foresight
 from sim.physics import GroundTruth, SimWorld
-from sim.planner import Planner, PlannerParams, wrap
+from sim.planner import Planner, PlannerParams
 
 REASONS = ("asked", "safety", "stall")
 PROGRESS_STEP = 0.05  # [m] along the course that counts as progress (for the stall rule)
@@ -239,7 +240,7 @@ class TeacherGamepad(Gamepad):
 
     def _safe(self, truth: GroundTruth) -> bool:
         """On a safe course: on the course, heading along it, and not about to hit anything."""
-        heading = wrap(truth.yaw - float(self.planner.spec.line.heading_at(truth.progress)))
+        heading = wrap_angle(truth.yaw - float(self.planner.spec.line.heading_at(truth.progress)))
         ahead = Twist(self.params.speed, 0.0)
         return (
             abs(truth.distance) < self.user.course_limit

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from lira_hw.config import Config
+from lira_hw.geometry import wrap_angle
 from lira_hw.interfaces import Twist
 from sim.physics import GroundTruth, RobotSpec
 from sim.world import Obstacle, WorldSpec
@@ -115,7 +116,7 @@ class Planner:
         profile, s = self.profile_for(truth), truth.progress
         slope = (self.offset_at(s + DS, profile) - self.offset_at(s - DS, profile)) / (2 * DS)
         heading = float(self.spec.line.heading_at(s)) + math.atan(slope)
-        return truth.distance - self.offset_at(s, profile), wrap(truth.yaw - heading)
+        return truth.distance - self.offset_at(s, profile), wrap_angle(truth.yaw - heading)
 
     def desired_action(self, truth: GroundTruth) -> Twist:
         """The command a careful person gives in ``truth``: pure pursuit of the planned path.
@@ -152,12 +153,7 @@ class Planner:
         if not self.spec.obstacles:
             return False
         o = min(self.spec.obstacles, key=lambda o: math.hypot(o.x - truth.x, o.y - truth.y) - o.radius)
-        return abs(wrap(math.atan2(o.y - truth.y, o.x - truth.x) - truth.yaw)) < math.radians(70.0)
-
-
-def wrap(angle: float) -> float:
-    """An angle in (-pi, pi]."""
-    return math.atan2(math.sin(angle), math.cos(angle))
+        return abs(wrap_angle(math.atan2(o.y - truth.y, o.x - truth.x) - truth.yaw)) < math.radians(70.0)
 
 
 @dataclass(frozen=True)

@@ -23,10 +23,11 @@ import numpy as np
 
 from lira_hw import msgs
 from lira_hw.config import Config
+from lira_hw.geometry import wrap_angle
 from lira_hw.interfaces import Twist
 from lira_hw.learning.observation import camera_view, lidar_view
 from lira_hw.learning.policy import GPPolicy, encode_views, train_expert
-from sim.planner import Planner, PlannerParams, wrap
+from sim.planner import Planner, PlannerParams
 
 LOG = logging.getLogger(__name__)
 SENSOR_WORLDS = {"lidar": "forest", "camera": "line"}
@@ -105,7 +106,7 @@ class Avoider:
         """Straight on, or away from the obstacle ahead (to the left when it is dead ahead or right)."""
         threat = self._threat(truth)
         if threat is None:
-            off = wrap(truth.yaw - self._heading(truth))
+            off = wrap_angle(truth.yaw - self._heading(truth))
             return Twist(self.speed, float(np.clip(-0.8 * off, -0.3, 0.3)) * self.max_angular)
         fx, fy = threat
         urgency = min(1.0, max(0.0, 1.0 - fx / self.lookahead) + 0.3)
