@@ -181,7 +181,10 @@ class SimNode:
             if self.truth.done or (max_ticks is not None and self.ticks >= max_ticks):
                 break
             if self.lockstep:
-                if not self._await_tick(session, seen_cmd, seen_decision) and self.ticks == 0:
+                answered = self._await_tick(session, seen_cmd, seen_decision)
+                if self.stop_event.is_set():
+                    break
+                if not answered and self.ticks == 0:
                     if not waiting:
                         LOG.info("lockstep: waiting for a controller to answer the clock on cmd_vel")
                     waiting = True
@@ -200,7 +203,8 @@ class SimNode:
         and every later tick waits for its decision too; if none, the controller is a plain one.
         """
         if not self._arrival(session, self._cmd, seen_cmd, patient=self._answered):
-            self.timeouts += self._answered  # waiting for a controller to appear is no timeout
+            # waiting for a controller to appear, or being stopped, is no timeout
+            self.timeouts += self._answered and not self.stop_event.is_set()
             return False
         self._drive(self._cmd.value)
         first = not self._answered

@@ -761,8 +761,10 @@ def timing_lines(runs: Sequence[Mapping[str, Any]]) -> list[str]:
         f"({min(walls):.0f}-{max(walls):.0f} s), {sum(walls) / 60:.0f} min of runs in all.",
         f"- {len(laps)} laps: median {1000 * median:.1f} ms of wall time per simulated second; the slowest "
         f"{1000 * rates[-1]:.1f} ms ({rates[-1] / median:.1f}x the median).",
-        f"- Lockstep periods stepped without the teach node's answer: "
-        f"{sum(lap.get('step_timeouts', 0) for lap in laps)}.",
+        "- Lockstep periods stepped without the teach node's answer: "
+        f"{sum(lap.get('step_timeouts', 0) for lap in laps if lap.get('finished'))} in laps driven to the "
+        f"end, {sum(lap.get('step_timeouts', 0) for lap in laps if not lap.get('finished'))} in laps stopped "
+        "because they had failed (the period in which the stop came).",
     ]
 
 
@@ -798,8 +800,22 @@ def _results_md(
                 "Each learned novice drives the paper-course alone on seeds "
                 f"{', '.join(map(str, heldout)) or 'none'} (not in the paper).",
                 _markdown(HO_HEADER, heldout_table(groups)),
+                "## Who stepped in, and why",
+                "The scripted user (`sim/gamepad.py`) answers every query, steps in unasked only for "
+                "safety (a collision predicted within its horizon, the robot off the course) or a stall, "
+                "and is the same user, with the same parameters, for every strategy. Interventions are "
+                "counted over all teaching laps of all seeds; each holds blue for the ticks shown, and "
+                "every tick it holds blue is a human label.",
+                _markdown(IV_HEADER, interventions_table(groups)),
+                f"## Offsets from the centre line (seed {seeds[0] if seeds else '-'})",
+                "Each strategy's final lap alone: the offset against the distance along the course, "
+                "obstacles as black bands where they stand, each tick coloured by who drove.",
+                "![offset from the centre line along the course](offsets.png)",
                 f"## Trajectories (seed {seeds[0] if seeds else '-'})",
+                "The same laps over the course, obstacles to scale.",
                 "![the learned novices alone](trajectories.png)",
+                "## Wall time",
+                "\n".join(timing_lines(runs)),
             ]
         )
         + "\n"
