@@ -31,7 +31,7 @@ LOG = logging.getLogger(__name__)
 
 SENSORS = {"lidar": "scan", "camera": "image"}  # sensor -> topic
 CLOCK_SILENCE = 1.0  # [s] of wall time without clock before ticking on the wall clock again
-SENSOR_WAIT = 5.0  # [s] of wall time to wait for a lockstep tick's sensors (sent before its clock)
+SENSOR_WAIT = 2.0  # [s] of wall time to wait for a lockstep tick's sensors (sent before its clock)
 
 
 @dataclass(frozen=True)
@@ -170,7 +170,7 @@ class TeachNode:
 
     def _await_sensors(self, stamp: float, stop: threading.Event) -> None:
         """In lockstep, the sensors of tick ``stamp`` may still be on their way: wait briefly for them."""
-        deadline = time.monotonic() + SENSOR_WAIT  # however loaded the machine, use this tick's data
+        deadline = time.monotonic() + SENSOR_WAIT  # a loaded machine delays them; a lost one costs this
         for latest in (*self.sensors.values(), self.joy):
             if latest.count == 0 and latest is self.joy:
                 continue  # no gamepad on this bus
