@@ -3,7 +3,7 @@
 Lockstep (``sim.lockstep``): per control period it publishes every sensor, then ``clock``, waits for
 the first ``cmd_vel`` after that clock (and, once a teach node publishes decisions, for its decision
 too, so the teacher's next move never depends on which message won a race), then steps one period.
-While a teach node is alive (its presence token ``alive/teach``) it waits as long as it takes, so a
+While a teach node is alive (its claim token, ``Session.claim("teach")``) it waits as long as it takes, so a
 slow machine gives the same run as a fast one; with no command within ``sim.step_timeout`` and no
 teach node alive (a plain controller, or a teach node that died) it steps anyway and the base's
 watchdog applies, except at tick 0, which it offers again until a controller answers, so a
@@ -217,7 +217,7 @@ class SimNode:
         """Wait ``step_timeout`` for the next arrival, and on (if ``patient``) while a teach node is
         alive; False when none came (or ``stop`` was set)."""
         while not arrivals.wait_beyond(seen, self.step_timeout, self.stop_event):
-            if not patient or self.stop_event.is_set() or "teach" not in session.alive():
+            if not patient or self.stop_event.is_set() or "teach" not in session.nodes():
                 return False
             self.slow_ticks += 1
         return True

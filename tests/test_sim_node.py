@@ -139,7 +139,7 @@ def test_a_teach_node_that_is_alive_is_waited_for_however_slow_a_dead_one_is_not
     config = course.with_overrides({"sim.step_timeout": 0.05, "base.cmd_timeout": 0.5})
     node = SimNode(config, gamepad="none")
     with bus.open_session(config) as session:
-        teach = session.presence("teach")
+        teach = session.claim("teach")
         ctl = Controller(session, lambda t: Twist(0.2, 0.0), decide=query_from_tick_3, skip=set(range(3, 30)))
         ctl.ready.set()
         thread = node.start(max_ticks=12)

@@ -127,7 +127,7 @@ def run_lap(
     limit = max_ticks or _tick_limit(lap.course_length, config)
     with bus.open_session(config) as session:
         truth = session.latest("ground_truth")
-        session.presence("teach")  # in lockstep the simulator waits for a teach node that is alive
+        session.claim("teach")  # in lockstep the simulator waits for a teach node that is alive
         node = TeachNode(session, config, strategy)
         node.on_tick = _keeper(lap, truth, progress, give_up=None if teaching else stop.set)
         recorder = _recorder(session, record)
