@@ -659,6 +659,11 @@ def _write_csv(path: Path, runs: Sequence[Mapping[str, Any]]) -> None:
         w.writerows(_csv_rows(runs))
 
 
+def _num(x: float) -> str:
+    """A count as a whole number, a distance to three significant digits."""
+    return f"{x:.0f}" if abs(x) >= 100 else f"{x:.3g}"
+
+
 def findings(groups: Mapping[str, Sequence[Mapping[str, Any]]]) -> list[str]:
     """The paper's claims checked on the same seeds, each with its numbers, whichever way it came out:
     LIRA needs fewer human labels than No Expert (Fig. 6) and keeps closer to the centre line than
@@ -682,7 +687,7 @@ def findings(groups: Mapping[str, Sequence[Mapping[str, Any]]]) -> list[str]:
         mean_ours, mean_theirs = statistics.fmean(ours), statistics.fmean(theirs)
         verdict = "yes" if mean_ours < mean_theirs else "no"
         lines.append(
-            f"- Does LIRA {what}? **{verdict}**: mean {mean_ours:.3g} vs {mean_theirs:.3g} "
+            f"- Does LIRA {what}? **{verdict}**: mean {_num(mean_ours)} vs {_num(mean_theirs)} "
             f"(ratio {mean_ours / mean_theirs:.2f}); lower on {wins} of {len(seeds)} seeds."
         )
     if groups.get("lira"):
