@@ -46,7 +46,7 @@ SIMULATED: dict[str, tuple[Callable[[argparse.Namespace], bool], bool]] = {
     "up": (lambda args: args.backend == "sim", True),
     "experiment": (lambda args: True, False),
     "bench": (lambda args: True, False),
-    "teach": (lambda args: bool(args.train_expert), False),
+    "expert": (lambda args: True, False),
 }
 
 
