@@ -17,6 +17,7 @@ from rosbags.highlevel import AnyReader
 from lira_hw import bus, cli, msgs
 from lira_hw.logs import Log
 from lira_hw.nodes.recorder import Recorder
+from conftest import wait_for
 from tools.bench_record import example_message
 
 
@@ -46,14 +47,16 @@ def test_every_topic_type_decodes_with_mcap_ros2_and_rosbags(bus_config, tmp_pat
     path = tmp_path / "mix.mcap"
     topics = list(bus.TOPICS)
     n = 6
+    example_message("image/compressed", 0.0, 0)  # its JPEGs are made once: not while the clock is awaited
     with bus.open_session(bus_config) as s, Recorder(s, path) as rec:
-        began = time.time_ns()
         sent = publish(s, topics, n)
         wait_written(rec, n * len(topics))
-        ended = time.time_ns()
     stats = rec.stats
     assert stats.written == Counter(dict.fromkeys(topics, n))
     assert not stats.dropped and not stats.malformed
+    clock_times = {
+        round(msgs.seconds(msgs.decode(d, "rosgraph_msgs/msg/Clock").clock) * 1e9) for d in sent["clock"]
+    }
 
     with path.open("rb") as f:
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
@@ -81,9 +84,9 @@ def test_every_topic_type_decodes_with_mcap_ros2_and_rosbags(bus_config, tmp_pat
         originals = [msgs.decode(d, bus.TOPICS[t].msgtype) for d in sent[t]]
         for (message, _obj), original in zip(decoded[t], originals, strict=True):
             stamp = msgs.stamp_of(original)
-            if stamp is not None:  # publish time is the stamp; log time is when it came
+            if stamp is not None:  # publish time is the stamp
                 assert message.publish_time == round(stamp * 1e9)
-            assert began <= message.log_time <= ended
+            assert message.log_time in clock_times  # a clock on the bus: log time is its latest time
     scan, scan0 = decoded["scan"][0][1], msgs.decode(sent["scan"][0], "sensor_msgs/msg/LaserScan")
     assert np.allclose(scan.ranges, scan0.ranges) and scan.header.frame_id == "laser"
     decision = decoded["decision"][3][1]
@@ -213,3 +216,28 @@ def test_a_failing_disk_is_reported_at_close(bus_config, tmp_path, monkeypatch):
             time.sleep(0.02)
         with pytest.raises(LiraError, match="No space left"):
             rec.close()
+
+
+def test_log_time_is_receipt_time_without_a_clock_and_sim_time_with_one(bus_config, tmp_path):
+    wall, sim = tmp_path / "wall.mcap", tmp_path / "sim.mcap"
+    with bus.open_session(bus_config) as s:
+        with Recorder(s, wall) as rec:
+            began = time.time_ns()
+            publish(s, ["scan", "cmd_vel"], 5)
+            wait_written(rec, 10)
+            ended = time.time_ns()
+        with Recorder(s, sim) as rec:  # a lockstep sim: sensors, then the tick's clock, then its decision
+            pubs = {t: s.publisher(t) for t in ("scan", "clock", "decision")}
+            assert wait_for(lambda: all(p.matched for p in pubs.values()))
+            for k in range(5):  # one at a time, as the sim waits for each tick's answer
+                for i, t in enumerate(pubs):
+                    pubs[t].put(msgs.clock_msg(0.2 * k) if t == "clock" else example_message(t, 0.2 * k, k))
+                    if k or i:  # (tick 0's scan waits in the recorder for the first clock)
+                        assert wait_for(lambda n=3 * k + i + 1: rec.stats.written.total() == n, 10)
+    assert all(began <= m.log_time <= ended for m in Log(wall).raw())
+    got = [(m.topic, m.log_time) for m in Log(sim).raw()]
+    # each message carries the latest clock time (the first scan waited for the first clock)
+    expected = [(t, round(0.2 * max(k - (t == "scan"), 0) * 1e9)) for k in range(5) for t in pubs]
+    assert got == expected
+    summary = Log(sim).summary()
+    assert summary.duration == pytest.approx(0.8)

@@ -6,12 +6,17 @@ and a Statistics record closes the file. The zenoh callbacks only queue the raw 
 receipt time; one writer thread checks them (malformed ones are counted, not written), takes the
 publish time from the message stamp and writes. A chunk is closed at least every ``record.chunk_time``
 seconds and flushed to the OS, so a killed recorder loses at most its last chunk.
+
+Log time is the receipt time, or, when the bus carries a ``clock`` (a simulator), the latest clock
+time, as rosbag2 records with ``use_sim_time``: a lockstep log then plays at the simulated pace.
+Which of the two is decided by the first second of messages (they wait that long for a clock).
 """
 
 from __future__ import annotations
 
 import argparse
 import logging
+import math
 import queue
 import threading
 import time
@@ -109,6 +114,50 @@ class RecordStats:
 
 
 _STOP = object()
+SIM_TIME_WAIT = 1.0  # [s] the first messages wait this long for a clock before log time is receipt time
+
+
+class LogTime:
+    """Log times of recorded messages: receipt time, or the latest ``clock`` once one came in time.
+
+    ``admit(item)`` returns the items ready to write with their log time; items that came before the
+    choice is made wait (at most ``wait`` s, see ``expire``).
+    """
+
+    def __init__(self, clock_recorded: bool, wait: float = SIM_TIME_WAIT) -> None:
+        self.sim: bool | None = None if clock_recorded else False
+        self.wait = wait
+        self._clock = 0
+        self._held: list[tuple[Any, float]] = []
+
+    def admit(self, item: tuple[str, bytes, int], now: float) -> list[tuple[str, bytes, int, int]]:
+        """``item`` and any that waited, each with its log time, once the time source is known."""
+        name, data, received = item
+        if name == "clock":
+            try:
+                self._clock = round(msgs.seconds(msgs.decode(data, bus.topic("clock").msgtype).clock) * 1e9)
+                self.sim = True if self.sim is None else self.sim
+            except ProtocolError:
+                pass  # the writer counts it
+        if self.sim is None:
+            self._held.append((item, now))
+            return self.expire(now)
+        return [*self._release(), (name, data, received, self._clock if self.sim else received)]
+
+    @property
+    def deadline(self) -> float:
+        """When the first waiting item stops waiting (monotonic s; inf when none waits)."""
+        return self._held[0][1] + self.wait if self._held else math.inf
+
+    def expire(self, now: float) -> list[tuple[str, bytes, int, int]]:
+        """The waiting items, with receipt times, when no clock came within ``wait`` of the first."""
+        if self._held and (now is math.inf or now - self._held[0][1] >= self.wait):
+            self.sim = False
+        return self._release() if self.sim is not None else []
+
+    def _release(self) -> list[tuple[str, bytes, int, int]]:
+        held, self._held = self._held, []
+        return [(n, d, r, self._clock if self.sim else r) for (n, d, r), _ in held]
 
 
 class Recorder:
@@ -233,16 +282,18 @@ class Recorder:
         opened = next_flush = time.monotonic()
         index = 0
         pending = False
+        log_time = LogTime("clock" in self.topics)
         try:
             while True:
                 try:
-                    item = self._queue.get(timeout=max(0.0, next_flush - time.monotonic()))
+                    wake = min(next_flush, log_time.deadline)
+                    item = self._queue.get(timeout=max(0.0, wake - time.monotonic()))
                 except queue.Empty:
                     item = None
                 if item is _STOP:
                     break
                 now = time.monotonic()
-                if item is not None:
+                for ready in log_time.admit(item, now) if item is not None else log_time.expire(now):
                     full = self.split_size and self._file.size >= self.split_size
                     if self._file.messages and (
                         full or (self.split_time and now - opened >= self.split_time)
@@ -251,12 +302,14 @@ class Recorder:
                         index += 1
                         self._file = self._open(index)
                         opened = now
-                    pending |= self._write(*item)
+                    pending |= self._write(*ready)
                 if now >= next_flush:
                     if pending:
                         self._file.flush()
                         pending = False
                     next_flush = now + self.chunk_time
+            for ready in log_time.expire(math.inf):
+                self._write(*ready)
         except BaseException as exc:  # disk full, permissions...: said at close; the queue fills, drops
             self.error = exc
             LOG.error("recorder stopped: %s", exc)
@@ -265,7 +318,7 @@ class Recorder:
         except BaseException as exc:
             self.error = self.error or exc
 
-    def _write(self, name: str, data: bytes, received: int) -> bool:
+    def _write(self, name: str, data: bytes, received: int, log_time: int) -> bool:
         msgtype = self.topics[name]
         try:
             stamp = msgs.stamp_of(msgs.decode(data, msgtype))
@@ -275,7 +328,7 @@ class Recorder:
             return False
         assert self._file is not None
         publish = received if stamp is None else max(0, round(stamp * 1e9))
-        self._file.write(name, msgtype, received, publish, data)
+        self._file.write(name, msgtype, log_time, publish, data)
         with self._lock:
             self._stats.written[name] += 1
             self._stats.bytes += len(data)
