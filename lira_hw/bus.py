@@ -67,6 +67,7 @@ TOPICS: dict[str, Topic] = {
     "clock": Topic("rosgraph_msgs/msg/Clock", **_RECORD),
     "decision": Topic("lira_msgs/msg/Decision", **_RECORD),
     "ground_truth": Topic("lira_msgs/msg/GroundTruth", **_RECORD),
+    "course": Topic("visualization_msgs/msg/MarkerArray", priority=zenoh.Priority.DATA_LOW),
 }
 
 

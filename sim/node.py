@@ -21,6 +21,7 @@ from lira_hw.backends import open_device
 from lira_hw.config import Config
 from lira_hw.gamepad_profile import GamepadProfile, get_profile
 from lira_hw.interfaces import Gamepad, Twist
+from sim.course import PUBLISH_EVERY, course_markers
 from sim.devices import SimBase, SimCamera, SimLidar, acquire_world, release_world
 from sim.physics import GroundTruth
 from sim.teacher import TeacherGamepad
@@ -144,7 +145,9 @@ class SimNode:
         return thread
 
     def _loop(self, session: bus.Session, max_ticks: int | None) -> None:
-        pubs = {name: session.publisher(name) for name in ("scan", "image", "odom", "ground_truth", "clock")}
+        topics = ("scan", "image", "odom", "ground_truth", "clock", "course")
+        pubs = {name: session.publisher(name) for name in topics}
+        course = course_markers(self.world.spec)
         joy = session.publisher("joy") if self.gamepad is not None else None
         for device in ("base", "lidar", "camera", *(("gamepad",) if self.gamepad else ())):
             session.presence(device)
@@ -159,6 +162,8 @@ class SimNode:
             pubs["image"].put(msgs.frame_to_image(self.camera.read()))
             pubs["odom"].put(msgs.odometry_to_msg(self.base.odometry()))
             pubs["ground_truth"].put(ground_truth_to_msg(self.truth))
+            if self.ticks % PUBLISH_EVERY == 0:
+                pubs["course"].put(course)
             if joy is not None and self.gamepad is not None:
                 state = self.gamepad.read()
                 axes, buttons = (state.axes, state.buttons) if state.axes else self.profile.encode(state)

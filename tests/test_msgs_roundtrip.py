@@ -66,6 +66,10 @@ def sample_messages() -> dict[str, Any]:
             done=False,
         ),
     }
+    from sim.course import course_markers
+    from sim.world import make_world
+
+    samples["course"] = course_markers(make_world("paper-course", 3, length=30.0))
     for corner in ("fl", "fr", "rl", "rr"):
         samples[f"range/{corner}"] = msgs.range_to_msg(Range(12.5, f"range_{corner}", 0.42))
     return samples

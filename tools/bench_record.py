@@ -115,6 +115,11 @@ def example_message(topic: str, t: float, i: int) -> Any:
             collisions=0,
             done=False,
         )
+    if topic == "course":
+        from sim.course import course_markers
+        from sim.world import make_world
+
+        return course_markers(make_world("paper-course", i, length=30.0))
     raise ValueError(f"no example for topic {topic!r}")
 
 
