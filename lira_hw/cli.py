@@ -26,6 +26,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "sim": ("tools.session", "the simulated teaching session: experts, novice, log, summary and plot"),
     "record": ("lira_hw.nodes.recorder", "record bus topics to MCAP"),
     "replay": ("lira_hw.nodes.replayer", "republish an MCAP log onto the bus"),
+    "view": ("lira_hw.nodes.view", "serve the bus live to Foxglove (WebSocket), LIRA's decisions included"),
     "log": ("tools.log_info", "inspect an MCAP log"),
     "relearn": ("tools.relearn", "rebuild policies offline from teaching logs"),
     "experiment": ("tools.experiment", "reproduce the paper's experiments in simulation"),

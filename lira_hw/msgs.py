@@ -228,6 +228,53 @@ def _vector3(x: float = 0.0, y: float = 0.0, z: float = 0.0) -> Any:
     return T["geometry_msgs/msg/Vector3"](x=float(x), y=float(y), z=float(z))
 
 
+def pose_msg(x: float, y: float, yaw: float, z: float = 0.0) -> Any:
+    """``geometry_msgs/Pose`` at (x, y, z) heading ``yaw``."""
+    return T["geometry_msgs/msg/Pose"](
+        position=T["geometry_msgs/msg/Point"](x=float(x), y=float(y), z=float(z)),
+        orientation=_quaternion(quaternion_of_yaw(yaw)),
+    )
+
+
+def marker_msg(
+    frame_id: str,
+    ns: str,
+    marker_id: int,
+    kind: int,
+    pose: Any,
+    scale: tuple[float, float, float],
+    rgba: tuple[float, float, float, float],
+    *,
+    points: Any = (),
+    frame_locked: bool = False,
+    stamp: float = 0.0,
+) -> Any:
+    """A ``visualization_msgs/Marker`` to add (``kind`` one of its constants: CUBE, LINE_STRIP...)."""
+    marker = T["visualization_msgs/msg/Marker"]
+    empty = np.zeros(0, dtype=np.uint8)
+    return marker(
+        header=header(stamp, frame_id),
+        ns=ns,
+        id=int(marker_id),
+        type=int(kind),
+        action=marker.ADD,
+        pose=pose,
+        scale=_vector3(*scale),
+        color=T["std_msgs/msg/ColorRGBA"](r=rgba[0], g=rgba[1], b=rgba[2], a=rgba[3]),
+        lifetime=T["builtin_interfaces/msg/Duration"](sec=0, nanosec=0),
+        frame_locked=frame_locked,
+        points=[T["geometry_msgs/msg/Point"](x=float(x), y=float(y), z=float(z)) for x, y, z in points],
+        colors=[],
+        texture_resource="",
+        texture=T["sensor_msgs/msg/CompressedImage"](header=header(0.0, ""), format="", data=empty),
+        uv_coordinates=[],
+        text="",
+        mesh_resource="",
+        mesh_file=T["visualization_msgs/msg/MeshFile"](filename="", data=empty),
+        mesh_use_embedded_materials=False,
+    )
+
+
 def twist_to_msg(twist: Twist) -> Any:
     """``geometry_msgs/Twist`` of a ``Twist`` (linear x, angular z)."""
     return T["geometry_msgs/msg/Twist"](linear=_vector3(twist.linear), angular=_vector3(z=twist.angular))
@@ -243,10 +290,7 @@ def msg_to_twist(msg: Any) -> Twist:
 
 def odometry_to_msg(odom: Odometry) -> Any:
     """``nav_msgs/Odometry`` of an ``Odometry``."""
-    pose = T["geometry_msgs/msg/Pose"](
-        position=T["geometry_msgs/msg/Point"](x=float(odom.x), y=float(odom.y), z=0.0),
-        orientation=_quaternion(quaternion_of_yaw(odom.yaw)),
-    )
+    pose = pose_msg(odom.x, odom.y, odom.yaw)
     twist = T["geometry_msgs/msg/Twist"](linear=_vector3(odom.linear), angular=_vector3(z=odom.angular))
     covariance = np.zeros(36, dtype=np.float64)
     return T["nav_msgs/msg/Odometry"](

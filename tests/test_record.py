@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import wait_for
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from rosbags.highlevel import AnyReader
@@ -17,7 +18,6 @@ from rosbags.highlevel import AnyReader
 from lira_hw import bus, cli, msgs
 from lira_hw.logs import Log
 from lira_hw.nodes.recorder import Recorder
-from conftest import wait_for
 from tools.bench_record import example_message
 
 

@@ -1,0 +1,445 @@
+"""``lira-hw view``: the bus live in Foxglove, served over the Foxglove WebSocket protocol (foxglove-sdk).
+
+Every bus topic goes out as it travels, ``cdr`` with the ``ros2msg`` schema the recorder writes, and a
+few channels are derived for the panels:
+
+- ``/tf``: odom -> base_link from the odometry, base_link -> laser, and in sim map -> odom from the
+  ground truth, so the 3D panel places scan, path, robot and course;
+- ``/path`` (odom) and ``/ground_truth/path`` (map): the trajectory so far, as ``nav_msgs/Path``;
+- ``/robot``: the robot's body, a box in ``base_link``;
+- ``/lira/decision``: the decision as JSON keyed by policy name, for the plot, state and indicator
+  panels: who drives, each policy's action and normalised variance against theta, query, label.
+
+All channels are advertised from the start. The zenoh callbacks only append to a bounded buffer that
+forgets its oldest entries; one worker thread decodes (malformed messages are dropped and counted) and
+logs. The server keeps a short backlog per client and drops a slow client's oldest messages, so a
+viewer never holds the bus back. Log times are the messages' stamps (sim time in a simulation), and
+the server tells the clients that time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import ipaddress
+import logging
+import math
+import threading
+import time
+from collections import Counter
+from typing import Any, Self
+
+import zenoh
+
+from lira_hw import bus, msgs
+from lira_hw.config import Config
+from lira_hw.errors import DriverNotAvailable, LiraError, ProtocolError
+from lira_hw.logs import ros_topic
+
+LOG = logging.getLogger(__name__)
+
+LASER_HEIGHT = 0.26  # [m] the lidar above base_link, as on the ROSbot and in the sim
+ROBOT_SIZE = (0.20, 0.235, 0.15)  # [m] the ROSbot's body: length, width, height
+ROBOT_RGBA = (0.85, 0.2, 0.15, 0.8)
+PATH_SPACING = 0.05  # [m] between two poses of a drawn trajectory
+PATH_POSES = 4000  # poses kept per trajectory (the oldest go first)
+PATH_PERIOD = 0.25  # [s] of wall time between two updates of the drawn trajectories
+TIME_STEP = 50_000_000  # [ns] of message time between two time broadcasts
+BUFFER = 256  # messages waiting for the worker; beyond that the oldest are forgotten
+BACKLOG = 64  # messages the server buffers per client; beyond that a slow client loses the oldest
+
+DECISION_SCHEMA: dict[str, Any] = {
+    "type": "object",
+    "title": "lira.Decision",
+    "description": "One LIRA tick: who drives, every policy's action and normalised variance, theta.",
+    "properties": {
+        "stamp": {"type": "number", "description": "tick time [s]"},
+        "strategy": {"type": "string"},
+        "source": {"type": "string", "description": "who drives: human, novice, expert:<name>, average"},
+        "linear": {"type": "number"},
+        "angular": {"type": "number"},
+        "queried": {"type": "boolean", "description": "unsure: slowed down and asking the human"},
+        "labelled": {"type": "boolean"},
+        "label_source": {"type": "string"},
+        "label_linear": {"type": "number"},
+        "label_angular": {"type": "number"},
+        "theta": {"type": "number", "description": "a policy is confident when its variance is below"},
+        "variance": {"type": "object", "additionalProperties": {"type": "number"}},
+        "confident": {"type": "object", "additionalProperties": {"type": "boolean"}},
+        "policy_linear": {"type": "object", "additionalProperties": {"type": "number"}},
+        "policy_angular": {"type": "object", "additionalProperties": {"type": "number"}},
+        "long_term_expert": {"type": "string"},
+        "novice_size": {"type": "integer"},
+        "reason": {"type": "string"},
+    },
+}
+
+
+def import_foxglove() -> Any:
+    """``foxglove`` (foxglove-sdk), or ``DriverNotAvailable`` naming the extra that brings it."""
+    try:
+        import foxglove
+        import foxglove.websocket
+    except ImportError as exc:
+        raise DriverNotAvailable(
+            f"lira-hw view needs {exc.name}; install it with: pip install 'lira-hw[view]'"
+        ) from None
+    return foxglove
+
+
+def check_host(host: str, insecure: bool) -> None:
+    """Refuse to serve off loopback unless ``insecure``: anyone who reaches the port sees the bus."""
+    try:
+        loopback = ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        loopback = host == "localhost"
+    if not loopback and not insecure:
+        raise LiraError(
+            f"lira-hw view serves anyone who reaches {host}; keep it on 127.0.0.1 and tunnel "
+            "(ssh -L 8765:127.0.0.1:8765 robot), or pass --insecure on a network you trust"
+        )
+
+
+def decision_json(msg: Any) -> dict[str, Any]:
+    """The JSON of a ``lira_msgs/Decision`` for Foxglove's panels: per-policy values keyed by name."""
+    names = [str(n) for n in msg.policy_names]
+
+    def by_name(values: Any) -> dict[str, float]:
+        return {n: _finite(v) for n, v in zip(names, values, strict=False)}
+
+    variance = by_name(msg.policy_variance)
+    return {
+        "stamp": msgs.seconds(msg.stamp),
+        "strategy": msg.strategy,
+        "source": msg.source,
+        "linear": _finite(msg.linear),
+        "angular": _finite(msg.angular),
+        "queried": bool(msg.queried),
+        "labelled": bool(msg.labelled),
+        "label_source": msg.label_source,
+        "label_linear": _finite(msg.label_linear),
+        "label_angular": _finite(msg.label_angular),
+        "theta": _finite(msg.theta),
+        "variance": variance,
+        "confident": {n: v is not None and v < msg.theta for n, v in variance.items()},
+        "policy_linear": by_name(msg.policy_linear),
+        "policy_angular": by_name(msg.policy_angular),
+        "long_term_expert": msg.long_term_expert,
+        "novice_size": int(msg.novice_size),
+        "reason": msg.reason,
+    }
+
+
+def _finite(value: float) -> float | None:
+    value = float(value)
+    return value if math.isfinite(value) else None
+
+
+# ---------------------------------------------------------------------------------------------
+# Geometry messages
+
+
+def _transform(stamp: float, parent: str, child: str, x: float, y: float, yaw: float, z: float = 0.0) -> Any:
+    t = msgs.T
+    p = msgs.pose_msg(x, y, yaw, z)
+    return t["geometry_msgs/msg/TransformStamped"](
+        header=msgs.header(stamp, parent),
+        child_frame_id=child,
+        transform=t["geometry_msgs/msg/Transform"](
+            translation=t["geometry_msgs/msg/Vector3"](x=p.position.x, y=p.position.y, z=p.position.z),
+            rotation=p.orientation,
+        ),
+    )
+
+
+def _map_to_odom(truth: Any, odom: Any) -> tuple[float, float, float]:
+    """map -> odom such that map -> odom -> base_link is the true pose: (x, y, yaw)."""
+    o = msgs.msg_to_odometry(odom)
+    yaw = truth.yaw - o.yaw
+    c, s = math.cos(yaw), math.sin(yaw)
+    return truth.x - (c * o.x - s * o.y), truth.y - (s * o.x + c * o.y), yaw
+
+
+class Trail:
+    """A trajectory so far as ``nav_msgs/Path``: poses at least ``PATH_SPACING`` apart, the newest kept."""
+
+    def __init__(self, frame: str) -> None:
+        self.frame = frame
+        self._poses: collections.deque[Any] = collections.deque(maxlen=PATH_POSES)
+        self._last: tuple[float, float] | None = None
+        self.stamp = 0.0
+
+    def add(self, stamp: float, x: float, y: float, yaw: float) -> None:
+        """Add the pose at ``stamp`` if it moved far enough from the last one kept."""
+        self.stamp = stamp
+        if self._last is not None and math.hypot(x - self._last[0], y - self._last[1]) < PATH_SPACING:
+            return
+        self._last = (x, y)
+        stamped = msgs.T["geometry_msgs/msg/PoseStamped"]
+        self._poses.append(stamped(header=msgs.header(stamp, self.frame), pose=msgs.pose_msg(x, y, yaw)))
+
+    def msg(self) -> Any:
+        """The path so far."""
+        return msgs.T["nav_msgs/msg/Path"](
+            header=msgs.header(self.stamp, self.frame), poses=list(self._poses)
+        )
+
+
+def robot_marker(stamp: float) -> Any:
+    """The robot's body, a box sitting on the floor under base_link."""
+    height = ROBOT_SIZE[2]
+    cube = msgs.T["visualization_msgs/msg/Marker"].CUBE
+    pose = msgs.pose_msg(0.0, 0.0, 0.0, height / 2)
+    box = msgs.marker_msg(
+        "base_link", "robot", 0, cube, pose, ROBOT_SIZE, ROBOT_RGBA, frame_locked=True, stamp=stamp
+    )
+    return msgs.T["visualization_msgs/msg/MarkerArray"](markers=[box])
+
+
+# ---------------------------------------------------------------------------------------------
+# The view
+
+
+class View:
+    """Serves one robot's bus to Foxglove: ``with View(session, port=8765) as view: ...``.
+
+    Counts: ``received`` per bus topic, ``forwarded`` per channel (to at least one client), what the
+    worker forgot because it was behind (``dropped``) and what did not decode (``malformed``).
+    """
+
+    def __init__(
+        self,
+        session: bus.Session,
+        *,
+        host: str = "127.0.0.1",
+        port: int = 8765,
+        insecure: bool = False,
+        buffer: int = BUFFER,
+        backlog: int = BACKLOG,
+    ) -> None:
+        check_host(host, insecure)
+        self._fg = import_foxglove()
+        self.session = session
+        self.host = host
+        self.requested_port = port
+        self.backlog = backlog
+        self.received: Counter[str] = Counter()
+        self.forwarded: Counter[str] = Counter()
+        self.malformed: Counter[str] = Counter()
+        self.dropped = 0
+        self._buffer: collections.deque[tuple[str, bytes]] = collections.deque(maxlen=buffer)
+        self._ready = threading.Condition()
+        self._stop = threading.Event()
+        self._context = self._fg.Context()
+        self._channels = {
+            name: self._ros_channel(ros_topic(name), spec.msgtype) for name, spec in bus.TOPICS.items()
+        }
+        self._tf = self._ros_channel("/tf", "tf2_msgs/msg/TFMessage")
+        self._path = self._ros_channel("/path", "nav_msgs/msg/Path")
+        self._truth_path = self._ros_channel("/ground_truth/path", "nav_msgs/msg/Path")
+        self._robot = self._ros_channel("/robot", "visualization_msgs/msg/MarkerArray")
+        self._decision = self._fg.Channel("/lira/decision", schema=DECISION_SCHEMA, context=self._context)
+        self._trails = {"odom": Trail("odom"), "ground_truth": Trail("map")}
+        self._odom: Any = None
+        self._now = 0  # [ns] the latest message time
+        self._told = -TIME_STEP  # [ns] the latest time broadcast
+        self._drawn = 0.0  # monotonic time of the last trajectory update
+        self._moved = False  # a trajectory changed since
+        self._subscribers: list[Any] = []
+        self._thread: threading.Thread | None = None
+        self.server: Any = None
+
+    def _ros_channel(self, topic: str, msgtype: str) -> Any:
+        schema = self._fg.Schema(name=msgtype, encoding="ros2msg", data=msgs.msgdef(msgtype).encode())
+        return self._fg.Channel(topic, schema=schema, message_encoding="cdr", context=self._context)
+
+    # -- lifecycle
+
+    def start(self) -> Self:
+        """Start the server (all channels advertised), the worker, then listen to the bus."""
+        self.server = self._fg.start_server(
+            name=f"lira-hw {self.session.robot}",
+            host=self.host,
+            port=self.requested_port,
+            capabilities=[self._fg.websocket.Capability.Time],
+            context=self._context,
+            message_backlog_size=self.backlog,
+        )
+        self._thread = threading.Thread(target=self._work, name="view-worker", daemon=True)
+        self._thread.start()
+        for name in bus.TOPICS:
+            key = self.session.key(name)
+            self._subscribers.append(self.session.zenoh.declare_subscriber(key, self._callback(name)))
+        return self
+
+    @property
+    def port(self) -> int:
+        """The port the server listens on (the one asked for, or the one chosen for port 0)."""
+        return int(self.server.port) if self.server is not None else self.requested_port
+
+    def close(self) -> None:
+        """Stop listening, stop the worker and the server; idempotent."""
+        for sub in self._subscribers:
+            sub.undeclare()
+        self._subscribers.clear()
+        self._stop.set()
+        with self._ready:
+            self._ready.notify_all()
+        if self._thread is not None:
+            self._thread.join()
+            self._thread = None
+        if self.server is not None:
+            self.server.stop()
+            self.server = None
+
+    def __enter__(self) -> Self:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # -- the zenoh side: tiny
+
+    def _callback(self, name: str) -> Any:
+        buffer, ready = self._buffer, self._ready
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            if len(buffer) == buffer.maxlen:
+                self.dropped += 1  # the worker is behind: forget the oldest, never wait
+            buffer.append((name, sample.payload.to_bytes()))
+            with ready:
+                ready.notify()
+
+        return on_sample
+
+    # -- the worker
+
+    def _work(self) -> None:
+        while not self._stop.is_set():
+            try:
+                name, data = self._buffer.popleft()
+            except IndexError:
+                with self._ready:
+                    self._ready.wait(PATH_PERIOD / 2)
+                if self._trails_due():  # the bus went quiet: draw where the robot ended
+                    self._draw(self._now)
+                continue
+            try:
+                self._handle(name, data)
+            except Exception:
+                LOG.exception("the view failed on a %s message", name)
+
+    def _handle(self, name: str, data: bytes) -> None:
+        try:
+            msg = msgs.decode(data, bus.TOPICS[name].msgtype)
+        except ProtocolError:
+            self.malformed[name] += 1
+            return
+        self.received[name] += 1
+        stamp = msgs.stamp_of(msg)
+        if stamp:  # a stamp of 0 (course markers) is "whenever": they go out at the latest time
+            self._now = max(self._now, round(stamp * 1e9))
+        log_time = round(stamp * 1e9) if stamp else self._now
+        self._log(name, self._channels[name], data, log_time)
+        if name == "odom":
+            self._on_odom(msg, log_time)
+        elif name == "ground_truth":
+            self._on_truth(msg, log_time)
+        elif name == "decision":
+            self._log("/lira/decision", self._decision, decision_json(msg), log_time)
+        if self._trails_due():
+            self._draw(log_time)
+        if self._now - self._told >= TIME_STEP:
+            self._told = self._now
+            self.server.broadcast_time(self._now)
+
+    def _log(self, name: str, channel: Any, payload: bytes | dict[str, Any], log_time: int) -> None:
+        if channel.has_sinks():
+            channel.log(payload, log_time=log_time)
+            self.forwarded[name] += 1
+
+    def _log_msg(self, channel: Any, msg: Any, log_time: int) -> None:
+        if channel.has_sinks():
+            channel.log(msgs.encode(msg), log_time=log_time)
+            self.forwarded[channel.topic()] += 1
+
+    def _on_odom(self, msg: Any, log_time: int) -> None:
+        self._odom, self._moved = msg, True
+        o = msgs.msg_to_odometry(msg)
+        self._trails["odom"].add(o.stamp, o.x, o.y, o.yaw)
+        tf = msgs.T["tf2_msgs/msg/TFMessage"](
+            transforms=[
+                _transform(o.stamp, "odom", "base_link", o.x, o.y, o.yaw),
+                _transform(o.stamp, "base_link", "laser", 0.0, 0.0, 0.0, LASER_HEIGHT),
+            ]
+        )
+        self._log_msg(self._tf, tf, log_time)
+
+    def _on_truth(self, msg: Any, log_time: int) -> None:
+        stamp = msgs.seconds(msg.stamp)
+        self._moved = True
+        self._trails["ground_truth"].add(stamp, msg.x, msg.y, msg.yaw)
+        if self._odom is not None:
+            x, y, yaw = _map_to_odom(msg, self._odom)
+            tf = msgs.T["tf2_msgs/msg/TFMessage"](transforms=[_transform(stamp, "map", "odom", x, y, yaw)])
+            self._log_msg(self._tf, tf, log_time)
+
+    def _trails_due(self) -> bool:
+        now = time.monotonic()
+        if not self._moved or now - self._drawn < PATH_PERIOD:
+            return False
+        self._drawn, self._moved = now, False
+        return True
+
+    def _draw(self, log_time: int) -> None:
+        """The trajectories and the robot's body, a few times a second (not every message)."""
+        if self._path.has_sinks():
+            self._log_msg(self._path, self._trails["odom"].msg(), log_time)
+        if self._truth_path.has_sinks():
+            self._log_msg(self._truth_path, self._trails["ground_truth"].msg(), log_time)
+        self._log_msg(self._robot, robot_marker(log_time * 1e-9), log_time)
+
+
+# ---------------------------------------------------------------------------------------------
+# CLI
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """``view [--host H] [--port P] [--insecure]``."""
+    parser.add_argument("--host", default="127.0.0.1", help="address to serve on (default: loopback only)")
+    parser.add_argument("--port", type=int, default=8765, help="WebSocket port (default: 8765)")
+    parser.add_argument(
+        "--insecure",
+        action="store_true",
+        help="allow a non-loopback --host: anyone who reaches it sees the bus",
+    )
+
+
+def run(args: argparse.Namespace, config: Config) -> int:
+    """Serve until Ctrl-C or SIGTERM, showing what went out."""
+    from rich.console import Console
+    from rich.live import Live
+
+    console = Console(stderr=True)
+    check_host(args.host, args.insecure)
+    with (
+        bus.open_session(config) as session,
+        View(session, host=args.host, port=args.port, insecure=args.insecure) as view,
+    ):
+        session.presence("view")
+        console.print(f"Foxglove: open a Foxglove WebSocket connection to ws://{args.host}:{view.port}")
+        with Live(_status(view), console=console, refresh_per_second=2) as live:
+            try:
+                while True:
+                    time.sleep(0.5)
+                    live.update(_status(view))
+            except KeyboardInterrupt:
+                pass
+    return 0
+
+
+def _status(view: View) -> str:
+    return (
+        f"serving {view.session.prefix} on port {view.port}: {sum(view.forwarded.values())} messages out, "
+        f"{view.dropped} dropped, {sum(view.malformed.values())} malformed"
+    )

@@ -1,0 +1,192 @@
+"""``lira-hw view`` seen by a Foxglove WebSocket client written from the protocol's spec (not the SDK):
+server info, every bus topic advertised with its ROS 2 schema, message frames of a live teaching
+session, the derived frames (tf, paths, decision JSON), a stalled viewer, and the refusals."""
+
+from __future__ import annotations
+
+import json
+import math
+import signal
+import subprocess
+import sys
+import threading
+
+import numpy as np
+import pytest
+from conftest import free_port, wait_for
+from foxglove_client import SUBPROTOCOLS, FoxgloveClient
+from test_driver_node_process import bus_args, lira_hw
+
+from lira_hw import bus, cli, msgs
+from lira_hw.errors import DriverNotAvailable
+from lira_hw.interfaces import Odometry
+from lira_hw.logs import ros_topic
+from lira_hw.nodes.view import View, import_foxglove
+from tools.bench_record import example_message
+
+DERIVED = {
+    "/tf": "tf2_msgs/msg/TFMessage",
+    "/path": "nav_msgs/msg/Path",
+    "/ground_truth/path": "nav_msgs/msg/Path",
+    "/robot": "visualization_msgs/msg/MarkerArray",
+}
+
+
+def _stop(*procs: subprocess.Popen | None) -> None:
+    for proc in procs:
+        if proc is not None and proc.poll() is None:
+            proc.send_signal(signal.SIGTERM)
+            try:
+                proc.wait(15)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                raise
+
+
+def test_a_spec_client_sees_every_topic_and_the_frames_of_a_teaching_session(bus_config, policy_dir) -> None:
+    port = free_port()
+    args = bus_args(bus_config)
+    quiet = {"stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL}
+    driver = lira_hw("up", "--backend", "mock", "--set", "gamepad.enabled=false", *args, **quiet)
+    teach = view = None
+    try:
+        teach = lira_hw("teach", "--policies", str(policy_dir), "--set", "teach.clock=wall", *args, **quiet)
+        view = lira_hw("view", "--port", str(port), *args, **quiet)
+        with FoxgloveClient(f"ws://127.0.0.1:{port}", timeout=60) as client:
+            assert client.subprotocol in SUBPROTOCOLS
+            wanted = {ros_topic(name): spec.msgtype for name, spec in bus.TOPICS.items()} | DERIVED
+            assert client.until(lambda: client.server_info and set(wanted) <= set(client.channels))
+            assert client.server_info["op"] == "serverInfo" and "time" in client.server_info["capabilities"]
+            for topic, msgtype in wanted.items():  # advertised from the start, with the recorder's schema
+                channel = client.channels[topic]
+                assert (channel["schemaName"], channel["encoding"]) == (msgtype, "cdr"), topic
+                assert channel["schemaEncoding"] == "ros2msg" and channel["schema"] == msgs.msgdef(msgtype)
+            decision_channel = client.channels["/lira/decision"]
+            assert (decision_channel["encoding"], decision_channel["schemaEncoding"]) == (
+                "json",
+                "jsonschema",
+            )
+
+            client.subscribe("/scan", "/decision", "/lira/decision")
+            assert client.until(
+                lambda: all(len(client.received(t)) >= 5 for t in ("/scan", "/decision", "/lira/decision")),
+                timeout=90,
+            ), {t: len(client.received(t)) for t in ("/scan", "/decision", "/lira/decision")}
+    finally:
+        _stop(view, teach, driver)
+    scan = msgs.decode(client.received("/scan")[-1].payload, "sensor_msgs/msg/LaserScan")
+    assert scan.header.frame_id == "laser" and len(scan.ranges) > 100
+    frame = client.received("/decision")[-1]
+    decision = msgs.decode(frame.payload, "lira_msgs/msg/Decision")
+    assert decision.strategy == "lira" and frame.log_time == round(msgs.seconds(decision.stamp) * 1e9)
+    shown = [json.loads(f.payload) for f in client.received("/lira/decision")]
+    deciding = [d for d in shown if d["variance"]]
+    assert deciding, "no decision with policies came through"
+    for d in deciding:
+        assert set(d["variance"]) == set(d["policy_linear"]) == set(d["confident"]) >= {"lidar", "camera"}
+        assert d["source"] and d["theta"] == bus_config["learning"]["theta"]
+        assert all(d["confident"][n] == (v < d["theta"]) for n, v in d["variance"].items())
+
+
+def _odom_at(t: float, x: float, y: float, yaw: float):
+    return msgs.odometry_to_msg(Odometry(t, x, y, yaw, 0.1, 0.0))
+
+
+def test_derived_frames_place_the_robot_in_the_map_and_draw_its_path(bus_config) -> None:
+    with (
+        bus.open_session(bus_config) as s,
+        View(s, port=0) as view,
+        FoxgloveClient(f"ws://127.0.0.1:{view.port}") as client,
+    ):
+        assert client.until(lambda: {"/tf", "/path", "/course", "/robot"} <= set(client.channels))
+        client.subscribe("/tf", "/path", "/ground_truth/path", "/course")
+        pubs = {t: s.publisher(t) for t in ("odom", "ground_truth", "course")}
+        assert wait_for(lambda: all(p.matched for p in pubs.values()))
+        pubs["course"].put(example_message("course", 0.0, 1))
+        # odometry drifted from the truth: 1 m behind and rotated by 90 degrees
+        for k in range(20):
+            t = 10.0 + 0.2 * k
+            pubs["odom"].put(_odom_at(t, 0.1 * k, 0.0, 0.0))
+            truth = example_message("ground_truth", t, k)
+            truth.x, truth.y, truth.yaw = 0.0, 1.0 + 0.1 * k, math.pi / 2
+            pubs["ground_truth"].put(truth)
+            assert wait_for(lambda k=k: view.received["ground_truth"] > k)
+        assert client.until(lambda: len(client.received("/course")) >= 1)
+
+        def transforms():
+            out = {}
+            for f in client.received("/tf"):
+                for tr in msgs.decode(f.payload, "tf2_msgs/msg/TFMessage").transforms:
+                    out[(tr.header.frame_id, tr.child_frame_id)] = tr
+            return out
+
+        assert client.until(lambda: ("map", "odom") in transforms())
+        assert client.until(lambda: _last_path_length(client, "/ground_truth/path") >= 10, 10)
+    tf = transforms()
+    assert {("odom", "base_link"), ("base_link", "laser"), ("map", "odom")} <= set(tf)
+    map_odom = tf[("map", "odom")].transform
+    # map -> odom maps the odometry's (x, 0) onto the true (0, 1 + x): a quarter turn, 1 m up
+    assert (map_odom.translation.x, map_odom.translation.y) == pytest.approx((0.0, 1.0), abs=1e-6)
+    assert 2 * math.atan2(map_odom.rotation.z, map_odom.rotation.w) == pytest.approx(math.pi / 2)
+    assert _last_path_length(client, "/path") >= 10  # poses every 5 cm of the 1.9 m driven
+    course = msgs.decode(client.received("/course")[0].payload, "visualization_msgs/msg/MarkerArray")
+    assert course.markers[0].header.frame_id == "map" and len(course.markers[0].points) > 10
+
+
+def _last_path_length(client: FoxgloveClient, topic: str) -> int:
+    frames = client.received(topic)
+    return len(msgs.decode(frames[-1].payload, "nav_msgs/msg/Path").poses) if frames else 0
+
+
+def test_a_stalled_viewer_never_holds_the_bus_back(bus_config) -> None:
+    with bus.open_session(bus_config) as s, View(s, port=0) as view:
+        stalled = FoxgloveClient(f"ws://127.0.0.1:{view.port}")
+        assert stalled.until(lambda: "/image/compressed" in stalled.channels)
+        stalled.subscribe("/image/compressed", "/decision")  # ...and never reads again
+        images, decisions = s.publisher("image/compressed"), s.publisher("decision")
+        assert wait_for(lambda: images.matched and decisions.matched)
+        sent = threading.Event()
+
+        def flood() -> None:  # decisions block on a congested link: they would stall here
+            for i in range(400):
+                images.put(example_message("image/compressed", 1.0 + 0.01 * i, i))
+                decisions.put(example_message("decision", 1.0 + 0.01 * i, i))
+            sent.set()
+
+        threading.Thread(target=flood, daemon=True).start()
+        assert sent.wait(120), "publishing stalled behind a viewer that does not read"
+        assert wait_for(lambda: view.received["image/compressed"] + view.dropped >= 400, 60)
+        with FoxgloveClient(f"ws://127.0.0.1:{view.port}") as fresh:
+            assert fresh.until(lambda: "/decision" in fresh.channels)
+            fresh.subscribe("/decision")
+            assert wait_for(lambda: view._channels["decision"].has_sinks())
+            decisions.put(example_message("decision", 99.0, 0))
+            assert fresh.until(lambda: fresh.received("/decision"), 30)
+        stalled.ws.close_socket()
+    got = msgs.decode(fresh.received("/decision")[-1].payload, "lira_msgs/msg/Decision")
+    assert msgs.seconds(got.stamp) == 99.0
+
+
+def test_off_loopback_is_refused_unless_insecure(bus_config, capsys) -> None:
+    argv = ["view", "--host", "0.0.0.0", *bus_args(bus_config)]
+    assert cli.main(argv) == 2
+    err = capsys.readouterr().err
+    assert "--insecure" in err and "ssh -L" in err
+
+
+def test_a_missing_sdk_names_the_extra(monkeypatch) -> None:
+    monkeypatch.setitem(sys.modules, "foxglove", None)
+    with pytest.raises(DriverNotAvailable, match=r"lira-hw\[view\]"):
+        import_foxglove()
+
+
+def test_decision_json_keeps_missing_variances_out_of_the_confident_set() -> None:
+    from lira_hw.nodes.view import decision_json
+
+    msg = msgs.decision_msg(
+        3.0, policy_names=["novice", "lidar"], policy_variance=np.array([np.nan, 0.1]), theta=0.2
+    )
+    shown = decision_json(msg)
+    assert shown["variance"] == {"novice": None, "lidar": 0.1}
+    assert shown["confident"] == {"novice": False, "lidar": True}
+    json.dumps(shown, allow_nan=False)  # what Foxglove parses: no NaN
