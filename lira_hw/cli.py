@@ -34,7 +34,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "pub": ("lira_hw.nodes.inspect_pub", "publish velocity commands"),
     "topics": ("lira_hw.nodes.inspect_topics", "list live topics with rates and device presence"),
     "probe": ("drivers.probe", "find and identify the robot's devices"),
-    "bench": ("tools.bench", "benchmarks: bus, sim, learn, drivers, record"),
+    "bench": ("tools.bench", "benchmarks: bus, sim, learn, drivers, record, view"),
     "keys": ("lira_hw.keys", "make the certificates of a keyed bus: a CA, robots, teachers, observers"),
     "config": ("lira_hw.cli", "print the effective config"),
 }

@@ -14,7 +14,6 @@ import threading
 import numpy as np
 import pytest
 from conftest import free_port, wait_for
-from foxglove_client import SUBPROTOCOLS, FoxgloveClient
 from test_driver_node_process import bus_args, lira_hw
 
 from lira_hw import bus, cli, msgs
@@ -23,6 +22,7 @@ from lira_hw.interfaces import Odometry
 from lira_hw.logs import ros_topic
 from lira_hw.nodes.view import View, import_foxglove
 from tools.bench_record import example_message
+from tools.foxglove_client import SUBPROTOCOLS, FoxgloveClient
 
 DERIVED = {
     "/tf": "tf2_msgs/msg/TFMessage",

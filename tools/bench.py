@@ -1,4 +1,4 @@
-"""``lira-hw bench NAME``: dispatch to ``tools.bench_NAME`` (bus, sim, learn, drivers, record)."""
+"""``lira-hw bench NAME``: dispatch to ``tools.bench_NAME`` (bus, sim, learn, drivers, record, view)."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import importlib
 from lira_hw import cli
 from lira_hw.config import Config
 
-BENCHES = ("bus", "sim", "learn", "drivers", "record")
+BENCHES = ("bus", "sim", "learn", "drivers", "record", "view")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -1,4 +1,5 @@
-"""A Foxglove WebSocket client written from the protocol's public spec (``foxglove.websocket.v1``).
+"""A Foxglove WebSocket client written from the protocol's public spec (``foxglove.websocket.v1``),
+not from the SDK: what the tests and ``lira-hw bench view`` connect to ``lira-hw view`` with.
 
 The spec's subprotocol is ``foxglove.websocket.v1``; servers built on foxglove-sdk 0.30 accept only its
 successor name ``foxglove.sdk.v1`` (the same messages), so the client offers both, as the Foxglove
@@ -16,7 +17,14 @@ import time
 from dataclasses import dataclass
 from typing import Any
 
-from websockets.sync.client import ClientConnection, connect
+from lira_hw.errors import DriverNotAvailable
+
+try:
+    from websockets.sync.client import ClientConnection, connect
+except ImportError as exc:
+    raise DriverNotAvailable(
+        f"the Foxglove client needs {exc.name}; install it with: pip install 'lira-hw[dev]'"
+    ) from None
 
 SUBPROTOCOLS = ("foxglove.websocket.v1", "foxglove.sdk.v1")
 MESSAGE_DATA = 0x01
