@@ -10,6 +10,7 @@ import signal
 import subprocess
 import sys
 import threading
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -159,9 +160,12 @@ def test_a_stalled_viewer_never_holds_the_bus_back(bus_config) -> None:
         with FoxgloveClient(f"ws://127.0.0.1:{view.port}") as fresh:
             assert fresh.until(lambda: "/decision" in fresh.channels)
             fresh.subscribe("/decision")
-            assert wait_for(lambda: view._channels["decision"].has_sinks())
-            decisions.put(example_message("decision", 99.0, 0))
-            assert fresh.until(lambda: fresh.received("/decision"), 30)
+
+            def answered() -> bool:  # until its subscription has reached the server
+                decisions.put(example_message("decision", 99.0, 0))
+                return fresh.until(lambda: fresh.received("/decision"), 0.5)
+
+            assert wait_for(answered, 30)
         stalled.ws.close_socket()
     got = msgs.decode(fresh.received("/decision")[-1].payload, "lira_msgs/msg/Decision")
     assert msgs.seconds(got.stamp) == 99.0
@@ -190,3 +194,27 @@ def test_decision_json_keeps_missing_variances_out_of_the_confident_set() -> Non
     assert shown["variance"] == {"novice": None, "lidar": 0.1}
     assert shown["confident"] == {"novice": False, "lidar": True}
     json.dumps(shown, allow_nan=False)  # what Foxglove parses: no NaN
+
+
+def test_the_layout_shows_only_channels_the_view_advertises(bus_config) -> None:
+    layout = json.loads((Path(__file__).parents[1] / "docs" / "foxglove-layout.json").read_text())
+    panels = layout["configById"]
+    used: set[str] = set(panels["3D!lira"]["topics"])
+    used.add(panels["Image!camera"]["imageMode"]["imageTopic"])
+    for panel in panels.values():
+        for path in [p["value"] for p in panel.get("paths", [])] + [
+            panel.get("path"),
+            panel.get("topicPath"),
+        ]:
+            if path:
+                used.add(path.split(".")[0])
+    with (
+        bus.open_session(bus_config) as s,
+        View(s, port=0) as view,
+        FoxgloveClient(f"ws://127.0.0.1:{view.port}") as client,
+    ):
+        assert client.until(lambda: len(client.channels) == len(bus.TOPICS) + len(DERIVED) + 1)
+    assert used <= set(client.channels), used - set(client.channels)
+    assert {"/scan", "/path", "/course", "/robot", "/image/compressed", "/lira/decision"} <= used
+    fields = {p["value"].split(".", 1)[1] for p in panels["Plot!confidence"]["paths"]}
+    assert fields == {"variance.novice", "variance.lidar", "variance.camera", "theta"}
