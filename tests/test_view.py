@@ -53,7 +53,9 @@ def test_a_spec_client_sees_every_topic_and_the_frames_of_a_teaching_session(bus
     try:
         teach = lira_hw("teach", "--policies", str(policy_dir), "--set", "teach.clock=wall", *args, **quiet)
         view = lira_hw("view", "--port", str(port), *args, **quiet)
-        with FoxgloveClient(f"ws://127.0.0.1:{port}", timeout=60) as client:
+        with bus.open_session(bus_config) as peer:  # the teach node deciding (its imports take a while)
+            assert peer.latest("decision").wait(300) is not None
+        with FoxgloveClient(f"ws://127.0.0.1:{port}", timeout=120) as client:
             assert client.subprotocol in SUBPROTOCOLS
             wanted = {ros_topic(name): spec.msgtype for name, spec in bus.TOPICS.items()} | DERIVED
             assert client.until(lambda: client.server_info and set(wanted) <= set(client.channels))
@@ -71,7 +73,7 @@ def test_a_spec_client_sees_every_topic_and_the_frames_of_a_teaching_session(bus
             client.subscribe("/scan", "/decision", "/lira/decision")
             assert client.until(
                 lambda: all(len(client.received(t)) >= 5 for t in ("/scan", "/decision", "/lira/decision")),
-                timeout=90,
+                timeout=120,
             ), {t: len(client.received(t)) for t in ("/scan", "/decision", "/lira/decision")}
     finally:
         _stop(view, teach, driver)
