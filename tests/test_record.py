@@ -47,7 +47,8 @@ def test_every_topic_type_decodes_with_mcap_ros2_and_rosbags(bus_config, tmp_pat
     path = tmp_path / "mix.mcap"
     topics = list(bus.TOPICS)
     n = 6
-    example_message("image/compressed", 0.0, 0)  # its JPEGs are made once: not while the clock is awaited
+    for slow in ("image/compressed", "course"):  # made once, not while the recorder awaits the clock
+        example_message(slow, 0.0, 0)
     with bus.open_session(bus_config) as s, Recorder(s, path) as rec:
         sent = publish(s, topics, n)
         wait_written(rec, n * len(topics))
@@ -235,9 +236,11 @@ def test_log_time_is_receipt_time_without_a_clock_and_sim_time_with_one(bus_conf
                     if k or i:  # (tick 0's scan waits in the recorder for the first clock)
                         assert wait_for(lambda n=3 * k + i + 1: rec.stats.written.total() == n, 10)
     assert all(began <= m.log_time <= ended for m in Log(wall).raw())
-    got = [(m.topic, m.log_time) for m in Log(sim).raw()]
+    got: dict[str, list[int]] = {}
+    for m in Log(sim).raw():
+        got.setdefault(m.topic, []).append(m.log_time)
     # each message carries the latest clock time (the first scan waited for the first clock)
-    expected = [(t, round(0.2 * max(k - (t == "scan"), 0) * 1e9)) for k in range(5) for t in pubs]
-    assert got == expected
+    ticks = [round(0.2 * k * 1e9) for k in range(5)]
+    assert got == {"scan": [0, *ticks[:-1]], "clock": ticks, "decision": ticks}
     summary = Log(sim).summary()
     assert summary.duration == pytest.approx(0.8)

@@ -19,6 +19,7 @@ from test_driver_node_process import bus_args, lira_hw
 
 from lira_hw import bus, cli, msgs
 from lira_hw.errors import DriverNotAvailable
+from lira_hw.geometry import yaw_of_quaternion
 from lira_hw.interfaces import Odometry
 from lira_hw.logs import ros_topic
 from lira_hw.nodes.view import View, import_foxglove
@@ -130,7 +131,8 @@ def test_derived_frames_place_the_robot_in_the_map_and_draw_its_path(bus_config)
     map_odom = tf[("map", "odom")].transform
     # map -> odom maps the odometry's (x, 0) onto the true (0, 1 + x): a quarter turn, 1 m up
     assert (map_odom.translation.x, map_odom.translation.y) == pytest.approx((0.0, 1.0), abs=1e-6)
-    assert 2 * math.atan2(map_odom.rotation.z, map_odom.rotation.w) == pytest.approx(math.pi / 2)
+    q = map_odom.rotation
+    assert yaw_of_quaternion(q.x, q.y, q.z, q.w) == pytest.approx(math.pi / 2)
     assert _last_path_length(client, "/path") >= 10  # poses every 5 cm of the 1.9 m driven
     course = msgs.decode(client.received("/course")[0].payload, "visualization_msgs/msg/MarkerArray")
     assert course.markers[0].header.frame_id == "map" and len(course.markers[0].points) > 10

@@ -9,7 +9,7 @@ seconds and flushed to the OS, so a killed recorder loses at most its last chunk
 
 Log time is the receipt time, or, when the bus carries a ``clock`` (a simulator), the latest clock
 time, as rosbag2 records with ``use_sim_time``: a lockstep log then plays at the simulated pace.
-Which of the two is decided by the first second of messages (they wait that long for a clock).
+Which of the two is decided by the first 3 s of messages (they wait that long for a clock).
 """
 
 from __future__ import annotations
@@ -114,7 +114,7 @@ class RecordStats:
 
 
 _STOP = object()
-SIM_TIME_WAIT = 1.0  # [s] the first messages wait this long for a clock before log time is receipt time
+SIM_TIME_WAIT = 3.0  # [s] the first messages wait this long for a clock before log time is receipt time
 
 
 class LogTime:

@@ -34,6 +34,7 @@ import zenoh
 from lira_hw import bus, msgs
 from lira_hw.config import Config
 from lira_hw.errors import DriverNotAvailable, LiraError, ProtocolError
+from lira_hw.geometry import wrap_angle
 from lira_hw.logs import ros_topic
 
 LOG = logging.getLogger(__name__)
@@ -155,7 +156,7 @@ def _transform(stamp: float, parent: str, child: str, x: float, y: float, yaw: f
 def _map_to_odom(truth: Any, odom: Any) -> tuple[float, float, float]:
     """map -> odom such that map -> odom -> base_link is the true pose: (x, y, yaw)."""
     o = msgs.msg_to_odometry(odom)
-    yaw = truth.yaw - o.yaw
+    yaw = wrap_angle(truth.yaw - o.yaw)
     c, s = math.cos(yaw), math.sin(yaw)
     return truth.x - (c * o.x - s * o.y), truth.y - (s * o.x + c * o.y), yaw
 
