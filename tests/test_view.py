@@ -18,7 +18,7 @@ from conftest import free_port, wait_for
 from test_driver_node_process import bus_args, lira_hw
 
 from lira_hw import bus, cli, msgs
-from lira_hw.errors import DriverNotAvailable
+from lira_hw.errors import DriverNotAvailable, LiraError
 from lira_hw.geometry import yaw_of_quaternion
 from lira_hw.interfaces import Odometry
 from lira_hw.logs import ros_topic
@@ -222,3 +222,12 @@ def test_the_layout_shows_only_channels_the_view_advertises(bus_config) -> None:
     assert {"/scan", "/path", "/course", "/robot", "/image/compressed", "/lira/decision"} <= used
     fields = {p["value"].split(".", 1)[1] for p in panels["Plot!confidence"]["paths"]}
     assert fields == {"variance.novice", "variance.lidar", "variance.camera", "theta"}
+
+
+def test_a_port_in_use_is_a_clear_error(bus_config) -> None:
+    with (
+        bus.open_session(bus_config) as s,
+        View(s, port=0) as first,
+        pytest.raises(LiraError, match=f"cannot serve Foxglove on 127.0.0.1:{first.port}"),
+    ):
+        View(s, port=first.port).start()

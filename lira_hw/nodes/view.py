@@ -258,14 +258,17 @@ class View:
 
     def start(self) -> Self:
         """Start the server (all channels advertised), the worker, then listen to the bus."""
-        self.server = self._fg.start_server(
-            name=f"lira-hw {self.session.robot}",
-            host=self.host,
-            port=self.requested_port,
-            capabilities=[self._fg.websocket.Capability.Time],
-            context=self._context,
-            message_backlog_size=self.backlog,
-        )
+        try:
+            self.server = self._fg.start_server(
+                name=f"lira-hw {self.session.robot}",
+                host=self.host,
+                port=self.requested_port,
+                capabilities=[self._fg.websocket.Capability.Time],
+                context=self._context,
+                message_backlog_size=self.backlog,
+            )
+        except Exception as exc:  # the SDK raises a bare RuntimeError for a port in use
+            raise LiraError(f"cannot serve Foxglove on {self.host}:{self.requested_port}: {exc}") from None
         self._thread = threading.Thread(target=self._work, name="view-worker", daemon=True)
         self._thread.start()
         for name in bus.TOPICS:
