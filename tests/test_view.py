@@ -231,3 +231,33 @@ def test_a_port_in_use_is_a_clear_error(bus_config) -> None:
         pytest.raises(LiraError, match=f"cannot serve Foxglove on 127.0.0.1:{first.port}"),
     ):
         View(s, port=first.port).start()
+
+
+def test_a_replayed_log_streams_like_the_live_bus(bus_config, tmp_path) -> None:
+    from lira_hw.nodes.recorder import Recorder
+    from lira_hw.nodes.replayer import Replayer
+
+    path = tmp_path / "sim.mcap"
+    with bus.open_session(bus_config) as s:
+        with Recorder(s, path, topics=["clock", "scan", "decision"]) as rec:
+            pubs = {t: s.publisher(t) for t in ("scan", "clock", "decision")}
+            assert wait_for(lambda: all(p.matched for p in pubs.values()))
+            for k in range(5):
+                t = 0.2 * k
+                pubs["scan"].put(example_message("scan", t, k))
+                pubs["clock"].put(msgs.clock_msg(t))
+                pubs["decision"].put(example_message("decision", t, k))
+            assert rec.wait_written({"decision": 5, "scan": 5, "clock": 5}, timeout=30)
+        with View(s, port=0) as view, FoxgloveClient(f"ws://127.0.0.1:{view.port}") as client:
+            assert client.until(lambda: "/lira/decision" in client.channels)
+            client.subscribe("/scan", "/lira/decision")
+            assert wait_for(lambda: view._decision.has_sinks() and view._channels["scan"].has_sinks())
+            Replayer(s, path, as_fast_as_possible=True).run()
+            assert client.until(lambda: len(client.received("/lira/decision")) == 5, 30)
+            assert client.until(lambda: len(client.received("/scan")) == 5, 30)
+    stamps = [round(0.2 * k * 1e9) for k in range(5)]
+    assert [f.log_time for f in client.received("/lira/decision")] == stamps  # the log's sim time
+    assert [json.loads(f.payload)["stamp"] for f in client.received("/lira/decision")] == pytest.approx(
+        [0.2 * k for k in range(5)]
+    )
+    assert client.times and max(client.times) == stamps[-1]  # the server's clock follows the log
