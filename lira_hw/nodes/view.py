@@ -241,7 +241,7 @@ class View:
         self._robot = self._ros_channel("/robot", "visualization_msgs/msg/MarkerArray")
         self._decision = self._fg.Channel("/lira/decision", schema=DECISION_SCHEMA, context=self._context)
         self._trails = {"odom": Trail("odom"), "ground_truth": Trail("map")}
-        self._odom: Any = None
+        self._odoms: collections.deque[tuple[float, Any]] = collections.deque(maxlen=16)
         self._now = 0  # [ns] the latest message time
         self._told = -TIME_STEP  # [ns] the latest time broadcast
         self._drawn = 0.0  # monotonic time of the last trajectory update
@@ -341,9 +341,9 @@ class View:
             return
         self.received[name] += 1
         stamp = msgs.stamp_of(msg)
-        if stamp:  # a stamp of 0 (course markers) is "whenever": they go out at the latest time
+        if stamp is not None:  # unstamped messages (commands, course) go out at the latest time
             self._now = max(self._now, round(stamp * 1e9))
-        log_time = round(stamp * 1e9) if stamp else self._now
+        log_time = round(stamp * 1e9) if stamp is not None else self._now
         self._log(name, self._channels[name], data, log_time)
         if name == "odom":
             self._on_odom(msg, log_time)
@@ -368,8 +368,9 @@ class View:
             self.forwarded[channel.topic()] += 1
 
     def _on_odom(self, msg: Any, log_time: int) -> None:
-        self._odom, self._moved = msg, True
         o = msgs.msg_to_odometry(msg)
+        self._odoms.append((o.stamp, msg))
+        self._moved = True
         self._trails["odom"].add(o.stamp, o.x, o.y, o.yaw)
         tf = msgs.T["tf2_msgs/msg/TFMessage"](
             transforms=[
@@ -383,8 +384,9 @@ class View:
         stamp = msgs.seconds(msg.stamp)
         self._moved = True
         self._trails["ground_truth"].add(stamp, msg.x, msg.y, msg.yaw)
-        if self._odom is not None:
-            x, y, yaw = _map_to_odom(msg, self._odom)
+        if self._odoms:  # the odometry of the same tick when there is one, else the latest
+            odom = next((m for t, m in reversed(self._odoms) if abs(t - stamp) < 1e-6), self._odoms[-1][1])
+            x, y, yaw = _map_to_odom(msg, odom)
             tf = msgs.T["tf2_msgs/msg/TFMessage"](transforms=[_transform(stamp, "map", "odom", x, y, yaw)])
             self._log_msg(self._tf, tf, log_time)
 
