@@ -242,6 +242,7 @@ class View:
         self._decision = self._fg.Channel("/lira/decision", schema=DECISION_SCHEMA, context=self._context)
         self._trails = {"odom": Trail("odom"), "ground_truth": Trail("map")}
         self._odoms: collections.deque[tuple[float, Any]] = collections.deque(maxlen=16)
+        self._truths: collections.deque[tuple[float, Any]] = collections.deque(maxlen=16)
         self._now = 0  # [ns] the latest message time
         self._told = -TIME_STEP  # [ns] the latest time broadcast
         self._drawn = 0.0  # monotonic time of the last trajectory update
@@ -379,16 +380,24 @@ class View:
             ]
         )
         self._log_msg(self._tf, tf, log_time)
+        truth = next((m for t, m in reversed(self._truths) if abs(t - o.stamp) < 1e-6), None)
+        if truth is not None:
+            self._map_odom(truth, msg, o.stamp, log_time)
 
     def _on_truth(self, msg: Any, log_time: int) -> None:
         stamp = msgs.seconds(msg.stamp)
+        self._truths.append((stamp, msg))
         self._moved = True
         self._trails["ground_truth"].add(stamp, msg.x, msg.y, msg.yaw)
-        if self._odoms:  # the odometry of the same tick when there is one, else the latest
-            odom = next((m for t, m in reversed(self._odoms) if abs(t - stamp) < 1e-6), self._odoms[-1][1])
-            x, y, yaw = _map_to_odom(msg, odom)
-            tf = msgs.T["tf2_msgs/msg/TFMessage"](transforms=[_transform(stamp, "map", "odom", x, y, yaw)])
-            self._log_msg(self._tf, tf, log_time)
+        odom = next((m for t, m in reversed(self._odoms) if abs(t - stamp) < 1e-6), None)
+        if odom is not None:
+            self._map_odom(msg, odom, stamp, log_time)
+
+    def _map_odom(self, truth: Any, odom: Any, stamp: float, log_time: int) -> None:
+        """map -> odom from a ground truth and the odometry of the same tick (whichever came second)."""
+        x, y, yaw = _map_to_odom(truth, odom)
+        tf = msgs.T["tf2_msgs/msg/TFMessage"](transforms=[_transform(stamp, "map", "odom", x, y, yaw)])
+        self._log_msg(self._tf, tf, log_time)
 
     def _trails_due(self) -> bool:
         now = time.monotonic()
