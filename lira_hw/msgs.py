@@ -195,15 +195,16 @@ def image_to_frame(msg: Any) -> Frame:
 
 
 def frame_to_compressed(frame: Frame, quality: int = 85) -> Any:
-    """``sensor_msgs/CompressedImage`` (JPEG) of a ``Frame``; needs OpenCV (the ``hw`` extra)."""
-    import cv2
+    """``sensor_msgs/CompressedImage`` (JPEG) of a ``Frame``: the camera's own JPEG untouched when it has
+    one, else encoded at ``quality`` (needs OpenCV, the ``hw`` extra)."""
+    if frame.jpeg is None:
+        from lira_hw import jpeg
 
-    img = frame.image if frame.image.ndim == 2 else frame.image[..., ::-1]  # OpenCV wants BGR
-    ok, jpeg = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
-    if not ok:
-        raise ProtocolError("JPEG encoding failed")
+        data = jpeg.encode(frame.image, quality)
+    else:
+        data = frame.jpeg
     return T["sensor_msgs/msg/CompressedImage"](
-        header=header(frame.stamp, frame.frame_id), format="jpeg", data=jpeg.reshape(-1)
+        header=header(frame.stamp, frame.frame_id), format="jpeg", data=np.frombuffer(data, np.uint8)
     )
 
 
@@ -314,6 +315,36 @@ def msg_to_odometry(msg: Any) -> Odometry:
         angular=float(t.angular.z),
         frame_id=msg.header.frame_id,
         child_frame_id=msg.child_frame_id,
+    )
+
+
+def transform_msg(
+    stamp: float,
+    parent: str,
+    child: str,
+    xyz: tuple[float, float, float],
+    yaw: float = 0.0,
+    pitch: float = 0.0,
+) -> Any:
+    """``geometry_msgs/TransformStamped``: ``child`` at ``xyz`` in ``parent``, turned by yaw and pitch."""
+    return T["geometry_msgs/msg/TransformStamped"](
+        header=header(stamp, parent),
+        child_frame_id=child,
+        transform=T["geometry_msgs/msg/Transform"](
+            translation=_vector3(*xyz), rotation=_quaternion(quaternion_of_yaw(yaw, pitch))
+        ),
+    )
+
+
+def tf_msg(transforms: list[Any]) -> Any:
+    """``tf2_msgs/TFMessage`` of transforms."""
+    return T["tf2_msgs/msg/TFMessage"](transforms=transforms)
+
+
+def odometry_to_tf(odom: Odometry) -> Any:
+    """The ``odom -> base_link`` transform of an ``Odometry``, as ``tf2_msgs/TFMessage``."""
+    return tf_msg(
+        [transform_msg(odom.stamp, odom.frame_id, odom.child_frame_id, (odom.x, odom.y, 0.0), odom.yaw)]
     )
 
 

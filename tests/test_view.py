@@ -27,7 +27,6 @@ from tools.bench_record import example_message
 from tools.foxglove_client import SUBPROTOCOLS, FoxgloveClient
 
 DERIVED = {
-    "/tf": "tf2_msgs/msg/TFMessage",
     "/path": "nav_msgs/msg/Path",
     "/ground_truth/path": "nav_msgs/msg/Path",
     "/robot": "visualization_msgs/msg/MarkerArray",

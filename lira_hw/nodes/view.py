@@ -3,8 +3,9 @@
 Every bus topic goes out as it travels, ``cdr`` with the ``ros2msg`` schema the recorder writes, and a
 few channels are derived for the panels:
 
-- ``/tf``: odom -> base_link from the odometry, base_link -> laser, and in sim map -> odom from the
-  ground truth, so the 3D panel places scan, path, robot and course;
+- ``/tf`` (the bus's own channel, beside the sensors' mounts on ``/tf_static``): odom -> base_link from
+  the odometry, and in sim map -> odom from the ground truth, so the 3D panel places scan, path, robot
+  and course, also for logs recorded before the bus carried tf;
 - ``/path`` (odom) and ``/ground_truth/path`` (map): the trajectory so far, as ``nav_msgs/Path``;
 - ``/robot``: the robot's body, a box in ``base_link``;
 - ``/lira/decision``: the decision as JSON keyed by policy name, for the plot, state and indicator
@@ -39,7 +40,6 @@ from lira_hw.logs import ros_topic
 
 LOG = logging.getLogger(__name__)
 
-LASER_HEIGHT = 0.26  # [m] the lidar above base_link, as on the ROSbot and in the sim
 ROBOT_SIZE = (0.20, 0.235, 0.15)  # [m] the ROSbot's body: length, width, height
 ROBOT_RGBA = (0.85, 0.2, 0.15, 0.8)
 PATH_SPACING = 0.05  # [m] between two poses of a drawn trajectory
@@ -140,19 +140,6 @@ def _finite(value: float) -> float | None:
 # Geometry messages
 
 
-def _transform(stamp: float, parent: str, child: str, x: float, y: float, yaw: float, z: float = 0.0) -> Any:
-    t = msgs.T
-    p = msgs.pose_msg(x, y, yaw, z)
-    return t["geometry_msgs/msg/TransformStamped"](
-        header=msgs.header(stamp, parent),
-        child_frame_id=child,
-        transform=t["geometry_msgs/msg/Transform"](
-            translation=t["geometry_msgs/msg/Vector3"](x=p.position.x, y=p.position.y, z=p.position.z),
-            rotation=p.orientation,
-        ),
-    )
-
-
 def _map_to_odom(truth: Any, odom: Any) -> tuple[float, float, float]:
     """map -> odom such that map -> odom -> base_link is the true pose: (x, y, yaw)."""
     o = msgs.msg_to_odometry(odom)
@@ -235,7 +222,7 @@ class View:
         self._channels = {
             name: self._ros_channel(ros_topic(name), spec.msgtype) for name, spec in bus.TOPICS.items()
         }
-        self._tf = self._ros_channel("/tf", "tf2_msgs/msg/TFMessage")
+        self._tf = self._channels["tf"]
         self._path = self._ros_channel("/path", "nav_msgs/msg/Path")
         self._truth_path = self._ros_channel("/ground_truth/path", "nav_msgs/msg/Path")
         self._robot = self._ros_channel("/robot", "visualization_msgs/msg/MarkerArray")
@@ -373,12 +360,7 @@ class View:
         self._odoms.append((o.stamp, msg))
         self._moved = True
         self._trails["odom"].add(o.stamp, o.x, o.y, o.yaw)
-        tf = msgs.T["tf2_msgs/msg/TFMessage"](
-            transforms=[
-                _transform(o.stamp, "odom", "base_link", o.x, o.y, o.yaw),
-                _transform(o.stamp, "base_link", "laser", 0.0, 0.0, 0.0, LASER_HEIGHT),
-            ]
-        )
+        tf = msgs.odometry_to_tf(o)
         self._log_msg(self._tf, tf, log_time)
         truth = next((m for t, m in reversed(self._truths) if abs(t - o.stamp) < 1e-6), None)
         if truth is not None:
@@ -396,7 +378,7 @@ class View:
     def _map_odom(self, truth: Any, odom: Any, stamp: float, log_time: int) -> None:
         """map -> odom from a ground truth and the odometry of the same tick (whichever came second)."""
         x, y, yaw = _map_to_odom(truth, odom)
-        tf = msgs.T["tf2_msgs/msg/TFMessage"](transforms=[_transform(stamp, "map", "odom", x, y, yaw)])
+        tf = msgs.tf_msg([msgs.transform_msg(stamp, "map", "odom", (x, y, 0.0), yaw)])
         self._log_msg(self._tf, tf, log_time)
 
     def _trails_due(self) -> bool:
