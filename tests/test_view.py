@@ -126,7 +126,7 @@ def test_derived_frames_place_the_robot_in_the_map_and_draw_its_path(bus_config)
         assert client.until(lambda: ("map", "odom") in transforms())
         assert client.until(lambda: _last_path_length(client, "/ground_truth/path") >= 10, 10)
     tf = transforms()
-    assert {("odom", "base_link"), ("base_link", "laser"), ("map", "odom")} <= set(tf)
+    assert {("odom", "base_link"), ("map", "odom")} <= set(tf)  # the mounts come on /tf_static
     map_odom = tf[("map", "odom")].transform
     # map -> odom maps the odometry's (x, 0) onto the true (0, 1 + x): a quarter turn, 1 m up
     assert (map_odom.translation.x, map_odom.translation.y) == pytest.approx((0.0, 1.0), abs=1e-6)
