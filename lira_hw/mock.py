@@ -2,8 +2,10 @@
 
 In the spirit of gpiozero's ``MockPin``: ``MockBase.commands`` keeps every timestamped command,
 ``MockLidar.feed()`` and ``MockCamera.feed()`` queue readings, ``MockGamepad.press("deadman")`` and
-``move(linear, angular)`` set what a person would do. With nothing fed, the lidar and camera make a
-plausible synthetic reading at their rate so that ``lira-hw up --backend mock`` shows live data.
+``move(linear, angular)`` set what a person would do, and ``unplug()`` pulls any device's cable (it is
+DOWN and every call raises ``DeviceLost``, as a real one whose port vanished). With nothing fed, the
+lidar and camera make a plausible synthetic reading at their rate so that ``lira-hw up --backend mock``
+shows live data, at the cost of the real devices' path.
 """
 
 from __future__ import annotations
@@ -12,7 +14,7 @@ import math
 import queue
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -35,6 +37,14 @@ from lira_hw.interfaces import (
 )
 
 
+class _Pluggable:
+    """``unplug()`` for a mock device: the link is gone until the device is opened anew."""
+
+    def unplug(self) -> None:
+        """Pull the cable."""
+        self._lose("unplugged")  # type: ignore[attr-defined]
+
+
 @dataclass(frozen=True)
 class Command:
     """One command the mock base received, with the time it arrived."""
@@ -43,7 +53,7 @@ class Command:
     twist: Twist
 
 
-class MockBase(Base):
+class MockBase(_Pluggable, Base):
     """A base that integrates its commands into odometry and keeps every command it got."""
 
     def __init__(self, *, battery_voltage: float = 12.1, **kwargs: object) -> None:
@@ -125,7 +135,7 @@ class _FedDevice:
         return item
 
 
-class MockLidar(Lidar):
+class MockLidar(_Pluggable, Lidar):
     """A lidar that returns fed scans, or a slowly changing synthetic room at ``rate`` Hz."""
 
     def __init__(
@@ -155,8 +165,32 @@ class MockLidar(Lidar):
         return Scan(t, -math.pi, 2 * math.pi / self.beams, ranges, np.full(self.beams, 47.0, np.float32))
 
 
-class MockCamera(Camera):
-    """A camera that returns fed frames, or a moving gradient at ``rate`` Hz."""
+def synthetic_frames(width: int, height: int, count: int, seed: int = 0) -> Iterator[np.ndarray]:
+    """``count`` rgb8 frames of a textured scene panning sideways, as detailed as a camera's view, one
+    at a time.
+
+    The texture keeps a JPEG of it about as large as a USB camera's (some 55 kB at 640x480, quality
+    85), so decoding and sending it costs what a real frame does.
+    """
+    rng = np.random.default_rng(seed)
+    texture = rng.normal(0.0, 40.0, (height, width)).astype(np.float32)
+    texture = (texture + np.roll(texture, 1, 0) + np.roll(texture, 1, 1)) / 3  # a little grain
+    shade = np.linspace(0.6, 1.0, height, dtype=np.float32)[:, None]
+    for k in range(count):
+        shift = k * width // count
+        x = (np.arange(width) + shift) % width
+        lum = (60 + 140 * np.abs(np.sin(np.pi * x / width)))[None, :] * shade + np.roll(texture, -shift, 1)
+        rgb = np.stack([lum * 0.9, lum, lum * 1.1 + 10], axis=-1)
+        yield np.clip(rgb, 0, 255).astype(np.uint8)
+
+
+class MockCamera(_Pluggable, Camera):
+    """A camera that returns fed frames, or a USB camera's MJPEG of a panning scene at ``rate`` Hz.
+
+    The synthetic frames are encoded once at open (``cycle`` of them, then repeated) and carry their
+    JPEG with its grey decode, as the real camera's do: nothing is made or encoded per frame, so the
+    mock costs what the real path costs. Needs OpenCV for them (the ``hw`` extra).
+    """
 
     def __init__(
         self,
@@ -165,10 +199,13 @@ class MockCamera(Camera):
         height: int = 480,
         rate: float = 30.0,
         synthetic: bool = True,
+        cycle: int = 24,
         clock: Clock = wall_clock,
     ) -> None:
         self.size = (height, width)
+        self.cycle = cycle
         self._feed = _FedDevice(1.0 / rate, synthetic)
+        self._frames: list[Frame] = []
         super().__init__(clock=clock)
 
     @classmethod
@@ -182,7 +219,11 @@ class MockCamera(Camera):
         self._feed._queue.put(frame)
 
     def _open(self) -> None:
-        pass
+        if self._feed._synthetic:
+            from lira_hw import jpeg
+
+            h, w = self.size
+            self._frames = [jpeg.gray_frame(0.0, jpeg.encode(f)) for f in synthetic_frames(w, h, self.cycle)]
 
     def _close(self) -> None:
         pass
@@ -191,14 +232,10 @@ class MockCamera(Camera):
         return self._feed.take(timeout, self._synthetic_frame)  # type: ignore[return-value]
 
     def _synthetic_frame(self) -> Frame:
-        h, w = self.size
-        shift = int(self.clock() * 40) % w
-        row = ((np.arange(w) + shift) % w * 255 // max(w - 1, 1)).astype(np.uint8)
-        gray = np.broadcast_to(row, (h, w))
-        return Frame(self.clock(), np.ascontiguousarray(np.stack([gray] * 3, axis=-1)))
+        return replace(self._frames[self._feed.reads % len(self._frames)], stamp=self.clock())
 
 
-class MockGamepad(Gamepad):
+class MockGamepad(_Pluggable, Gamepad):
     """A gamepad a test can drive: ``press("deadman")``, ``move(0.5, 0.0)``, ``disconnect()``."""
 
     _NAMES = ("deadman", "long_term")

@@ -195,15 +195,16 @@ def image_to_frame(msg: Any) -> Frame:
 
 
 def frame_to_compressed(frame: Frame, quality: int = 85) -> Any:
-    """``sensor_msgs/CompressedImage`` (JPEG) of a ``Frame``; needs OpenCV (the ``hw`` extra)."""
-    import cv2
+    """``sensor_msgs/CompressedImage`` (JPEG) of a ``Frame``: the camera's own JPEG untouched when it has
+    one, else encoded at ``quality`` (needs OpenCV, the ``hw`` extra)."""
+    if frame.jpeg is None:
+        from lira_hw import jpeg
 
-    img = frame.image if frame.image.ndim == 2 else frame.image[..., ::-1]  # OpenCV wants BGR
-    ok, jpeg = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
-    if not ok:
-        raise ProtocolError("JPEG encoding failed")
+        data = jpeg.encode(frame.image, quality)
+    else:
+        data = frame.jpeg
     return T["sensor_msgs/msg/CompressedImage"](
-        header=header(frame.stamp, frame.frame_id), format="jpeg", data=jpeg.reshape(-1)
+        header=header(frame.stamp, frame.frame_id), format="jpeg", data=np.frombuffer(data, np.uint8)
     )
 
 
@@ -228,6 +229,53 @@ def _vector3(x: float = 0.0, y: float = 0.0, z: float = 0.0) -> Any:
     return T["geometry_msgs/msg/Vector3"](x=float(x), y=float(y), z=float(z))
 
 
+def pose_msg(x: float, y: float, yaw: float, z: float = 0.0) -> Any:
+    """``geometry_msgs/Pose`` at (x, y, z) heading ``yaw``."""
+    return T["geometry_msgs/msg/Pose"](
+        position=T["geometry_msgs/msg/Point"](x=float(x), y=float(y), z=float(z)),
+        orientation=_quaternion(quaternion_of_yaw(yaw)),
+    )
+
+
+def marker_msg(
+    frame_id: str,
+    ns: str,
+    marker_id: int,
+    kind: int,
+    pose: Any,
+    scale: tuple[float, float, float],
+    rgba: tuple[float, float, float, float],
+    *,
+    points: Any = (),
+    frame_locked: bool = False,
+    stamp: float = 0.0,
+) -> Any:
+    """A ``visualization_msgs/Marker`` to add (``kind`` one of its constants: CUBE, LINE_STRIP...)."""
+    marker = T["visualization_msgs/msg/Marker"]
+    empty = np.zeros(0, dtype=np.uint8)
+    return marker(
+        header=header(stamp, frame_id),
+        ns=ns,
+        id=int(marker_id),
+        type=int(kind),
+        action=marker.ADD,
+        pose=pose,
+        scale=_vector3(*scale),
+        color=T["std_msgs/msg/ColorRGBA"](r=rgba[0], g=rgba[1], b=rgba[2], a=rgba[3]),
+        lifetime=T["builtin_interfaces/msg/Duration"](sec=0, nanosec=0),
+        frame_locked=frame_locked,
+        points=[T["geometry_msgs/msg/Point"](x=float(x), y=float(y), z=float(z)) for x, y, z in points],
+        colors=[],
+        texture_resource="",
+        texture=T["sensor_msgs/msg/CompressedImage"](header=header(0.0, ""), format="", data=empty),
+        uv_coordinates=[],
+        text="",
+        mesh_resource="",
+        mesh_file=T["visualization_msgs/msg/MeshFile"](filename="", data=empty),
+        mesh_use_embedded_materials=False,
+    )
+
+
 def twist_to_msg(twist: Twist) -> Any:
     """``geometry_msgs/Twist`` of a ``Twist`` (linear x, angular z)."""
     return T["geometry_msgs/msg/Twist"](linear=_vector3(twist.linear), angular=_vector3(z=twist.angular))
@@ -243,10 +291,7 @@ def msg_to_twist(msg: Any) -> Twist:
 
 def odometry_to_msg(odom: Odometry) -> Any:
     """``nav_msgs/Odometry`` of an ``Odometry``."""
-    pose = T["geometry_msgs/msg/Pose"](
-        position=T["geometry_msgs/msg/Point"](x=float(odom.x), y=float(odom.y), z=0.0),
-        orientation=_quaternion(quaternion_of_yaw(odom.yaw)),
-    )
+    pose = pose_msg(odom.x, odom.y, odom.yaw)
     twist = T["geometry_msgs/msg/Twist"](linear=_vector3(odom.linear), angular=_vector3(z=odom.angular))
     covariance = np.zeros(36, dtype=np.float64)
     return T["nav_msgs/msg/Odometry"](
@@ -270,6 +315,36 @@ def msg_to_odometry(msg: Any) -> Odometry:
         angular=float(t.angular.z),
         frame_id=msg.header.frame_id,
         child_frame_id=msg.child_frame_id,
+    )
+
+
+def transform_msg(
+    stamp: float,
+    parent: str,
+    child: str,
+    xyz: tuple[float, float, float],
+    yaw: float = 0.0,
+    pitch: float = 0.0,
+) -> Any:
+    """``geometry_msgs/TransformStamped``: ``child`` at ``xyz`` in ``parent``, turned by yaw and pitch."""
+    return T["geometry_msgs/msg/TransformStamped"](
+        header=header(stamp, parent),
+        child_frame_id=child,
+        transform=T["geometry_msgs/msg/Transform"](
+            translation=_vector3(*xyz), rotation=_quaternion(quaternion_of_yaw(yaw, pitch))
+        ),
+    )
+
+
+def tf_msg(transforms: list[Any]) -> Any:
+    """``tf2_msgs/TFMessage`` of transforms."""
+    return T["tf2_msgs/msg/TFMessage"](transforms=transforms)
+
+
+def odometry_to_tf(odom: Odometry) -> Any:
+    """The ``odom -> base_link`` transform of an ``Odometry``, as ``tf2_msgs/TFMessage``."""
+    return tf_msg(
+        [transform_msg(odom.stamp, odom.frame_id, odom.child_frame_id, (odom.x, odom.y, 0.0), odom.yaw)]
     )
 
 

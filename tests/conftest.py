@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import socket
-import time
+import threading
 
 import pytest
 
 from lira_hw import config as config_mod
+from lira_hw.timing import wait_until
 
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
@@ -19,12 +21,29 @@ os.environ.setdefault("CUDA_VISIBLE_DEVICES", "")
 
 def wait_for(predicate, timeout: float = 5.0) -> bool:
     """Poll ``predicate()`` every 10 ms until it holds; False after ``timeout`` s."""
-    deadline = time.monotonic() + timeout
-    while not predicate():
-        if time.monotonic() > deadline:
-            return False
-        time.sleep(0.01)
-    return True
+    return wait_until(predicate, timeout)
+
+
+@contextlib.contextmanager
+def commanding(session, linear: float, angular: float, period: float = 0.05):
+    """Publish ``cmd_vel`` (linear, angular) every ``period`` s from a thread, as a teleop would."""
+    from lira_hw import msgs
+    from lira_hw.interfaces import Twist
+
+    publisher = session.publisher("cmd_vel")
+    stop = threading.Event()
+
+    def command() -> None:
+        while not stop.wait(period):
+            publisher.put(msgs.twist_to_msg(Twist(linear, angular)))
+
+    thread = threading.Thread(target=command, daemon=True)
+    thread.start()
+    try:
+        yield
+    finally:
+        stop.set()
+        thread.join()
 
 
 def free_port() -> int:
@@ -32,6 +51,11 @@ def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
+
+
+def bus_args(config: config_mod.Config) -> list[str]:
+    """The ``--set`` arguments that put a ``lira-hw`` command on ``config``'s private bus."""
+    return ["--set", f"bus.port={config['bus']['port']}", "--set", f"robot.name={config['robot']['name']}"]
 
 
 @pytest.fixture
@@ -63,3 +87,30 @@ def policy_dir(tmp_path_factory):
     path = tmp_path_factory.mktemp("policies") / "set"
     save_policy_set(path, experts, make_novice(experts, config), config)
     return path
+
+
+def pytest_terminal_summary(terminalreporter) -> None:
+    """The device contract as a matrix, tests x backends, when tests/test_device_contract.py ran."""
+    cells: dict[tuple[str, str], dict[str, str]] = {}
+    for outcome in ("passed", "failed", "skipped", "error"):
+        for report in terminalreporter.stats.get(outcome, []):
+            nodeid = getattr(report, "nodeid", "")
+            if "test_device_contract.py::" not in nodeid or "[" not in nodeid:
+                continue
+            if outcome == "passed" and report.when != "call":
+                continue
+            name, _, param = nodeid.split("::", 1)[1].partition("[")
+            backend, _, kind = param.rstrip("]").partition("-")
+            mark = {"passed": "ok", "skipped": "-"}.get(outcome, "FAIL")
+            cells.setdefault((name.removeprefix("test_"), kind), {})[backend] = mark
+    if not cells:
+        return
+    backends = ("mock", "sim", "hw")
+    width = max(len(f"{name} [{kind}]") for name, kind in cells)
+    terminalreporter.write_sep("-", "device contract: tests x backends (ok, FAIL, - not applicable)")
+    terminalreporter.write_line(f"{'':{width}}  " + "  ".join(f"{b:>4}" for b in backends))
+    for (name, kind), row in sorted(cells.items()):
+        if set(row.values()) == {"-"}:
+            continue
+        line = "  ".join(f"{row.get(b, '?'):>4}" for b in backends)
+        terminalreporter.write_line(f"{f'{name} [{kind}]':{width}}  {line}")

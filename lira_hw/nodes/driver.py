@@ -2,11 +2,15 @@
 
 One thread per enabled device reads it and publishes at its rate (lidar -> ``scan``; camera ->
 ``image/compressed`` and the small ``image`` policy view; gamepad -> ``joy``; base -> ``odom``,
-``battery``, ``range/*``, ``imu``). ``cmd_vel`` and ``leds`` go to the base, whose own watchdog stops
-it when commands stop. A failing device is closed, counted, logged and reopened with exponential
-backoff while the others go on; its presence token is withdrawn while it is down. On exit the base
-gets a zero twist and every device and the session are closed. A backend that registers a node
-(``--backend sim``: the simulator, which also publishes the clock) runs that node instead.
+``battery``, ``range/*``, ``imu``, ``tf``; the sensor mounts once on ``tf_static``). ``cmd_vel`` and
+``leds`` go to the base, whose own watchdog stops it when commands stop; ``cmd_vel`` is taken from one
+source at a time (``CommandSources``), so two controllers never fight. The supervisor here is the only
+place that reopens a device: one that fails or says it is lost (``DeviceLost``) is closed, counted,
+logged and reopened with exponential backoff while the others go on. A device holds its presence token
+only while it is UP (a base still negotiating with its firmware is CONNECTING), and nothing is
+published for a device that is not. On exit the base gets a zero twist and every device and the
+session are closed. A backend that registers a node (``--backend sim``: the simulator, which also
+publishes the clock) runs that node instead.
 """
 
 from __future__ import annotations
@@ -22,15 +26,16 @@ import time
 from collections.abc import Callable, Iterator
 from typing import Any
 
-from lira_hw import bus, msgs
+from lira_hw import bus, frames, msgs
 from lira_hw.backends import device_class, node_runner, open_device
 from lira_hw.backends import names as backend_names
 from lira_hw.config import Config
-from lira_hw.errors import DeviceClosed, DeviceError, DriverNotAvailable
+from lira_hw.errors import DeviceClosed, DeviceError, DeviceLost, DriverNotAvailable
 from lira_hw.gamepad_profile import get_profile
-from lira_hw.imaging import policy_view
-from lira_hw.interfaces import DEVICE_KINDS, Base, Camera, Device, Frame, Gamepad, Lidar, Twist
+from lira_hw.interfaces import DEVICE_KINDS, Base, Camera, Device, DeviceState, Frame, Gamepad, Lidar, Twist
+from lira_hw.nodes.command_source import CommandSources
 from lira_hw.nodes.rates import TopicRates
+from lira_hw.timing import Backoff, Deadline
 
 LOG = logging.getLogger(__name__)
 
@@ -44,7 +49,7 @@ TOPICS_OF: dict[str, tuple[str, ...]] = {
     "lidar": ("scan",),
     "camera": ("image/compressed", "image"),
     "gamepad": ("joy",),
-    "base": ("odom", "battery", "imu", *RANGE_TOPICS),
+    "base": ("odom", "tf", "battery", "imu", *RANGE_TOPICS),
 }
 
 
@@ -52,7 +57,7 @@ TOPICS_OF: dict[str, tuple[str, ...]] = {
 class DeviceStatus:
     """What a device thread is doing, for the status table and the tests."""
 
-    state: str = "opening"  # opening | up | down | closed
+    state: DeviceState = DeviceState.OPENING
     opens: int = 0
     readings: int = 0
     failures: int = 0
@@ -84,12 +89,17 @@ class DriverNode:
         self._lock = threading.Lock()
         self._pending_cmd: tuple[Twist, float] | None = None
         self._pending_leds: bool | None = None
+        self._presence: dict[str, bus.Presence] = {}
         self._publishers = {
             topic: session.publisher(topic) for kind in self.kinds for topic in TOPICS_OF[kind]
         }
+        self._static = session.publisher("tf_static")  # latched: late subscribers get it too
+        self._static.put(frames.static_transforms(config, time.time()))
+        self.commands = CommandSources(config["base"]["cmd_timeout"], session.source_name)
         if "base" in self.kinds:  # a real (or stand-in) base obeys no process on simulated time
-            session.subscribe("cmd_vel", self._on_cmd_vel, wall_clock_only=backend != "sim")
-            session.subscribe("leds", self._on_leds, wall_clock_only=backend != "sim")
+            wall = backend != "sim"
+            session.subscribe("cmd_vel", self._on_cmd_vel, wall_clock_only=wall, with_source=True)
+            session.subscribe("leds", self._on_leds, wall_clock_only=wall)
         self._threads = [
             threading.Thread(target=self._supervise, args=(kind,), name=f"driver-{kind}", daemon=True)
             for kind in self.kinds
@@ -99,9 +109,12 @@ class DriverNode:
 
     # -- bus callbacks (zenoh threads: store and wake, nothing more)
 
-    def _on_cmd_vel(self, msg: Any) -> None:
+    def _on_cmd_vel(self, msg: Any, source: str) -> None:
+        now = time.monotonic()
+        if not self.commands.accept(source, now):
+            return
         with self._lock:
-            self._pending_cmd = (msgs.msg_to_twist(msg), time.monotonic())
+            self._pending_cmd = (msgs.msg_to_twist(msg), now)
         self._wake.set()
 
     def _on_leds(self, msg: Any) -> None:
@@ -114,44 +127,51 @@ class DriverNode:
     def _supervise(self, kind: str) -> None:
         """Open, serve and reopen one device until the node stops."""
         status = self.status[kind]
-        backoff = BACKOFF_MIN
+        backoff = Backoff(BACKOFF_MIN, BACKOFF_MAX)
         while not self._stop.is_set():
             readings = status.readings
             try:
                 device = open_device(self.backend, kind, self.config)
-            except (DeviceError, OSError) as exc:
-                self._failed(kind, "open", exc, backoff)
-            except Exception as exc:  # a driver bug: keep the other devices going, show the traceback
-                LOG.exception("opening the %s raised", kind)
-                self._failed(kind, "open", exc, backoff)
+            except Exception as exc:  # DeviceError/OSError expected; anything else is a driver bug
+                if not isinstance(exc, DeviceError | OSError):
+                    LOG.exception("opening the %s raised", kind)
+                self._failed(kind, "open", exc, backoff.wait)
             else:
                 status.opens += 1
                 with self._lock:
                     self.devices[kind] = device
-                presence = self.session.presence(kind)
-                status.state = "up"
+                self._show(kind, device.state)
                 try:
                     self._serve(kind, device)
-                except DeviceClosed:
-                    if not self._stop.is_set():
-                        self._failed(kind, "read", DeviceError("closed under the node"), BACKOFF_MIN)
                 except Exception as exc:  # DeviceError/OSError expected; anything else is a driver bug
-                    if not isinstance(exc, DeviceError | OSError):
+                    if isinstance(exc, DeviceClosed):
+                        exc = DeviceError("closed under the node")
+                    elif not isinstance(exc, DeviceError | OSError):
                         LOG.exception("serving the %s raised", kind)
                     if status.readings > readings:  # it worked for a while: start the backoff over
-                        backoff = BACKOFF_MIN
-                    self._failed(kind, "read", exc, backoff)
+                        backoff.reset()
+                    if not self._stop.is_set():
+                        self._failed(kind, "read", exc, backoff.wait)
                 finally:
-                    presence.withdraw()
+                    self._show(kind, DeviceState.DOWN)
                     self._close_device(kind, device)
-            if self._stop.wait(backoff):
+            if self._stop.wait(backoff.next()):
                 break
-            backoff = min(backoff * 2, BACKOFF_MAX)
-        status.state = "closed"
+        status.state = DeviceState.CLOSED
+
+    def _show(self, kind: str, state: DeviceState) -> None:
+        """Record a device's state; it holds its presence token exactly while it is UP."""
+        self.status[kind].state = state
+        token = self._presence.get(kind)
+        if state is DeviceState.UP and token is None:
+            self._presence[kind] = self.session.presence(kind)
+        elif state is not DeviceState.UP and token is not None:
+            del self._presence[kind]
+            token.withdraw()
 
     def _failed(self, kind: str, what: str, exc: BaseException, retry_in: float) -> None:
         status = self.status[kind]
-        status.state = "down"
+        status.state = DeviceState.DOWN
         status.failures += 1
         status.last_error = f"{type(exc).__name__}: {exc}"
         LOG.warning(
@@ -181,7 +201,11 @@ class DriverNode:
             "base": self._serve_base,
         }[kind]
         for _ in serve(device):
-            self.status[kind].readings += 1
+            state = device.state
+            if state is DeviceState.DOWN:
+                raise DeviceLost(device.lost)
+            self._show(kind, state)
+            self.status[kind].readings += state is DeviceState.UP
 
     def _put(self, topic: str, msg: Any) -> None:
         self._publishers[topic].put(msg)
@@ -197,12 +221,14 @@ class DriverNode:
             yield
 
     def _serve_camera(self, camera: Camera) -> Iterator[None]:
+        from lira_hw import jpeg  # OpenCV: checked at start by _require_opencv
+
         cam = self.config["camera"]
         size = self.config["observation"]["image_size"]
         while not self._stop.is_set():
             frame = camera.read(timeout=self._read_timeout(cam["rate"]))
             self._put("image/compressed", msgs.frame_to_compressed(frame, cam["jpeg_quality"]))
-            view = Frame(frame.stamp, policy_view(frame.image, size), frame.frame_id)
+            view = Frame(frame.stamp, jpeg.policy_view(frame.image, size), frame.frame_id)
             self._put("image", msgs.frame_to_image(view))
             yield
 
@@ -226,14 +252,16 @@ class DriverNode:
             self._apply_commands(base)
             now = time.monotonic()
             if now >= due:
-                self._publish_base(base)
+                if base.state is DeviceState.UP:  # nothing while it still negotiates: no stale values
+                    self._publish_base(base)
                 due = max(due + period, now)
                 yield
             self._wake.wait(max(0.0, due - time.monotonic()))  # a command or stop() wakes it early
             self._wake.clear()
         base.stop()
         LOG.info("base stopped: last command %s", base.last_command)
-        self._publish_base(base)  # the final state: a zero twist where the base reports its command
+        if base.state is DeviceState.UP:
+            self._publish_base(base)  # the final state: a zero twist where the base reports its command
 
     def _apply_commands(self, base: Base) -> None:
         with self._lock:
@@ -247,6 +275,7 @@ class DriverNode:
     def _publish_base(self, base: Base) -> None:
         odom = base.odometry()
         self._put("odom", msgs.odometry_to_msg(odom))
+        self._put("tf", msgs.odometry_to_tf(odom))
         volts = base.battery()
         if volts is not None:
             self._put("battery", msgs.battery_to_msg(odom.stamp, volts))
@@ -268,6 +297,11 @@ class DriverNode:
 
     # -- lifecycle
 
+    @property
+    def threads(self) -> dict[str, threading.Thread]:
+        """Each device kind's thread: alive until the node stops."""
+        return dict(zip(self.kinds, self._threads, strict=True))
+
     def stop(self) -> None:
         """Ask every device thread to finish (non-blocking)."""
         self._stop.set()
@@ -276,9 +310,9 @@ class DriverNode:
     def close(self) -> None:
         """Stop the base, close every device, within about ``SHUTDOWN_BUDGET`` s."""
         self.stop()
-        deadline = time.monotonic() + SHUTDOWN_BUDGET
+        deadline = Deadline(SHUTDOWN_BUDGET)
         for thread in self._threads:
-            thread.join(max(0.0, deadline - time.monotonic()))
+            thread.join(deadline.left())
         with self._lock:
             leftover = list(self.devices.items())
         for kind, device in leftover:  # a thread stuck in a read: close the device under it
@@ -343,17 +377,20 @@ def run(args: argparse.Namespace, config: Config) -> int:
     if runner is not None:  # a backend that is its own node (the simulator publishes the clock too)
         config = config.with_overrides(sim_overrides(args))
         with contextlib.ExitStack() as stack:  # that node opens its own session: claim from another
-            session = stack.enter_context(bus.open_session(config))
+            session = stack.enter_context(bus.open_session(config, "lira_up"))
             session.claim("driver")
             if args.record is not None:
                 _start_recorder(stack, session, args.record)
             return int(runner(config, gamepad=args.gamepad) or 0)
+    from lira_hw.nodes.liveness import Liveness
+
     with contextlib.ExitStack() as stack:
-        session = stack.enter_context(bus.open_session(config))
+        session = stack.enter_context(bus.open_session(config, "lira_driver"))
         session.claim("driver")
         if args.record is not None:
             _start_recorder(stack, session, args.record)
         node = stack.enter_context(DriverNode(config, args.backend, session))
+        stack.enter_context(Liveness(node))  # READY and watchdog pings when systemd runs the node
         try:
             _show_status(node)
         finally:
@@ -375,7 +412,9 @@ def _show_status(node: DriverNode) -> None:
     if not sys.stdout.isatty():
         while True:
             time.sleep(10.0)
-            print(f"driver ({node.backend}): {node.published.summary()}", flush=True)
+            print(
+                f"driver ({node.backend}): {node.published.summary()}; {node.commands.summary()}", flush=True
+            )
     from rich.live import Live
 
     with Live(_status_table(node), refresh_per_second=2, transient=True) as live:
@@ -387,7 +426,10 @@ def _show_status(node: DriverNode) -> None:
 def _status_table(node: DriverNode) -> Any:
     from rich.table import Table
 
-    table = Table(title=f"lira-hw up --backend {node.backend}  (robot {node.session.robot})")
+    table = Table(
+        title=f"lira-hw up --backend {node.backend}  (robot {node.session.robot})",
+        caption=f"cmd_vel {node.commands.summary()}",
+    )
     for column in ("device", "state", "opens", "failures", "topic", "rate [Hz]", "messages"):
         table.add_column(column, justify="right" if column in ("opens", "failures", "rate [Hz]") else "left")
     for kind, status in node.status.items():

@@ -6,12 +6,17 @@ and a Statistics record closes the file. The zenoh callbacks only queue the raw 
 receipt time; one writer thread checks them (malformed ones are counted, not written), takes the
 publish time from the message stamp and writes. A chunk is closed at least every ``record.chunk_time``
 seconds and flushed to the OS, so a killed recorder loses at most its last chunk.
+
+Log time is the receipt time, or, when the bus carries a ``clock`` (a simulator), the latest clock
+time, as rosbag2 records with ``use_sim_time``: a lockstep log then plays at the simulated pace.
+Which of the two is decided by the first 3 s of messages (they wait that long for a clock).
 """
 
 from __future__ import annotations
 
 import argparse
 import logging
+import math
 import queue
 import threading
 import time
@@ -30,6 +35,8 @@ from lira_hw import bus, msgs
 from lira_hw.config import Config
 from lira_hw.errors import LiraError, ProtocolError
 from lira_hw.logs import ros_topic
+from lira_hw.nodes.disk_room import MARGIN, DiskFull, chunk_bound, room, summary_bound
+from lira_hw.timing import wait_until
 
 LOG = logging.getLogger(__name__)
 
@@ -45,36 +52,73 @@ OFFERED_QOS = (
 
 
 class McapFile:
-    """One MCAP file with the ROS 2 profile; a topic's schema and channel are written on first use."""
+    """One MCAP file with the ROS 2 profile; a topic's schema and channel are written on first use.
+
+    It closes its chunks itself (at ``chunk_size`` uncompressed bytes), so it knows at every message
+    the most that finishing the file can take; ``write`` raises ``DiskFull`` rather than start what
+    would not fit, and ``close`` then still writes the summary.
+    """
 
     def __init__(self, path: Path, compression: str = "lz4", chunk_size: int = 1 << 20) -> None:
         path.parent.mkdir(parents=True, exist_ok=True)
         self.path = path
+        self.chunk_size = chunk_size
         self._file: IO[bytes] = path.open("wb")
-        self._writer = Writer(self._file, chunk_size=chunk_size, compression=COMPRESSION[compression])
+        # Chunks are closed here, never by the writer (it would close one only past chunk_size).
+        self._writer = Writer(self._file, chunk_size=1 << 62, compression=COMPRESSION[compression])
         self._writer.start(profile="ros2", library=f"lira-hw/{lira_hw.__version__}")
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
         self._sequence: Counter[str] = Counter()
         self.messages = 0
+        self._pending = self._pending_messages = 0  # the chunk in progress
+        self._chunks = self._schema_bytes = self._channel_bytes = 0
 
     def write(self, topic: str, msgtype: str, log_time: int, publish_time: int, data: bytes) -> None:
-        """Add one CDR message of bus topic ``topic``."""
+        """Add one CDR message of bus topic ``topic``; ``DiskFull``, writing nothing, if it would not fit."""
+        self._check_room(len(data), 0 if topic in self._channels else len(msgs.msgdef(msgtype)) + 2048)
         channel = self._channels.get(topic)
         if channel is None:
             channel = self._channels[topic] = self._register(topic, msgtype)
         self._sequence[topic] += 1
         self._writer.add_message(channel, log_time, data, publish_time, self._sequence[topic])
-        self._file.flush()  # a chunk the writer just closed goes to the OS now (no-op otherwise)
         self.messages += 1
+        self._pending += len(data) + 31  # a Message record's header
+        self._pending_messages += 1
+        if self._pending >= self.chunk_size:
+            self.flush()
+
+    def _check_room(self, message: int, registration: int) -> None:
+        """``DiskFull`` unless a ``message``-byte message (and a new schema and channel of at most
+        ``registration`` bytes) still leaves room to finish the file."""
+        channels = len(self._channels) + 1
+        need = (
+            chunk_bound(self._pending + message + 31 + registration, self._pending_messages + 1, channels)
+            + summary_bound(
+                self._schema_bytes + registration, self._channel_bytes, self._chunks + 1, channels
+            )
+            + MARGIN
+        )
+        left = room(self.path, self._file.tell())
+        if left < need:
+            raise DiskFull(
+                f"{self.path}: {left / 1e6:.2f} MB left on its disk or under the file-size limit; "
+                f"the log was finished there, complete with its summary ({self.messages} messages)"
+            )
 
     def _register(self, topic: str, msgtype: str) -> int:
         schema = self._schemas.get(msgtype)
         if schema is None:
+            text = msgs.msgdef(msgtype).encode()
             schema = self._schemas[msgtype] = self._writer.register_schema(
-                name=msgtype, encoding="ros2msg", data=msgs.msgdef(msgtype).encode()
+                name=msgtype, encoding="ros2msg", data=text
             )
+            self._schema_bytes += len(msgtype) + len(text) + 64
+            self._pending += len(msgtype) + len(text) + 64
         metadata = {"offered_qos_profiles": OFFERED_QOS, "topic_type_hash": msgs.type_hash(msgtype)}
+        size = len(topic) + sum(len(k) + len(v) + 8 for k, v in metadata.items()) + 64
+        self._channel_bytes += size
+        self._pending += size
         return self._writer.register_channel(ros_topic(topic), "cdr", schema, metadata)
 
     @property
@@ -85,6 +129,8 @@ class McapFile:
     def flush(self) -> None:
         """Close the chunk in progress and hand it to the OS."""
         self._writer.flush()
+        self._chunks += self._pending_messages > 0
+        self._pending = self._pending_messages = 0
 
     def close(self) -> None:
         """Write the summary and footer and close the file; idempotent."""
@@ -108,6 +154,50 @@ class RecordStats:
 
 
 _STOP = object()
+SIM_TIME_WAIT = 3.0  # [s] the first messages wait this long for a clock before log time is receipt time
+
+
+class LogTime:
+    """Log times of recorded messages: receipt time, or the latest ``clock`` once one came in time.
+
+    ``admit(item)`` returns the items ready to write with their log time; items that came before the
+    choice is made wait (at most ``wait`` s, see ``expire``).
+    """
+
+    def __init__(self, clock_recorded: bool, wait: float = SIM_TIME_WAIT) -> None:
+        self.sim: bool | None = None if clock_recorded else False
+        self.wait = wait
+        self._clock = 0
+        self._held: list[tuple[Any, float]] = []
+
+    def admit(self, item: tuple[str, bytes, int], now: float) -> list[tuple[str, bytes, int, int]]:
+        """``item`` and any that waited, each with its log time, once the time source is known."""
+        name, data, received = item
+        if name == "clock":
+            try:
+                self._clock = round(msgs.seconds(msgs.decode(data, bus.topic("clock").msgtype).clock) * 1e9)
+                self.sim = True if self.sim is None else self.sim
+            except ProtocolError:
+                pass  # the writer counts it
+        if self.sim is None:
+            self._held.append((item, now))
+            return self.expire(now)
+        return [*self._release(), (name, data, received, self._clock if self.sim else received)]
+
+    @property
+    def deadline(self) -> float:
+        """When the first waiting item stops waiting (monotonic s; inf when none waits)."""
+        return self._held[0][1] + self.wait if self._held else math.inf
+
+    def expire(self, now: float) -> list[tuple[str, bytes, int, int]]:
+        """The waiting items, with receipt times, when no clock came within ``wait`` of the first."""
+        if self._held and (now is math.inf or now - self._held[0][1] >= self.wait):
+            self.sim = False
+        return self._release() if self.sim is not None else []
+
+    def _release(self) -> list[tuple[str, bytes, int, int]]:
+        held, self._held = self._held, []
+        return [(n, d, r, self._clock if self.sim else r) for (n, d, r), _ in held]
 
 
 class Recorder:
@@ -160,9 +250,7 @@ class Recorder:
         self._thread = threading.Thread(target=self._write_loop, name="recorder-writer", daemon=True)
         self._thread.start()
         for name in self.topics:
-            self._subscribers.append(
-                self.session.zenoh.declare_subscriber(self.session.key(name), self._callback(name))
-            )
+            self._subscribers.append(self.session.subscribe_raw(name, self._callback(name)))
         return self
 
     def close(self) -> None:
@@ -181,6 +269,8 @@ class Recorder:
                 continue
         if self._thread is not None:
             self._thread.join()
+        if isinstance(self.error, DiskFull):
+            raise DiskFull(f"recording stopped, the disk is full: {self.error}") from None
         if self.error is not None:
             raise LiraError(f"recording to {self.path} failed: {self.error}") from self.error
 
@@ -189,12 +279,7 @@ class Recorder:
 
         Close only drains what has arrived: a run's last messages may still be in flight on the bus.
         """
-        deadline = time.monotonic() + timeout
-        while any(self.stats.written[topic] < n for topic, n in counts.items()):
-            if time.monotonic() > deadline:
-                return False
-            time.sleep(0.01)
-        return True
+        return wait_until(lambda: all(self.stats.written[t] >= n for t, n in counts.items()), timeout)
 
     def __enter__(self) -> Self:
         return self.start()
@@ -237,16 +322,18 @@ class Recorder:
         opened = next_flush = time.monotonic()
         index = 0
         pending = False
+        log_time = LogTime("clock" in self.topics)
         try:
             while True:
                 try:
-                    item = self._queue.get(timeout=max(0.0, next_flush - time.monotonic()))
+                    wake = min(next_flush, log_time.deadline)
+                    item = self._queue.get(timeout=max(0.0, wake - time.monotonic()))
                 except queue.Empty:
                     item = None
                 if item is _STOP:
                     break
                 now = time.monotonic()
-                if item is not None:
+                for ready in log_time.admit(item, now) if item is not None else log_time.expire(now):
                     full = self.split_size and self._file.size >= self.split_size
                     if self._file.messages and (
                         full or (self.split_time and now - opened >= self.split_time)
@@ -255,12 +342,14 @@ class Recorder:
                         index += 1
                         self._file = self._open(index)
                         opened = now
-                    pending |= self._write(*item)
+                    pending |= self._write(*ready)
                 if now >= next_flush:
                     if pending:
                         self._file.flush()
                         pending = False
                     next_flush = now + self.chunk_time
+            for ready in log_time.expire(math.inf):
+                self._write(*ready)
         except BaseException as exc:  # disk full, permissions...: said at close; the queue fills, drops
             self.error = exc
             LOG.error("recorder stopped: %s", exc)
@@ -269,7 +358,7 @@ class Recorder:
         except BaseException as exc:
             self.error = self.error or exc
 
-    def _write(self, name: str, data: bytes, received: int) -> bool:
+    def _write(self, name: str, data: bytes, received: int, log_time: int) -> bool:
         msgtype = self.topics[name]
         try:
             stamp = msgs.stamp_of(msgs.decode(data, msgtype))
@@ -279,7 +368,7 @@ class Recorder:
             return False
         assert self._file is not None
         publish = received if stamp is None else max(0, round(stamp * 1e9))
-        self._file.write(name, msgtype, received, publish, data)
+        self._file.write(name, msgtype, log_time, publish, data)
         with self._lock:
             self._stats.written[name] += 1
             self._stats.bytes += len(data)
@@ -313,10 +402,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--topics", nargs="+", metavar="TOPIC", help=f"bus topics (default: all of {', '.join(bus.TOPICS)})"
     )
     parser.add_argument(
-        "--split-size", type=float, metavar="MB", help="start a new numbered file after this many MB"
+        "--max-size",
+        "--split-size",
+        dest="split_size",
+        type=float,
+        metavar="MB",
+        help="start a new numbered file after this many MB (as ros2 bag record --max-bag-size)",
     )
     parser.add_argument(
-        "--split-time", type=float, metavar="S", help="start a new numbered file after this many seconds"
+        "--max-duration",
+        "--split-time",
+        dest="split_time",
+        type=float,
+        metavar="S",
+        help="start a new numbered file after this many seconds (as ros2 bag record --max-bag-duration)",
     )
     parser.add_argument(
         "--compression", choices=sorted(COMPRESSION), help="chunk compression (default: record.compression)"
@@ -332,7 +431,7 @@ def run(args: argparse.Namespace, config: Config) -> int:
     from rich.live import Live
 
     console = Console(stderr=True)
-    with bus.open_session(config) as session:
+    with bus.open_session(config, "lira_recorder") as session:
         recorder = Recorder(
             session,
             args.output,
@@ -343,19 +442,24 @@ def run(args: argparse.Namespace, config: Config) -> int:
         )
         start = time.monotonic()
         end = start + args.duration if args.duration else float("inf")
-        with recorder, Live(_status(recorder, 0.0), console=console, refresh_per_second=2) as live:
-            session.presence("recorder")
-            try:
-                while time.monotonic() < end and recorder.error is None:
-                    time.sleep(min(0.5, max(0.0, end - time.monotonic())))
-                    live.update(_status(recorder, time.monotonic() - start))
-            except KeyboardInterrupt:
-                pass
+        code = 0
+        try:
+            with recorder, Live(_status(recorder, 0.0), console=console, refresh_per_second=2) as live:
+                session.presence("recorder")
+                try:
+                    while time.monotonic() < end and recorder.error is None:
+                        time.sleep(min(0.5, max(0.0, end - time.monotonic())))
+                        live.update(_status(recorder, time.monotonic() - start))
+                except KeyboardInterrupt:
+                    pass
+        except DiskFull as exc:  # the log is whole: say so, and list it like any other
+            console.print(f"lira-hw record: {exc}", style="bold red", markup=False)
+            code = 1
     stats = recorder.stats
     console.print(_table(stats))
     for path in stats.files:
         print(path)
-    return 0
+    return code
 
 
 def _status(recorder: Recorder, elapsed: float) -> str:
