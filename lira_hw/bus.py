@@ -75,6 +75,7 @@ TOPICS: dict[str, Topic] = {
     "ground_truth": Topic("lira_msgs/msg/GroundTruth", **_RECORD),
     "tf": Topic("tf2_msgs/msg/TFMessage"),
     "tf_static": Topic("tf2_msgs/msg/TFMessage", latched=True),
+    "course": Topic("visualization_msgs/msg/MarkerArray", priority=zenoh.Priority.DATA_LOW),
 }
 
 

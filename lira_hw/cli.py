@@ -23,9 +23,11 @@ from lira_hw.errors import LiraError
 COMMANDS: dict[str, tuple[str, str]] = {
     "up": ("lira_hw.nodes.driver", "run the driver node: devices of a backend (hw, sim, mock) onto the bus"),
     "teach": ("lira_hw.nodes.teach", "run LIRA: decide and command the base at 5 Hz, ask the human"),
-    "sim": ("tools.session", "the simulated teaching session: experts, novice, log, summary and plot"),
+    "expert": ("tools.expert_training", "train one expert by demonstration in the simulator (Table I)"),
+    "sim": ("tools.sim_teaching", "the simulated teaching session: experts, novice, log, summary and plot"),
     "record": ("lira_hw.nodes.recorder", "record bus topics to MCAP"),
     "replay": ("lira_hw.nodes.replayer", "republish an MCAP log onto the bus"),
+    "view": ("lira_hw.nodes.view", "serve the bus live to Foxglove (WebSocket), LIRA's decisions included"),
     "log": ("tools.log_info", "inspect an MCAP log"),
     "relearn": ("tools.relearn", "rebuild policies offline from teaching logs"),
     "experiment": ("tools.experiment", "reproduce the paper's experiments in simulation"),
@@ -37,7 +39,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "the robot on one screen: devices, battery, link, who drives, bus keys",
     ),
     "probe": ("drivers.probe", "find and identify the robot's devices"),
-    "bench": ("tools.bench", "benchmarks: bus, sim, learn, drivers, record, soak"),
+    "bench": ("tools.bench", "benchmarks: bus, sim, learn, drivers, record, view, soak"),
     "keys": ("lira_hw.keys", "make the certificates of a keyed bus: a CA, robots, teachers, observers"),
     "config": ("lira_hw.cli", "print the effective config"),
 }
@@ -49,7 +51,7 @@ SIMULATED: dict[str, tuple[Callable[[argparse.Namespace], bool], bool]] = {
     "up": (lambda args: args.backend == "sim", True),
     "experiment": (lambda args: True, False),
     "bench": (lambda args: True, False),
-    "teach": (lambda args: bool(args.train_expert), False),
+    "expert": (lambda args: True, False),
 }
 
 

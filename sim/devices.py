@@ -19,8 +19,8 @@ from typing import Any
 from lira_hw.config import Config
 from lira_hw.errors import DeviceLost
 from lira_hw.interfaces import Base, Camera, Frame, GamepadState, Lidar, Odometry, Scan, Twist
+from sim.gamepad import TeacherGamepad
 from sim.physics import SimWorld
-from sim.teacher import TeacherGamepad
 
 
 @dataclass
@@ -240,7 +240,7 @@ class SimCamera(_OnWorld, Camera):
 
 
 class SimTeacherGamepad(TeacherGamepad):
-    """The scripted teacher as the sim backend's gamepad, watching the robot's shared world."""
+    """The scripted user as the sim backend's gamepad, watching the robot's shared world."""
 
     _shared_world: SimWorld | None = None
 

@@ -32,6 +32,7 @@ from lira_hw.timing import Deadline
 LOG = logging.getLogger(__name__)
 
 SENSORS = {"lidar": "scan", "camera": "image"}  # sensor -> topic
+SENSOR_WAIT = 2.0  # [s] of wall time to wait for a lockstep tick's sensors (sent before its clock)
 
 
 @dataclass(frozen=True)
@@ -149,7 +150,7 @@ class TeachNode:
 
     def _await_sensors(self, stamp: float, stop: threading.Event) -> None:
         """In lockstep, the sensors of tick ``stamp`` may still be on their way: wait briefly for them."""
-        deadline = Deadline(self.stale_after)
+        deadline = Deadline(SENSOR_WAIT)  # a loaded machine delays them; a lost one costs this
         for latest in (*self.sensors.values(), self.joy):
             if latest.count == 0 and latest is self.joy:
                 continue  # no gamepad on this bus
@@ -179,29 +180,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="keep the taught policy set here: saved while teaching (teach.autosave) and on exit; "
         "a set already there is resumed",
     )
-    parser.add_argument(
-        "--train-expert", choices=("lidar", "camera"), help="train this expert by demonstration in the sim"
-    )
-    parser.add_argument(
-        "--world", help="world for --train-expert (default: forest for lidar, line for camera)"
-    )
-    parser.add_argument("--seed", type=int, help="world seed for --train-expert (default: sim.seed)")
     parser.add_argument("--max-ticks", type=int, help="stop after this many decisions")
 
 
 def run(args: argparse.Namespace, config: Config) -> int:
-    """Train an expert, or teach the novice on the bus until Ctrl-C."""
+    """Teach the novice on the bus until Ctrl-C (experts are trained with ``lira-hw expert``)."""
     from lira_hw.learning.policy_set import load_policy_set
     from lira_hw.learning.strategy import make_strategy
     from lira_hw.nodes.autosave import Autosaver, resume
 
     policies = Path(args.policies or config["teach"]["policies"])
-    if args.train_expert:
-        from tools.expert_training import table, train_and_store
-
-        report = train_and_store(args.train_expert, config, policies, world_name=args.world, seed=args.seed)
-        print(table([report]))
-        return 0 if report.success else 1
     if args.save:
         policy_set, origin = resume(policies, args.save, config)
         LOG.warning(origin)
