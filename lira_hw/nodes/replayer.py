@@ -1,8 +1,9 @@
 """``lira-hw replay``: republish a recorded log's raw CDR onto the bus, at its own pace or faster.
 
-Messages go out in recorded order; with ``rate`` R the gaps between their receipt times are divided
-by R; ``as_fast_as_possible`` sends back to back with blocking congestion control, so the pace is
-what the subscribers take. ``lockstep`` replays a simulated teaching log into a live teach node the
+Messages go out in recorded order with blocking congestion control, so a burst (a simulation's
+messages share their tick's log time) loses nothing; with ``rate`` R the gaps between their log
+times are divided by R; ``as_fast_as_possible`` sends back to back, so the pace is what the
+subscribers take. ``lockstep`` replays a simulated teaching log into a live teach node the
 way the simulator drove it: after each ``clock`` it waits for the teach node's decision of that tick,
 and it does not replay what the teach node itself publishes. Topics that are not bus topics, or whose
 type differs from the bus's, are skipped and counted.
@@ -108,9 +109,7 @@ class Replayer:
         for name, t in self.summary.topics.items():
             if not self._replayable(name, t.msgtype):
                 continue
-            spec = bus.topic(name)
-            if self.as_fast_as_possible:
-                spec = dataclasses.replace(spec, block=True)
+            spec = dataclasses.replace(bus.topic(name), block=True)  # a log's messages are not to be dropped
             self._publishers[name] = self.session.publisher(name, spec)
         wait_until(
             lambda: all(p.matched for p in self._publishers.values()), self.wait_subscribers, poll=0.02
