@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from lira_hw.config import Config
+from tools.base_latency import measure
 
 SPR = 360  # samples per revolution
 
@@ -267,7 +268,6 @@ def _budget_lines(result: dict[str, Any]) -> list[str]:
 def base_latency_figures(config: Config, firmware: str, commands: int) -> dict[str, float]:
     """p50 / p99 [ms] of cmd_vel on the bus to the frame on the wire, and the commands lost."""
     from lira_hw.bus import isolate
-    from tools.base_latency import measure
 
     # A bus of its own (no remote endpoints) where this process is the wall-clock teleoperator of a hw
     # driver node on an emulated firmware: its commands must not be marked simulated, or the node drops them.
