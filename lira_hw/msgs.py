@@ -7,6 +7,7 @@ ROS 2 bag. LIRA's per-tick record (``lira_msgs/msg/Decision``) and the simulator
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import Any
 
@@ -108,6 +109,13 @@ def header(t: float, frame_id: str) -> Any:
 def seconds(time: Any) -> float:
     """Seconds of a ``builtin_interfaces/Time``."""
     return time.sec + time.nanosec * 1e-9
+
+
+@functools.cache
+def stamped(msgtype: str) -> bool:
+    """True when messages of ``msgtype`` carry the stamp ``stamp_of`` reads (a tf or a Twist do not)."""
+    fields = {name for name, _ in typestore.fielddefs[msgtype][1]}
+    return bool(fields & {"header", "stamp", "clock"})
 
 
 def stamp_of(msg: Any) -> float | None:

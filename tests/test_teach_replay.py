@@ -57,11 +57,6 @@ def test_the_lap_records_every_tick_and_decodes_with_other_readers(teaching_log)
     assert lap.labels, "the teacher labelled nothing on the lap"
 
 
-@pytest.mark.xfail(
-    reason="regression from this round's merges, not yet found: a replayed lap's novice drifts from the "
-    "recorded one by about 1 % in linear velocity within 40 ticks (the log and its other checks are intact)",
-    strict=False,
-)
 def test_replaying_the_log_reproduces_the_decisions(teaching_log, policy_dir):
     config, path, _ = teaching_log
     config = config.with_overrides({"teach.clock": "sim"})

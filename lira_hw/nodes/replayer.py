@@ -134,7 +134,8 @@ class Replayer:
             if self._stop.is_set():
                 return False
             if self.lockstep:
-                if held is not None and m.publish_time > held.publish_time:
+                # only a stamped message of a later tick closes one: a tf's publish time is its receipt
+                if held is not None and msgs.stamped(m.msgtype) and m.publish_time > held.publish_time:
                     self._tick(held, progress)
                     held = None
                 if m.topic == "clock":
