@@ -45,7 +45,7 @@ from drivers.rosbot.rosserial import (
 )
 from drivers.serial_link import SerialLink
 from lira_hw.config import Config
-from lira_hw.errors import DeviceError, DeviceLost
+from lira_hw.errors import DeviceError
 from lira_hw.geometry import yaw_of_quaternion
 from lira_hw.interfaces import Base, Imu, Odometry, Range, Twist
 
@@ -211,18 +211,9 @@ class RosbotBase(LatestReadings, Base):
 
     # --- reader thread ------------------------------------------------------------------------
 
-    def _run(self) -> None:
-        while not self._reader_stop.is_set():
-            try:
-                self._serve()
-            except DeviceLost as exc:  # the port is gone: say so, and leave the reopening to the owner
-                self._lose(str(exc))
-                return
-            except Exception:  # a bug must not end the reader: log it, renegotiate, go on
-                log.exception("ROSbot reader failed; renegotiating")
-                self.counts["bad_messages"] += 1
-                self._forget_topics()
-                self._reader_stop.wait(0.1)
+    def _recover(self) -> None:
+        self.counts["bad_messages"] += 1
+        self._forget_topics()
 
     def _serve(self) -> None:
         self._negotiate(time.monotonic())

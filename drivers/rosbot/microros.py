@@ -28,7 +28,6 @@ from drivers.rosbot.xrce import Agent
 from drivers.rosbot.xrce_framing import FrameParser, encode_frame
 from drivers.serial_link import SerialLink
 from lira_hw.config import Config
-from lira_hw.errors import DeviceLost
 from lira_hw.interfaces import Base, Imu, Odometry, Range, Twist
 
 log = logging.getLogger(__name__)
@@ -160,17 +159,8 @@ class MicroRosBase(LatestReadings, Base):
         for msg in self.agent.take():
             self.link.write(encode_frame(msg, AGENT_ADDRESS, self._client_address))
 
-    def _run(self) -> None:
-        while not self._reader_stop.is_set():
-            try:
-                self._serve()
-            except DeviceLost as exc:  # the port is gone: say so, and leave the reopening to the owner
-                self._lose(str(exc))
-                return
-            except Exception:  # a bug must not end the reader: log it, forget the session, go on
-                log.exception("ROSbot micro-ROS reader failed; waiting for the firmware's next session")
-                self.counts["bad_samples"] += 1
-                self._reader_stop.wait(0.1)
+    def _recover(self) -> None:
+        self.counts["bad_samples"] += 1
 
     def _serve(self) -> None:
         while not self._reader_stop.is_set():

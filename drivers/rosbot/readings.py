@@ -8,16 +8,19 @@ driver reports.
 
 from __future__ import annotations
 
+import logging
 import threading
 from collections import deque
 from collections.abc import Callable
 from typing import Any
 
 from drivers.serial_link import SerialLink
+from lira_hw.errors import DeviceLost
 from lira_hw.interfaces import DeviceState, Imu, Range
 from lira_hw.timing import wait_until
 
 RANGE_NAMES = ("fl", "fr", "rl", "rr")
+log = logging.getLogger(__name__)
 
 
 class LatestReadings:
@@ -27,7 +30,9 @@ class LatestReadings:
     link: SerialLink
     _closed: bool
     _lost: str
-    _run: Callable[[], None]
+    _serve: Callable[[], None]  # read the port and serve the firmware until stopped
+    _recover: Callable[[], None]  # after a bug in _serve: count it, forget the session
+    _lose: Callable[[str], None]
 
     def _init_readings(self) -> None:
         self._reader_stop = threading.Event()
@@ -44,6 +49,19 @@ class LatestReadings:
         self.link.open("ROSbot base", "is the CORE2 connected?")
         self._reader = threading.Thread(target=self._run, name=name, daemon=True)
         self._reader.start()
+
+    def _run(self) -> None:
+        """The reader thread: a lost port ends it (the owner reopens); a bug is logged and recovered from."""
+        while not self._reader_stop.is_set():
+            try:
+                self._serve()
+            except DeviceLost as exc:
+                self._lose(str(exc))
+                return
+            except Exception:  # a bug must not end the reader
+                log.exception("%s reader failed; serving the next session", type(self).__name__)
+                self._recover()
+                self._reader_stop.wait(0.1)
 
     def _stop_reader(self) -> None:
         self._reader_stop.set()
