@@ -18,8 +18,9 @@ The user model, the same for every strategy (parameters in ``[teacher]``):
 3. Otherwise it leaves the gamepad alone: being off the user's own preferred path is no reason.
 
 "Its own command" is the ``Planner``'s pure pursuit of the path a careful driver takes. Every
-intervention is counted by reason (``asked``, ``safety``, ``stall``) in ``interventions``, and every
-tick it holds blue in ``corrected_ticks``.
+intervention is counted by reason (``asked``, ``safety``, ``stall``) in ``interventions``, every
+tick it holds blue in ``corrected_ticks``, and who was driving when it stepped in unasked (the
+decision's source: the novice, an expert, the experts' average) in ``unasked_over``.
 """
 
 from __future__ import annotations
@@ -64,14 +65,15 @@ class UserParams:
 
 @dataclass(frozen=True)
 class ExpertView:
-    """What the teach node last said (``decision``): whether it asks, each policy's action, and the
-    expert it follows for long-term disambiguation ("" for none)."""
+    """What the teach node last said (``decision``): whether it asks, each policy's action, the
+    expert it follows for long-term disambiguation ("" for none), and who drove."""
 
     stamp: float
     queried: bool
     names: tuple[str, ...]
     actions: tuple[Twist, ...]
     long_term: str = ""
+    source: str = ""
 
     def action_of(self, name: str) -> Twist | None:
         """The action of the policy called ``name``, if it is in the decision."""
@@ -112,6 +114,7 @@ class TeacherGamepad(Gamepad):
         self.reason = ""
         self.interventions: Counter[str] = Counter()
         self.corrected_ticks: Counter[str] = Counter()
+        self.unasked_over: Counter[str] = Counter()  # who drove when it stepped in unasked (by source)
         self.world: SimWorld | None = None  # the world it watches, when made by from_config
         self._owned_world: SimWorld | None = None
         super().__init__(clock=clock or (lambda: truth().stamp))
@@ -141,12 +144,13 @@ class TeacherGamepad(Gamepad):
         linear: Sequence[float],
         angular: Sequence[float],
         long_term: str = "",
+        source: str = "",
     ) -> None:
-        """What the teach node decided at ``stamp``: its query flag, every policy's action, and the
-        expert it follows for long-term disambiguation."""
+        """What the teach node decided at ``stamp``: its query flag, every policy's action, the
+        expert it follows for long-term disambiguation, and who drove (the decision's source)."""
         actions = tuple(Twist(float(v), float(w)) for v, w in zip(linear, angular, strict=False))
         with self._feed_lock:
-            self._view = ExpertView(stamp, bool(queried), tuple(names), actions, long_term)
+            self._view = ExpertView(stamp, bool(queried), tuple(names), actions, long_term, source)
 
     def observe_command(self, twist: Twist) -> None:
         """The command the robot executes (``cmd_vel``)."""
@@ -225,6 +229,8 @@ class TeacherGamepad(Gamepad):
         """Take the gamepad: blue, and green too when one expert does what it would do."""
         self._correcting, self._since = reason, truth.stamp
         self.interventions[reason] += 1
+        if reason != "asked":
+            self.unasked_over[view.source if view is not None else "nobody (no decision)"] += 1
         self._onset.clear()
         self._green = self._agreeing(truth, desired, view) if reason == "asked" else None
 

@@ -130,6 +130,7 @@ class SimNode:
                 msg.policy_linear,
                 msg.policy_angular,
                 msg.long_term_expert,
+                msg.source,
             )
         self._decision.put(msg)
 

@@ -72,6 +72,10 @@ def test_experiment_writes_the_tables_and_resumes_without_recomputing(bus_config
         assert set(r["interventions"]) == {"asked", "safety", "stall"}
         assert sum(lap["interventions"]["asked"] for lap in r["laps"]) == r["interventions"]["asked"]
         assert all(lap["step_timeouts"] == 0 for lap in r["laps"])  # lockstep never stepped on a timeout
+        # who drove when it stepped in unasked: one source for each safety or stall intervention
+        unasked = r["interventions"]["safety"] + r["interventions"]["stall"]
+        assert sum(r["unasked_over"].values()) == unasked
+        assert f"| {experiment.PAPER_NAMES[r['strategy']]} | {unasked} |" in md
     assert "Who stepped in, and why" in md and "Lockstep periods stepped without" in md
     human = (runs["lira-seed0"]["labels_human"], runs["no-expert-seed0"]["labels_human"])
     verdict = "yes" if human[0] < human[1] else "no"

@@ -44,7 +44,7 @@ def tick(pad: TeacherGamepad, robot=None, **decision) -> tuple[bool, bool]:
     return state.deadman, state.long_term
 
 
-def decision(queried: bool, lidar: Twist, camera: Twist, long_term: str = "") -> dict:
+def decision(queried: bool, lidar: Twist, camera: Twist, long_term: str = "", source: str = "") -> dict:
     actions = (Twist(), lidar, camera)
     return {
         "queried": queried,
@@ -52,6 +52,7 @@ def decision(queried: bool, lidar: Twist, camera: Twist, long_term: str = "") ->
         "linear": [a.linear for a in actions],
         "angular": [a.angular for a in actions],
         "long_term": long_term,
+        "source": source or ("none" if queried else "novice"),
     }
 
 
@@ -124,12 +125,13 @@ def test_it_steps_in_for_a_collision_it_sees_coming(pad):
     straight = lambda truth: Twist(0.2, 0.0)  # noqa: E731
     held, reasons = [], []
     for _ in range(4):
-        held.append(tick(pad, straight)[0])
+        held.append(tick(pad, straight, **decision(False, *STANDING, source="expert:camera"))[0])
         reasons.append(pad.reason)
     # the command is seen from t = 0.2 s (executed after the first read); 0.4 s later it steps in
     assert held == [False, False, False, True] and reasons[-1] == "safety"
     assert pad.world.ground_truth().collisions == 0
     assert pad.interventions == {"safety": 1}
+    assert pad.unasked_over == {"expert:camera": 1}  # over whom it stepped in
 
 
 def test_it_steps_in_when_the_robot_leaves_the_course_and_lets_go_once_it_is_back(pad):

@@ -26,6 +26,7 @@ import signal
 import socket
 import statistics
 import time
+from collections import Counter
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass
@@ -748,6 +749,36 @@ def interventions_table(groups: Mapping[str, Sequence[Mapping[str, Any]]]) -> li
     return rows
 
 
+DRIVERS = ("novice", "expert", "average", "other")
+UO_HEADER = ("Strategy", "stepped in unasked", *(f"over {d}" for d in DRIVERS))
+
+
+def _unasked_over(runs: Sequence[Mapping[str, Any]]) -> Counter[str]:
+    """Who drove when the user stepped in unasked, summed over ``runs`` (sources grouped)."""
+    found: Counter[str] = Counter()
+    for run in runs:
+        for source, n in run.get("unasked_over", {}).items():
+            kind = source.split(":")[0]
+            found[kind if kind in DRIVERS else "other"] += n
+    return found
+
+
+def unasked_table(groups: Mapping[str, Sequence[Mapping[str, Any]]]) -> list[list[str]]:
+    """Rows: who was driving each time the user stepped in for safety or a stall, per strategy."""
+    rows = []
+    for s, runs in groups.items():
+        found = _unasked_over(runs)
+        total = sum(found.values())
+        rows.append(
+            [
+                PAPER_NAMES.get(s, s),
+                str(total),
+                *(f"{found[k]} ({found[k] / max(total, 1):.0%})" for k in DRIVERS),
+            ]
+        )
+    return rows
+
+
 def _all_laps(runs: Sequence[Mapping[str, Any]]) -> list[Mapping[str, Any]]:
     """Every lap driven: teaching, alone and held-out, with its sim and wall time."""
     return [lap for r in runs for lap in (*r.get("laps", ()), *r["heldout"]) if lap.get("sim_time_s")]
@@ -812,6 +843,10 @@ def _results_md(
                 "counted over all teaching laps of all seeds; each holds blue for the ticks shown, and "
                 "every tick it holds blue is a human label.",
                 _markdown(IV_HEADER, interventions_table(groups)),
+                "Who was driving each time the user stepped in unasked (the source of the teach node's "
+                "last decision before it did): a confident novice, an expert LIRA chose, the experts' "
+                "average, or other (the robot creeping while it asked, or no decision yet).",
+                _markdown(UO_HEADER, unasked_table(groups)),
                 f"## Offsets from the centre line (seed {seeds[0] if seeds else '-'})",
                 "Each strategy's final lap alone: the offset against the distance along the course, "
                 "obstacles as black bands where they stand, each tick coloured by who drove.",
@@ -837,6 +872,7 @@ def print_tables(
         ("Table II: RMS distance to the centre line", T2_HEADER, table2(groups)),
         ("held-out courses", HO_HEADER, heldout_table(groups)),
         ("the user stepped in", IV_HEADER, interventions_table(groups)),
+        ("who drove when the user stepped in unasked", UO_HEADER, unasked_table(groups)),
     ):
         t = Table(*header, title=title)
         for row in rows:

@@ -59,6 +59,7 @@ class Lap:
     step_timeouts: int = 0  # lockstep periods the simulator stepped without the teach node's answer
     interventions: Counter[str] = field(default_factory=Counter)  # the scripted user's, by reason
     corrected_ticks: Counter[str] = field(default_factory=Counter)  # ticks it held blue, by reason
+    unasked_over: Counter[str] = field(default_factory=Counter)  # who drove when it stepped in unasked
 
     @property
     def success(self) -> bool:
@@ -148,6 +149,7 @@ def run_lap(
     if isinstance(sim.gamepad, TeacherGamepad):
         lap.interventions = Counter(sim.gamepad.interventions)
         lap.corrected_ticks = Counter(sim.gamepad.corrected_ticks)
+        lap.unasked_over = Counter(sim.gamepad.unasked_over)
     lap.collisions = int(final.collisions)
     lap.finished = bool(final.done)
     lap.wall_time = time.monotonic() - started

@@ -71,10 +71,12 @@ class TeachingRecord:
         labels: Counter[str] = Counter()
         interventions: Counter[str] = Counter()
         corrected: Counter[str] = Counter()
+        unasked_over: Counter[str] = Counter()
         for lap in teaching:
             labels.update(lap.labels)
             interventions.update(lap.interventions)
             corrected.update(lap.corrected_ticks)
+            unasked_over.update(lap.unasked_over)
         return {
             "strategy": strategy,
             "success": bool(final and final.success),
@@ -87,6 +89,7 @@ class TeachingRecord:
             "interventions": {r: interventions.get(r, 0) for r in REASONS},
             "interventions_per_lap": [{r: lap.interventions.get(r, 0) for r in REASONS} for lap in teaching],
             "corrected_ticks": {r: corrected.get(r, 0) for r in REASONS},
+            "unasked_over": dict(unasked_over),
             "queries": sum(lap.queries for lap in teaching),
             "query_ticks": sum(lap.query_ticks for lap in teaching),
             "teaching_collisions": sum(lap.collisions for lap in teaching),
