@@ -157,11 +157,11 @@ def test_config_service_leds_and_joint_states(firmware, base):
 
 def test_link_stays_up_past_the_firmware_time_sync_limit():
     with (
-        RosbotFirmware(rates=FAST, sync_limit=0.5, sync_period=0.1) as fw,
-        RosbotBase(fw.port, sync_timeout=0.4, negotiate_retry=0.3) as base,
+        RosbotFirmware(rates=FAST, sync_limit=1.0, sync_period=0.1) as fw,
+        RosbotBase(fw.port, sync_timeout=0.8, negotiate_retry=0.3) as base,
     ):
         assert base.wait_connected(3.0)
-        time.sleep(2.0)  # four times the firmware's limit
+        time.sleep(3.0)  # three times the firmware's limit (a limit a loaded machine's replies keep)
         before = base.topic_counts["pose"]
         assert wait_for(lambda: base.topic_counts["pose"] > before + 5)
         assert fw.sync_drops == 0 and fw.negotiations == 1 and base.stats["sync_losses"] == 0

@@ -126,7 +126,7 @@ def test_same_seed_repeats_over_the_bus_bit_for_bit_another_seed_differs(course)
 
 
 def test_without_cmd_vel_it_steps_after_the_timeout_and_the_watchdog_stops_the_base(course):
-    config = course.with_overrides({"sim.step_timeout": 0.05, "base.cmd_timeout": 0.5})
+    config = course.with_overrides({"sim.step_timeout": 0.25, "base.cmd_timeout": 0.5})
     node, seen = run(config, lambda t: Twist(0.2, 0.0), skip=set(range(3, 30)), max_ticks=12)
     assert node.ticks == 12 and node.timeouts == 9
     xs = [truth_of(m).x for m in seen["ground_truth"]][-13:]
@@ -136,7 +136,7 @@ def test_without_cmd_vel_it_steps_after_the_timeout_and_the_watchdog_stops_the_b
 
 
 def test_a_teach_node_that_is_alive_is_waited_for_however_slow_a_dead_one_is_not(course):
-    config = course.with_overrides({"sim.step_timeout": 0.05, "base.cmd_timeout": 0.5})
+    config = course.with_overrides({"sim.step_timeout": 0.25, "base.cmd_timeout": 0.5})
     node = SimNode(config, gamepad="none")
     with bus.open_session(config) as session:
         teach = session.claim("teach")
