@@ -30,6 +30,7 @@ from sim.world import Obstacle, WorldSpec, world_from_config
 
 FLOOR_GRAY = 0.85  # the light floor; the line and the obstacles are black
 ROBOT_RGBA, QUERY_RGBA = [0.8, 0.15, 0.1, 1.0], [0.1, 0.3, 0.9, 1.0]
+HIDDEN_RGBA = [0.0, 0.0, 0.0, 0.0]  # TinyRenderer skips a fully transparent shape
 FINISH = 0.3  # [m] the course is done when the robot is this close to the end of the line
 
 
@@ -226,6 +227,7 @@ class SimWorld:
         col = p.createCollisionShape(p.GEOM_BOX, halfExtents=half, physicsClientId=cid)
         vis = p.createVisualShape(p.GEOM_BOX, halfExtents=half, rgbaColor=ROBOT_RGBA, physicsClientId=cid)
         self._robot = p.createMultiBody(0, col, vis, physicsClientId=cid)
+        self._robot_rgba = ROBOT_RGBA
         lid = self.lidar
         self._beam_angles = np.linspace(-lid.fov / 2, lid.fov / 2, lid.beams)
         self._proj = p.computeProjectionMatrixFOV(self.camera.fov_deg, 1.0, 0.02, 3.0, physicsClientId=cid)
@@ -360,23 +362,41 @@ class SimWorld:
             reach = math.cos(cam.pitch)
             target = [eye[0] + reach * c, eye[1] + reach * s, cam.height - math.sin(cam.pitch)]
             view = p.computeViewMatrix(eye, target, [0, 0, 1], physicsClientId=self._cid)
-            _, _, rgba, _, _ = p.getCameraImage(
-                cam.size,
-                cam.size,
-                view,
-                self._proj,
-                renderer=p.ER_TINY_RENDERER,
-                shadow=0,
-                lightAmbientCoeff=1.0,
-                lightDiffuseCoeff=0.0,
-                lightSpecularCoeff=0.0,
-                flags=p.ER_NO_SEGMENTATION_MASK,
-                physicsClientId=self._cid,
-            )
+            with self._robot_hidden():
+                _, _, rgba, _, _ = p.getCameraImage(
+                    cam.size,
+                    cam.size,
+                    view,
+                    self._proj,
+                    renderer=p.ER_TINY_RENDERER,
+                    shadow=0,
+                    lightAmbientCoeff=1.0,
+                    lightDiffuseCoeff=0.0,
+                    lightSpecularCoeff=0.0,
+                    flags=p.ER_NO_SEGMENTATION_MASK,
+                    physicsClientId=self._cid,
+                )
             rgb = np.asarray(rgba, dtype=np.uint16).reshape(cam.size, cam.size, 4)
             gray = (77 * rgb[..., 0] + 150 * rgb[..., 1] + 29 * rgb[..., 2]) >> 8
             self._cache["image"] = Frame(self.clock(), gray.astype(np.uint8))
         return self._cache["image"]
+
+    @contextlib.contextmanager
+    def _robot_hidden(self) -> Any:
+        """The robot's own body made invisible for its camera's render.
+
+        The camera sits on the body's front top edge, where it cannot see the body; but two corners of
+        the box then lie on the camera plane, and TinyRenderer (no near-plane clipping) projects them
+        to huge or NaN pixel coordinates and rasterises for minutes. A hidden body is skipped.
+        """
+        self._recolour(HIDDEN_RGBA)
+        try:
+            yield
+        finally:
+            self._recolour(self._robot_rgba)
+
+    def _recolour(self, rgba: list[float]) -> None:
+        self._p.changeVisualShape(self._robot, -1, rgbaColor=rgba, physicsClientId=self._cid)
 
     @_serialised
     def odometry(self) -> Odometry:
@@ -427,8 +447,8 @@ class SimWorld:
     def indicate(self, querying: bool) -> None:
         """Show a query in the GUI: the body turns blue while the robot asks the human."""
         if self.gui:
-            rgba = QUERY_RGBA if querying else ROBOT_RGBA
-            self._p.changeVisualShape(self._robot, -1, rgbaColor=rgba, physicsClientId=self._cid)
+            self._robot_rgba = QUERY_RGBA if querying else ROBOT_RGBA
+            self._recolour(self._robot_rgba)
 
     # -- lifecycle
 

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -15,6 +17,10 @@ from sim.physics import SimWorld
 from sim.world import Obstacle, WorldSpec, make_world
 
 STRAIGHT = ((0.0, 0.0), (20.0, 0.0))
+# Tick 2 of a learned novice's lap on paper-course seed 1: with the robot's own box in the render, the
+# corners of its front top edge (where the camera sits) fell on the camera plane and TinyRenderer
+# rasterised for minutes (a 1471 s lap); the exact floats matter, the rounding decides.
+BODY_EDGE_POSE = (0.04428004881024531, 0.021103197655211518, 0.635153001928859)
 
 
 def wall_world(distance: float) -> WorldSpec:
@@ -80,6 +86,30 @@ def test_camera_cannot_tell_an_obstacle_from_the_line():
     assert dark.mean() > 0.3  # the obstacle fills much of the view ...
     assert set(np.unique(image[dark])) == set(np.unique(line[line < 60]))  # ... in the line's black
     assert np.min(scan.ranges) < 0.6  # and the LiDAR sees it close ahead
+
+
+def test_camera_renders_the_pose_that_hung_with_the_line_where_it_lies(tmp_path):
+    # in a child process, so that a hanging render fails the test instead of stalling the suite
+    render = f"""
+import numpy as np
+from sim.physics import SimWorld
+from sim.world import make_world
+x, y, yaw = {BODY_EDGE_POSE!r}
+with SimWorld(make_world("paper-course", 1)) as world:
+    world.set_pose(x, y, yaw)
+    image = world.image().image
+    world.set_pose(x, y, yaw + 1e-4)  # a hair away: the same view
+    np.save({str(tmp_path / "images.npy")!r}, np.stack([image, world.image().image]))
+"""
+    try:
+        subprocess.run([sys.executable, "-c", render], check=True, timeout=120)
+    except subprocess.TimeoutExpired:
+        pytest.fail("the camera render at the robot's body edge hung")
+    image, beside = np.load(tmp_path / "images.npy")
+    # heading 36 degrees left of the lead-in line, the line is a dark wedge in the near right corner
+    assert (image[16:, -1] < 40).all() and (image[-5:, -4:] < 40).all()
+    assert (image[:, :24] > 180).all() and (image[:16] > 180).all()
+    assert np.array_equal(image, beside)
 
 
 def test_driving_into_an_obstacle_is_a_collision_and_the_body_stops_at_it():
