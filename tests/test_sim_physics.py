@@ -112,6 +112,23 @@ with SimWorld(make_world("paper-course", 1)) as world:
     assert np.array_equal(image, beside)
 
 
+# Poses of a No Expert teaching lap on paper-course seed 0 where the same body edge made the render
+# an all-black frame (3 of 5768 ticks): the camera expert and the novice were shown a dark image.
+BLACK_FRAME_POSES = [
+    (11.93903580360766, 2.499278727256682, -1.5340364379167513),
+    (12.838960173508092, 2.10746754626608, 0.6865614084997588),
+    (21.437149913251915, 0.4343580738600933, 1.1227619063243268),
+]
+
+
+def test_camera_never_shows_a_black_frame_where_its_body_edge_once_gave_one():
+    with SimWorld(make_world("paper-course", 0)) as world:
+        for pose in BLACK_FRAME_POSES:
+            world.set_pose(*pose)
+            image = world.image().image
+            assert (image > 180).mean() > 0.5, pose  # mostly the light floor, as in every other tick
+
+
 def test_driving_into_an_obstacle_is_a_collision_and_the_body_stops_at_it():
     with SimWorld(wall_world(1.0)) as world:
         world.command = Twist(0.2, 0.0)
