@@ -77,6 +77,9 @@ def test_experiment_writes_the_tables_and_resumes_without_recomputing(bus_config
         assert sum(r["unasked_over"].values()) == unasked
         assert f"| {experiment.PAPER_NAMES[r['strategy']]} | {unasked} |" in md
     assert "Who stepped in, and why" in md and "Lockstep periods stepped without" in md
+    for lap in (lap for r in runs.values() for lap in r["laps"]):  # driving is a part of the lap's wall time
+        assert 0 < lap["driving_time_s"] <= lap["wall_time_s"]
+    assert "per simulated second of driving" in md
     human = (runs["lira-seed0"]["labels_human"], runs["no-expert-seed0"]["labels_human"])
     verdict = "yes" if human[0] < human[1] else "no"
     assert f"Does LIRA need fewer human labels than No Expert? **{verdict}**" in md

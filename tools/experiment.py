@@ -211,6 +211,7 @@ def _lap_result(lap: Any, seed: int) -> dict[str, Any]:
         "max_distance_m": lap.max_distance,
         "sim_time_s": round(lap.sim_time, 1),
         "wall_time_s": round(lap.wall_time, 2),
+        "driving_time_s": round(lap.driving_time, 2),
         "step_timeouts": lap.step_timeouts,
         "lap": lap_to_json(lap),
     }
@@ -785,23 +786,33 @@ def _all_laps(runs: Sequence[Mapping[str, Any]]) -> list[Mapping[str, Any]]:
 
 
 def timing_lines(runs: Sequence[Mapping[str, Any]]) -> list[str]:
-    """How long the runs took, and how even the laps were (wall time per simulated second)."""
+    """How long the runs took, and how even the laps were: wall time per simulated second of driving
+    (first tick to last), apart from each lap's fixed cost of building the world and the sessions."""
     laps = _all_laps(runs)
     if not laps:
         return ["- No lap timings kept."]
-    rates = sorted(lap["wall_time_s"] / lap["sim_time_s"] for lap in laps)
+    driving = all("driving_time_s" in lap for lap in laps)  # runs kept before it was measured have none
+    key = "driving_time_s" if driving else "wall_time_s"
+    rates = sorted(lap[key] / lap["sim_time_s"] for lap in laps)
     median = statistics.median(rates)
     walls = [r["wall_time_s"] for r in runs]
-    return [
+    lines = [
         f"- {len(runs)} runs, {statistics.fmean(walls):.0f} s wall each on average "
         f"({min(walls):.0f}-{max(walls):.0f} s), {sum(walls) / 60:.0f} min of runs in all.",
-        f"- {len(laps)} laps: median {1000 * median:.1f} ms of wall time per simulated second; the slowest "
+        f"- {len(laps)} laps: median {1000 * median:.1f} ms of wall time per simulated second "
+        f"{'of driving' if driving else '(the whole lap, set-up included)'}; the slowest "
         f"{1000 * rates[-1]:.1f} ms ({rates[-1] / median:.1f}x the median).",
+    ]
+    if driving:
+        setup = statistics.median(lap["wall_time_s"] - lap["driving_time_s"] for lap in laps)
+        lines.append(f"- Setting a lap up and closing it (world, sessions): median {setup:.2f} s a lap.")
+    lines.append(
         "- Lockstep periods stepped without the teach node's answer: "
         f"{sum(lap.get('step_timeouts', 0) for lap in laps if lap.get('finished'))} in laps driven to the "
         f"end, {sum(lap.get('step_timeouts', 0) for lap in laps if not lap.get('finished'))} in laps stopped "
-        "because they had failed (the period in which the stop came).",
-    ]
+        "because they had failed (the period in which the stop came)."
+    )
+    return lines
 
 
 def _results_md(

@@ -55,6 +55,7 @@ class Lap:
     finished: bool = False
     course_length: float = 0.0
     wall_time: float = 0.0
+    driving_time: float = 0.0  # wall time from the first tick to the last: without set-up and close
     stale_ticks: int = 0
     step_timeouts: int = 0  # lockstep periods the simulator stepped without the teach node's answer
     interventions: Counter[str] = field(default_factory=Counter)  # the scripted user's, by reason
@@ -173,8 +174,12 @@ def _keeper(
     robot left the course, or when it made no progress along it for ``STALL`` seconds of sim time.
     """
     best = [-math.inf, -math.inf]  # progress, and the sim time it was reached
+    first: list[float] = []  # wall time of the first tick
 
     def keep(tick: Tick) -> None:
+        now = time.monotonic()
+        first[:] = first or [now]
+        lap.driving_time = now - first[0]
         value = truth.get()
         if value is None:
             return

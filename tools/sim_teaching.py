@@ -112,6 +112,7 @@ def lap_summary(lap: Any) -> dict[str, Any]:
         "corrected_ticks": {r: lap.corrected_ticks.get(r, 0) for r in REASONS},
         "sim_time_s": round(lap.sim_time, 1),
         "wall_time_s": round(lap.wall_time, 2),
+        "driving_time_s": round(lap.driving_time, 2),
         "step_timeouts": lap.step_timeouts,
         "stale_ticks": lap.stale_ticks,
     }
