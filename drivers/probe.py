@@ -11,7 +11,9 @@ from __future__ import annotations
 
 import argparse
 import glob
+import grp
 import os
+import stat
 import time
 from dataclasses import dataclass, field
 
@@ -172,10 +174,9 @@ def probe_microros(port: str, timeout: float, baud: int = MICROROS_BAUD) -> Find
 
 def identify(port: str, timeout: float, lidar_first: bool) -> Finding:
     """Ask ``port`` for each known device in turn."""
-    if not os.path.exists(port):
-        return Finding(
-            port, "missing", "no such device", hint="check the cable and the udev rules (ls -l /dev/tty*)"
-        )
+    unusable = _unusable(port)
+    if unusable is not None:
+        return unusable
     tries = [lambda b=b: probe_rplidar(port, b, timeout) for b in LIDAR_BAUDS]
     tries_base = [lambda b=b: probe_rosserial(port, b, timeout) for b in ROSSERIAL_BAUDS]
     tries_base.append(lambda: probe_microros(port, timeout))
@@ -184,12 +185,53 @@ def identify(port: str, timeout: float, lidar_first: bool) -> Finding:
         try:
             found = attempt()
         except (serial.SerialException, OSError, ValueError) as exc:
-            return Finding(
-                port, "error", f"cannot use the port: {exc}", hint="permissions? (groups: dialout)"
-            )
+            return Finding(port, "error", f"cannot use the port: {exc}")
         if found is not None:
             return found
     return Finding(port, hint="nothing answered: wrong port or baud, or the device is off")
+
+
+def _unusable(port: str) -> Finding | None:
+    """What makes ``port`` no serial port this user can open (missing, not a terminal, no permission),
+    found before anything is sent to it; None when it is one."""
+    try:
+        mode = os.stat(port).st_mode
+    except FileNotFoundError:
+        return Finding(
+            port, "missing", "no such device", hint="check the cable and the udev rules (ls -l /dev/tty*)"
+        )
+    except OSError as exc:
+        return Finding(port, "error", f"cannot look at it: {exc.strerror}")
+    if not stat.S_ISCHR(mode):
+        what = (
+            "a directory"
+            if stat.S_ISDIR(mode)
+            else "a regular file"
+            if stat.S_ISREG(mode)
+            else "not a device"
+        )
+        return Finding(port, "error", f"not a serial device: {what}")
+    try:
+        fd = os.open(port, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+    except PermissionError:
+        gid = os.stat(port).st_gid
+        try:
+            group = grp.getgrgid(gid).gr_name
+        except KeyError:
+            group = str(gid)
+        return Finding(
+            port,
+            "error",
+            f"not readable and writable by this user (its group is {group}: join it, log in again)",
+        )
+    except OSError as exc:
+        return Finding(port, "error", f"cannot open it: {exc.strerror}")
+    try:
+        if not os.isatty(fd):
+            return Finding(port, "error", "not a serial device: a character device that is not a terminal")
+    finally:
+        os.close(fd)
+    return None
 
 
 def cameras() -> list[Finding]:

@@ -152,9 +152,12 @@ RECORD_OUTPUTS: dict[str, tuple[Callable[[Path, Path], Path], str]] = {
 }
 DEVICE_INPUTS: dict[str, tuple[Callable[[Path, Path], Path], str]] = {
     "missing": (lambda tmp, pol: tmp / "ttyUSB9", "no such device"),
-    "directory": (lambda tmp, pol: _mkdir(tmp / "ttyUSB9"), "cannot use the port"),
-    "text": (lambda tmp, pol: _text(tmp / "ttyUSB9"), "cannot use the port"),
-    "unreadable": (lambda tmp, pol: _unreadable(_text(tmp / "ttyUSB9")), "cannot use the port"),
+    "directory": (lambda tmp, pol: _mkdir(tmp / "ttyUSB9"), "not a serial device: a directory"),
+    "text": (lambda tmp, pol: _text(tmp / "ttyUSB9"), "not a serial device: a regular file"),
+    "unreadable": (
+        lambda tmp, pol: _unreadable(_text(tmp / "ttyUSB9")),
+        "not a serial device: a regular file",
+    ),
 }
 
 

@@ -2,6 +2,12 @@
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+
+from test_bad_input import ROOT, _as_a_user
+
 from drivers.probe import identify
 from lira_hw.cli import main
 from sim.emulators.microros_firmware import MicroRosFirmware
@@ -37,3 +43,27 @@ def test_probe_tells_a_micro_ros_board_from_a_rosserial_one_without_moving_eithe
     assert "ROSbot ROS 2 firmware (micro-ROS) at 576000 baud, node rosbot_ros2_firmware" in out
     assert "subscribes: _motors_cmd, cmd_ser, led/left, led/right" in out
     assert "ROSbot ROS 1 firmware (rosserial)" in out
+
+
+def test_probe_says_what_is_wrong_with_a_path_in_one_line(tmp_path):
+    """A file, a character device that is no terminal, and a terminal this user may not open."""
+    text = tmp_path / "ttyUSB7"
+    text.write_text("notes\n")
+    assert identify(str(text), 0.05, lidar_first=True).summary == "not a serial device: a regular file"
+    devnull = identify(os.devnull, 0.05, lidar_first=True)
+    assert devnull.summary == "not a serial device: a character device that is not a terminal"
+    main_fd, other_fd = os.openpty()
+    try:
+        tty = os.ttyname(other_fd)
+        os.chmod(tty, 0)
+        run = subprocess.run(
+            [sys.executable, "-m", "lira_hw.cli", "probe", tty, "--no-cameras", "--no-gamepads"],
+            cwd=ROOT, capture_output=True, text=True, preexec_fn=_as_a_user, timeout=120,
+        )  # fmt: skip
+    finally:
+        os.close(other_fd)
+        os.close(main_fd)
+    lines = run.stdout.strip().splitlines()
+    assert run.returncode == 1
+    assert len(lines) == 1 and tty in lines[0] and "not readable and writable by this user" in lines[0]
+    assert not any(f.hint for f in (identify(str(text), 0.05, True), devnull))
