@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import contextlib
 import os
+import signal
 import socket
+import subprocess
 import threading
 
 import pytest
@@ -44,6 +46,24 @@ def commanding(session, linear: float, angular: float, period: float = 0.05):
     finally:
         stop.set()
         thread.join()
+
+
+def stop_all(*procs: subprocess.Popen | None, timeout: float = 15.0) -> list[subprocess.Popen]:
+    """SIGTERM each process still running (a suite run in the background ignores SIGINT) and wait; one
+    still running after ``timeout`` s is killed. Returns the killed ones, for a test that must see
+    its processes stop on SIGTERM."""
+    running = [p for p in procs if p is not None and p.poll() is None]
+    for proc in running:
+        proc.send_signal(signal.SIGTERM)
+    killed = []
+    for proc in running:
+        try:
+            proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+            killed.append(proc)
+    return killed
 
 
 def free_port() -> int:

@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import pytest
-from conftest import free_port, wait_for
+from conftest import free_port, stop_all, wait_for
 from mcap.exceptions import McapError
 from mcap.records import Channel, Chunk, Message
 from mcap.stream_reader import StreamReader, breakup_chunk
@@ -111,18 +111,6 @@ class Teaching:
 
     def close(self) -> None:
         stop_all(*self.procs.values())
-
-
-def stop_all(*procs: subprocess.Popen | None) -> None:
-    """SIGTERM each process still running (a suite run in the background ignores SIGINT), then wait."""
-    for proc in procs:
-        if proc is not None and proc.poll() is None:
-            proc.send_signal(signal.SIGTERM)
-            try:
-                proc.wait(15)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
 
 
 @pytest.fixture(scope="module", params=[True, False], ids=["lockstep", "realtime"])

@@ -15,9 +15,9 @@ import time
 from collections.abc import Iterator
 from pathlib import Path
 
-from conftest import free_port, wait_for
+from conftest import free_port, stop_all, wait_for
 from test_driver_node_process import lira_hw
-from test_faults import START, Seen, Watcher, report, stop_all
+from test_faults import START, Seen, Watcher, report
 
 from lira_hw import bus, msgs
 from lira_hw import config as config_mod

@@ -13,7 +13,7 @@ import time
 
 import numpy as np
 import pytest
-from conftest import wait_for
+from conftest import stop_all, wait_for
 
 from lira_hw import bus, msgs
 from lira_hw.gamepad_profile import get_profile
@@ -170,11 +170,4 @@ def test_killing_the_teach_node_stops_the_robot_within_cmd_timeout(bus_config, p
             # The odometry that first shows the stop is stamped by the driver node; one odom period of slack.
             assert stopped_at - killed < cmd_timeout + 1.0 / bus_config["base"]["rate"] + 0.1
     finally:
-        for proc in (teach, driver):
-            if proc is not None and proc.poll() is None:
-                proc.send_signal(signal.SIGTERM)  # a suite run in the background ignores SIGINT
-                try:
-                    proc.wait(10)
-                except subprocess.TimeoutExpired:
-                    proc.kill()
-                    raise
+        assert not stop_all(teach, driver, timeout=10), "a process did not stop on SIGTERM"

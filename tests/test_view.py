@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import json
 import math
-import signal
 import subprocess
 import sys
 import threading
@@ -14,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import free_port, wait_for
+from conftest import free_port, stop_all, wait_for
 from test_driver_node_process import bus_args, lira_hw
 
 from lira_hw import bus, cli, msgs
@@ -31,17 +30,6 @@ DERIVED = {
     "/ground_truth/path": "nav_msgs/msg/Path",
     "/robot": "visualization_msgs/msg/MarkerArray",
 }
-
-
-def _stop(*procs: subprocess.Popen | None) -> None:
-    for proc in procs:
-        if proc is not None and proc.poll() is None:
-            proc.send_signal(signal.SIGTERM)
-            try:
-                proc.wait(15)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                raise
 
 
 def test_a_spec_client_sees_every_topic_and_the_frames_of_a_teaching_session(bus_config, policy_dir) -> None:
@@ -76,7 +64,7 @@ def test_a_spec_client_sees_every_topic_and_the_frames_of_a_teaching_session(bus
                 timeout=120,
             ), {t: len(client.received(t)) for t in ("/scan", "/decision", "/lira/decision")}
     finally:
-        _stop(view, teach, driver)
+        assert not stop_all(view, teach, driver), "a process did not stop on SIGTERM"
     scan = msgs.decode(client.received("/scan")[-1].payload, "sensor_msgs/msg/LaserScan")
     assert scan.header.frame_id == "laser" and len(scan.ranges) > 100
     frame = client.received("/decision")[-1]
