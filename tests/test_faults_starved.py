@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import contextlib
 import itertools
+import socket
 import subprocess
 import sys
 import threading
@@ -57,29 +58,44 @@ class Person:
 
 @contextlib.contextmanager
 def driving_by_hand(
-    config, robot_sets: list[str], laptop_sets: list[str], policy_dir: Path
+    config, robot_sets: list[str], laptop_sets: list[str], policy_dir: Path, *, driver_first: bool = False
 ) -> Iterator[tuple[Watcher, bus.Session]]:
     """The robot's driver node (mock) and a teach node, the test at the gamepad and watching on the
-    bus of ``config``; yields once the teach node drives the base."""
+    bus of ``config``; yields once the teach node drives the base. With ``driver_first`` the driver
+    node starts before the test's session, so it holds the robot's rendezvous (and ``bus.listen``)."""
     driver = teach = None
     watcher = Watcher()
-    with bus.open_session(config) as session:
-        watcher.attach(session)
-        person = Person(session, config["gamepad"]["profile"])
-        try:
-            driver = lira_hw(
-                "up", "--backend", "mock", *ROBOT_ONLY_BASE, *robot_sets, stdout=subprocess.DEVNULL
-            )
-            assert wait_for(lambda: "base" in session.alive(0.2), START)
-            teach = lira_hw(
-                "teach", "--policies", str(policy_dir), *laptop_sets, "--set", "teach.clock=wall",
-                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-            )  # fmt: skip
-            assert wait_for(watcher.moving, START), "the teach node never drove the base"
-            yield watcher, session
-        finally:
-            person.stop()
-            stop_all(teach, driver)
+
+    def start_driver() -> subprocess.Popen:
+        return lira_hw("up", "--backend", "mock", *ROBOT_ONLY_BASE, *robot_sets, stdout=subprocess.DEVNULL)
+
+    try:
+        if driver_first:
+            driver = start_driver()
+            assert wait_for(lambda: _listening(config["bus"]["port"]) or driver.poll() is not None, START)
+        with bus.open_session(config) as session:
+            watcher.attach(session)
+            person = Person(session, config["gamepad"]["profile"])
+            try:
+                driver = driver or start_driver()
+                assert wait_for(lambda: "base" in session.alive(0.2), START)
+                teach = lira_hw(
+                    "teach", "--policies", str(policy_dir), *laptop_sets, "--set", "teach.clock=wall",
+                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                )  # fmt: skip
+                assert wait_for(watcher.moving, START), "the teach node never drove the base"
+                yield watcher, session
+            finally:
+                person.stop()
+                stop_all(teach, driver)
+    finally:
+        stop_all(driver)  # one started first that never got to the session
+
+
+def _listening(port: int) -> bool:
+    """Something accepts connections on loopback ``port``."""
+    with socket.socket() as s:
+        return s.connect_ex(("127.0.0.1", port)) == 0
 
 
 def _is_moving(odom: Seen) -> bool:
