@@ -3,11 +3,18 @@
 Three processes, as on a robot: a driver node (the simulator in lockstep with the scripted teacher,
 driving the course lap after lap), a teach node (``lira-hw teach --save``, so autosave runs too) and a
 recorder (``lira-hw record``). Every process's resident memory, open file descriptors and threads are
-sampled (psutil) at every lap's end (once the next lap's world is built); growth is the last lap's end
-against the first's, so start-up and the novice's first lap of learning do not count. The novice's
-data is capped (``--novice-points``, full within the first lap), so later growth is a leak, not
-learning. Then the MCAP is read back: every tick's clock must have its decision (``lost_decisions``;
-``sim_step_timeouts`` counts the ticks the simulator stepped without waiting any longer for one).
+sampled (psutil) at every lap's end, at a quiet point: the driver opens a new bus session every lap,
+and for about 10 s after a session comes or goes every process's zenoh runtime runs two or three
+extra threads (tokio's blocking pool, ``acc-N``/``net-N``, ended after 10 s idle), so between laps the
+driver waits ``PAUSE`` s, then reports the lap and waits for the sample to be taken. Growth is the last
+lap's sample against the first one after the warm-up (the first ``WARMUP`` of the run: the recorder's
+resident memory rose 10 MB over the first 4 min of a 20 min soak and then stayed flat, and rose less
+with ``MALLOC_ARENA_MAX=2``; on a busier machine it rose in steps over the first 10 min and then stayed
+flat, its queue never full: see ``rss_mb_by_lap``); ``*_from_first_lap`` are the same figures from
+the first lap's end. The novice's data is capped (``--novice-points``, full within the first lap), so
+later growth is a leak, not learning. Then the MCAP is read back: every tick's clock must have its
+decision (``lost_decisions``; ``sim_step_timeouts`` counts the ticks the simulator stepped without
+waiting any longer for one).
 """
 
 from __future__ import annotations
@@ -32,6 +39,8 @@ from lira_hw.errors import LiraError
 from lira_hw.logs import Log
 
 PROCESSES = ("driver", "teach", "recorder")
+PAUSE = 11.0  # [s] between laps: the transient zenoh threads of the last session's end are gone
+WARMUP = 0.25  # of the run: growth counts from the first lap's end after it
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -54,11 +63,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 # The driver process: lap after lap of the simulated course
 
 
-def drive_laps(config: Config, stop: threading.Event) -> None:
+def drive_laps(config: Config, stop: threading.Event, pause: float = PAUSE) -> None:
     """Run the course of ``[sim]`` again and again in lockstep; one JSON line per lap on stdout.
 
-    A lap's line comes once the next lap's world is built, so that every sample of the processes is
-    taken at the same point of the cycle (PyBullet takes 30 MB once, when its second world is built).
+    A lap's line comes once the next lap's world is built (PyBullet takes 30 MB once, when its second
+    world is built) and ``pause`` s have passed; the next lap starts when a line comes on stdin (the
+    sample is taken) or stdin closes, so every sample is taken at the same quiet point of the cycle.
     """
     from sim.node import SimNode
     from tools.laps import tick_limit
@@ -72,7 +82,12 @@ def drive_laps(config: Config, stop: threading.Event) -> None:
             print(json.dumps({**line, "stopped": True}), flush=True)
             return
         node = SimNode(config, gamepad="teacher", stop=stop)
-        print(json.dumps({**line, "stopped": False}), flush=True)
+        stop.wait(pause)
+        print(json.dumps({**line, "stopped": stop.is_set()}), flush=True)
+        if stop.is_set():
+            node.close()
+            return
+        sys.stdin.readline()
 
 
 def _driver_main() -> None:
@@ -167,7 +182,9 @@ def soak(config: Config, args: argparse.Namespace, policies: Path, out: Path, co
             ["lira_hw.cli", "teach", "--policies", str(policies), "--save", str(taught)], common, out
         )
         _await_presence(hub, {"recorder": procs["recorder"], "teach": procs["teach"]})
-        procs["driver"] = _spawn(["tools.bench_soak"], common, out, stdout=subprocess.PIPE)
+        procs["driver"] = _spawn(
+            ["tools.bench_soak"], common, out, stdout=subprocess.PIPE, stdin=subprocess.PIPE
+        )
         handles = {name: psutil.Process(p.pid) for name, p in procs.items()}
 
         def novice_size() -> int | None:
@@ -175,14 +192,19 @@ def soak(config: Config, args: argparse.Namespace, policies: Path, out: Path, co
             return None if value is None else int(value[0].novice_size)
 
         def on_laps() -> None:
-            assert procs["driver"].stdout is not None
-            for line in procs["driver"].stdout:
+            driver = procs["driver"]
+            assert driver.stdout is not None and driver.stdin is not None
+            for line in driver.stdout:
                 lap = json.loads(line)
                 if lap["stopped"]:
                     continue  # cut short by the end of the soak: not a lap
                 lap["novice_points"] = novice_size()
+                lap["at_s"] = time.monotonic() - started
                 watch.laps.append(lap)
                 watch.at_lap_end.append({name: _sample(h) for name, h in handles.items()})
+                with contextlib.suppress(OSError):  # the driver stopped meanwhile
+                    driver.stdin.write("sampled\n")
+                    driver.stdin.flush()
 
         reader = threading.Thread(target=on_laps, name="soak-laps", daemon=True)
         reader.start()
@@ -205,6 +227,9 @@ def soak(config: Config, args: argparse.Namespace, policies: Path, out: Path, co
                 )
                 time.sleep(1.0)
         for name in PROCESSES:  # the driver first; the teach node's last decisions reach the log
+            if name == "driver":
+                with contextlib.suppress(OSError):
+                    procs[name].stdin.close()  # type: ignore[union-attr]
             _stop(procs[name])
             if name == "driver":
                 reader.join(10)
@@ -248,10 +273,16 @@ def _result(
     load_start: tuple[float, ...],
     cpu_percent: float,
 ) -> dict[str, Any]:
-    if len(watch.at_lap_end) < 2:
-        raise LiraError(f"only {len(watch.laps)} laps in {args.minutes} min: run longer or shorten --length")
-    first, last = watch.at_lap_end[0], watch.at_lap_end[-1]
+    warmup = WARMUP * args.minutes * 60.0
+    warm = next((i for i, lap in enumerate(watch.laps) if lap["at_s"] >= warmup), len(watch.laps))
+    if len(watch.at_lap_end) - warm < 2:
+        raise LiraError(
+            f"only {len(watch.laps)} laps in {args.minutes} min, {len(watch.laps) - warm} after the "
+            f"warm-up ({warmup:.0f} s): run longer or shorten --length"
+        )
+    first, last = watch.at_lap_end[warm], watch.at_lap_end[-1]
     growth = {name: _growth(first[name], last[name]) for name in PROCESSES}
+    raw = {name: _growth(watch.at_lap_end[0][name], last[name]) for name in PROCESSES}
     return {
         "minutes": args.minutes,
         "laps": len(watch.laps),
@@ -260,6 +291,12 @@ def _result(
         "fd_growth": max(g["fds"] for g in growth.values()),
         "thread_growth": max(g["threads"] for g in growth.values()),
         "lost_decisions": checked["lost_decisions"],
+        "warmup_laps": warm,
+        "warmup_s": round(watch.laps[warm]["at_s"], 1),
+        "rss_growth_mb_from_first_lap": round(max(g["rss_mb"] for g in raw.values()), 2),
+        "fd_growth_from_first_lap": max(g["fds"] for g in raw.values()),
+        "thread_growth_from_first_lap": max(g["threads"] for g in raw.values()),
+        "growth_by_process_from_first_lap": raw,
         "ticks_per_second": round(checked["ticks"] / wall, 1),
         "course_m": args.length,
         "laps_finished": sum(lap["done"] for lap in watch.laps),
@@ -270,7 +307,8 @@ def _result(
         "rss_mb_by_lap": _series(watch, "rss_mb"),
         "threads_by_lap": _series(watch, "threads"),
         "fds_by_lap": _series(watch, "fds"),
-        "after_first_lap": {name: vars(s) for name, s in first.items()},
+        "after_warmup": {name: vars(s) for name, s in first.items()},
+        "pause_between_laps_s": PAUSE,
         "peak_rss_mb": {name: round(v, 1) for name, v in watch.peak_rss_mb.items()},
         **{k: v for k, v in checked.items() if k not in ("ticks", "lost_decisions")},
         "wall_s": round(wall, 1),
@@ -302,13 +340,14 @@ def _sample(process: Any) -> Sample:
 
 
 def _spawn(
-    module_args: list[str], common: list[str], out: Path, stdout: int | None = None
+    module_args: list[str], common: list[str], out: Path, stdout: int | None = None, stdin: int | None = None
 ) -> subprocess.Popen[str]:
     name = "driver" if module_args[0] == "tools.bench_soak" else module_args[1]
     errors = (out / f"soak-{name}.log").open("w")
     try:
         return subprocess.Popen(
             [sys.executable, "-m", *module_args, *common],
+            stdin=stdin if stdin is not None else subprocess.DEVNULL,
             stdout=stdout if stdout is not None else subprocess.DEVNULL,
             stderr=errors,
             text=True,

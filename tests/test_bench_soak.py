@@ -1,0 +1,42 @@
+"""``bench soak``'s growth figures: a warm-up that levels off is reported beside the growth, a leak
+after it is the growth."""
+
+from __future__ import annotations
+
+import argparse
+
+import pytest
+
+from tools.bench_soak import PROCESSES, Sample, Watch, _result
+
+CHECKED = {"ticks": 1000, "lost_decisions": 0}
+
+
+def _watch(rss_of_lap) -> Watch:
+    """20 laps of a minute each; ``rss_of_lap(name, lap)`` is each process's memory at the lap's end."""
+    watch = Watch()
+    for lap in range(20):
+        watch.laps.append({"lap": lap + 1, "at_s": 60.0 * (lap + 1), "done": True, "timeouts": 0})
+        watch.laps[-1]["novice_points"] = 300
+        watch.at_lap_end.append({name: Sample(rss_of_lap(name, lap), 20, 15) for name in PROCESSES})
+    return watch
+
+
+def _soak(watch: Watch) -> dict:
+    return _result(argparse.Namespace(minutes=20.0, length=0.0), watch, CHECKED, 1200.0, (1.0, 1.0, 1.0), 50)
+
+
+def test_a_warm_up_that_levels_off_is_not_growth_but_is_reported():
+    # the recorder as measured: +2 MB a lap for its first four laps (4 min of 20), then flat
+    result = _soak(_watch(lambda name, lap: 80.0 + 2.0 * min(lap, 4) if name == "recorder" else 100.0))
+    assert result["warmup_s"] == 300.0 and result["warmup_laps"] == 4
+    assert result["rss_growth_mb"] == 0.0
+    assert result["rss_growth_mb_from_first_lap"] == 8.0
+    assert result["growth_by_process_from_first_lap"]["recorder"]["rss_mb"] == 8.0
+
+
+def test_a_leak_after_the_warm_up_is_the_growth():
+    result = _soak(_watch(lambda name, lap: 100.0 + 0.5 * lap if name == "driver" else 80.0))
+    assert result["rss_growth_mb"] == pytest.approx(0.5 * (19 - 4))
+    assert result["growth_by_process"]["driver"]["rss_mb"] == pytest.approx(7.5)
+    assert result["thread_growth"] == 0 and result["fd_growth"] == 0
