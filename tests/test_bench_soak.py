@@ -1,5 +1,5 @@
-"""``bench soak``'s growth figures: a warm-up that levels off is reported beside the growth, a leak
-after it is the growth."""
+"""``bench soak``'s growth figures: growth counts from the first lap; after the warm-up it is reported
+beside, so a warm-up that levels off can be told from a leak."""
 
 from __future__ import annotations
 
@@ -26,17 +26,18 @@ def _soak(watch: Watch) -> dict:
     return _result(argparse.Namespace(minutes=20.0, length=0.0), watch, CHECKED, 1200.0, (1.0, 1.0, 1.0), 50)
 
 
-def test_a_warm_up_that_levels_off_is_not_growth_but_is_reported():
+def test_a_warm_up_that_levels_off_is_growth_and_shows_as_none_after_the_warm_up():
     # the recorder as measured: +2 MB a lap for its first four laps (4 min of 20), then flat
     result = _soak(_watch(lambda name, lap: 80.0 + 2.0 * min(lap, 4) if name == "recorder" else 100.0))
     assert result["warmup_s"] == 300.0 and result["warmup_laps"] == 4
-    assert result["rss_growth_mb"] == 0.0
-    assert result["rss_growth_mb_from_first_lap"] == 8.0
-    assert result["growth_by_process_from_first_lap"]["recorder"]["rss_mb"] == 8.0
+    assert result["rss_growth_mb"] == 8.0
+    assert result["growth_by_process"]["recorder"]["rss_mb"] == 8.0
+    assert result["rss_growth_mb_after_warmup"] == 0.0
 
 
-def test_a_leak_after_the_warm_up_is_the_growth():
+def test_a_leak_shows_both_from_the_first_lap_and_after_the_warm_up():
     result = _soak(_watch(lambda name, lap: 100.0 + 0.5 * lap if name == "driver" else 80.0))
-    assert result["rss_growth_mb"] == pytest.approx(0.5 * (19 - 4))
-    assert result["growth_by_process"]["driver"]["rss_mb"] == pytest.approx(7.5)
+    assert result["rss_growth_mb"] == pytest.approx(0.5 * 19)
+    assert result["rss_growth_mb_after_warmup"] == pytest.approx(0.5 * (19 - 4))
+    assert result["growth_by_process_after_warmup"]["driver"]["rss_mb"] == pytest.approx(7.5)
     assert result["thread_growth"] == 0 and result["fd_growth"] == 0

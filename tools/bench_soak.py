@@ -7,14 +7,13 @@ sampled (psutil) at every lap's end, at a quiet point: the driver opens a new bu
 and for about 10 s after a session comes or goes every process's zenoh runtime runs two or three
 extra threads (tokio's blocking pool, ``acc-N``/``net-N``, ended after 10 s idle), so between laps the
 driver waits ``PAUSE`` s, then reports the lap and waits for the sample to be taken. Growth is the last
-lap's sample against the first one after the warm-up (the first ``WARMUP`` of the run: the recorder's
-resident memory rose 10 MB over the first 4 min of a 20 min soak and then stayed flat, and rose less
-with ``MALLOC_ARENA_MAX=2``; on a busier machine it rose in steps over the first 10 min and then stayed
-flat, its queue never full: see ``rss_mb_by_lap``); ``*_from_first_lap`` are the same figures from
-the first lap's end. The novice's data is capped (``--novice-points``, full within the first lap), so
-later growth is a leak, not learning. Then the MCAP is read back: every tick's clock must have its
-decision (``lost_decisions``; ``sim_step_timeouts`` counts the ticks the simulator stepped without
-waiting any longer for one).
+lap's sample against the first lap's (the issue's figures); ``*_after_warmup`` are the same from the
+first lap's end after the first ``WARMUP`` of the run, to tell a warm-up that levels off from a leak
+(the recorder's resident memory rose 10 MB over the first 4 min of a 20 min soak and then stayed
+flat, and rose less with ``MALLOC_ARENA_MAX=2``; see ``rss_mb_by_lap``). The novice's data is
+capped (``--novice-points``, full within the first lap), so later growth is a leak, not learning.
+Then the MCAP is read back: every tick's clock must have its decision (``lost_decisions``;
+``sim_step_timeouts`` counts the ticks the simulator stepped without waiting any longer for one).
 """
 
 from __future__ import annotations
@@ -280,9 +279,9 @@ def _result(
             f"only {len(watch.laps)} laps in {args.minutes} min, {len(watch.laps) - warm} after the "
             f"warm-up ({warmup:.0f} s): run longer or shorten --length"
         )
-    first, last = watch.at_lap_end[warm], watch.at_lap_end[-1]
+    first, last = watch.at_lap_end[0], watch.at_lap_end[-1]
     growth = {name: _growth(first[name], last[name]) for name in PROCESSES}
-    raw = {name: _growth(watch.at_lap_end[0][name], last[name]) for name in PROCESSES}
+    warmed = {name: _growth(watch.at_lap_end[warm][name], last[name]) for name in PROCESSES}
     return {
         "minutes": args.minutes,
         "laps": len(watch.laps),
@@ -293,10 +292,10 @@ def _result(
         "lost_decisions": checked["lost_decisions"],
         "warmup_laps": warm,
         "warmup_s": round(watch.laps[warm]["at_s"], 1),
-        "rss_growth_mb_from_first_lap": round(max(g["rss_mb"] for g in raw.values()), 2),
-        "fd_growth_from_first_lap": max(g["fds"] for g in raw.values()),
-        "thread_growth_from_first_lap": max(g["threads"] for g in raw.values()),
-        "growth_by_process_from_first_lap": raw,
+        "rss_growth_mb_after_warmup": round(max(g["rss_mb"] for g in warmed.values()), 2),
+        "fd_growth_after_warmup": max(g["fds"] for g in warmed.values()),
+        "thread_growth_after_warmup": max(g["threads"] for g in warmed.values()),
+        "growth_by_process_after_warmup": warmed,
         "ticks_per_second": round(checked["ticks"] / wall, 1),
         "course_m": args.length,
         "laps_finished": sum(lap["done"] for lap in watch.laps),
@@ -307,7 +306,7 @@ def _result(
         "rss_mb_by_lap": _series(watch, "rss_mb"),
         "threads_by_lap": _series(watch, "threads"),
         "fds_by_lap": _series(watch, "fds"),
-        "after_warmup": {name: vars(s) for name, s in first.items()},
+        "after_warmup": {name: vars(s) for name, s in watch.at_lap_end[warm].items()},
         "pause_between_laps_s": PAUSE,
         "peak_rss_mb": {name: round(v, 1) for name, v in watch.peak_rss_mb.items()},
         **{k: v for k, v in checked.items() if k not in ("ticks", "lost_decisions")},
