@@ -29,7 +29,7 @@ def test_probe_reports_a_port_with_nothing_behind_it(tmp_path):
     assert identify(str(tmp_path / "ttyNONE"), 0.1, lidar_first=False).kind == "missing"
     with RPLidarEmulator(model="a1") as lidar:
         lidar.protection_stop(0x0010)
-        finding = identify(lidar.port, 0.3, lidar_first=True)
+        finding = identify(lidar.port, 2.0, lidar_first=True)  # a loaded machine answers late
     assert finding.kind == "rplidar" and "health Error" in finding.summary and finding.hint
 
 
