@@ -57,6 +57,15 @@ def test_the_lap_records_every_tick_and_decodes_with_other_readers(teaching_log)
     assert lap.labels, "the teacher labelled nothing on the lap"
 
 
+def test_the_same_lap_again_keeps_the_same_ticks_each_with_the_truth_of_its_moment(teaching_log, policy_dir):
+    config, _, lap = teaching_log
+    policies = load_policy_set(policy_dir, config)
+    again = run_lap(config, make_strategy("lira", policies.experts, policies.novice, config), teaching=True,
+                    max_ticks=TICKS)  # fmt: skip
+    assert again.ticks == lap.ticks  # positions and distances too: never the next tick's truth
+    assert again.rms_distance == lap.rms_distance
+
+
 def test_replaying_the_log_reproduces_the_decisions(teaching_log, policy_dir):
     config, path, _ = teaching_log
     config = config.with_overrides({"teach.clock": "sim"})

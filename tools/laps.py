@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 import threading
 import time
-from collections import Counter
+from collections import Counter, OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from lira_hw import bus
+from lira_hw import bus, msgs
 from lira_hw.config import Config
 from lira_hw.learning.strategy import Strategy
 from lira_hw.nodes.teach import TeachNode, Tick
@@ -128,7 +128,7 @@ def run_lap(
     lap.course_length = sim.world.spec.length
     limit = max_ticks or tick_limit(lap.course_length, config)
     with bus.open_session(config) as session:
-        truth = session.latest("ground_truth")
+        truth = TruthByTick(session)
         session.claim("teach")  # in lockstep the simulator waits for a teach node that is alive
         node = TeachNode(session, config, strategy)
         node.on_tick = _keeper(lap, truth, progress, give_up=None if teaching else stop.set)
@@ -162,9 +162,34 @@ def tick_limit(length: float, config: Config) -> int:
     return int(length / (config["base"]["max_linear"] / 3) * config["teach"]["rate"]) + 100
 
 
+class TruthByTick:
+    """The simulator's ground truths of the last ticks, by stamp: a tick is paired with its own, never
+    with whichever came last (the next tick's may be in already, and then a lap's figures would vary)."""
+
+    KEPT = 32
+
+    def __init__(self, session: bus.Session) -> None:
+        self._by_stamp: OrderedDict[int, Any] = OrderedDict()
+        self._lock = threading.Lock()
+        session.subscribe("ground_truth", self._on_truth)
+
+    def _on_truth(self, msg: Any) -> None:
+        with self._lock:
+            self._by_stamp[round(msgs.seconds(msg.stamp) * 1e6)] = msg
+            while len(self._by_stamp) > self.KEPT:
+                self._by_stamp.popitem(last=False)
+
+    def at(self, stamp: float) -> Any | None:
+        """The truth stamped ``stamp``, else the latest one before it; None before any."""
+        key = round(stamp * 1e6)
+        with self._lock:
+            earlier = [k for k in self._by_stamp if k <= key]
+            return self._by_stamp[max(earlier)] if earlier else None
+
+
 def _keeper(
     lap: Lap,
-    truth: bus.Latest,
+    truth: TruthByTick,
     progress: Callable[[float, float], None] | None,
     give_up: Callable[[], None] | None = None,
 ) -> Callable[[Tick], None]:
@@ -180,10 +205,9 @@ def _keeper(
         now = time.monotonic()
         first[:] = first or [now]
         lap.driving_time = now - first[0]
-        value = truth.get()
-        if value is None:
+        gt = truth.at(tick.stamp)
+        if gt is None:
             return
-        gt = value[0]
         if gt.progress > best[0] + 0.05:
             best[:] = [gt.progress, tick.stamp]
         failed = gt.collisions > 0 or abs(gt.distance) > OFF_COURSE or tick.stamp - best[1] > STALL
