@@ -113,12 +113,12 @@ def pytest_terminal_summary(terminalreporter) -> None:
             cells.setdefault((name.removeprefix("test_"), kind), {})[backend] = mark
     if not cells:
         return
-    backends = ("mock", "sim", "hw")
+    backends = ("mock", "sim", "hw", "ros2")  # ros2: the hw base on micro-ROS firmware
     width = max(len(f"{name} [{kind}]") for name, kind in cells)
     terminalreporter.write_sep("-", "device contract: tests x backends (ok, FAIL, - not applicable)")
     terminalreporter.write_line(f"{'':{width}}  " + "  ".join(f"{b:>4}" for b in backends))
     for (name, kind), row in sorted(cells.items()):
         if set(row.values()) == {"-"}:
             continue
-        line = "  ".join(f"{row.get(b, '?'):>4}" for b in backends)
+        line = "  ".join(f"{row.get(b, '-' if b == 'ros2' else '?'):>4}" for b in backends)  # ros2: a base
         terminalreporter.write_line(f"{f'{name} [{kind}]':{width}}  {line}")

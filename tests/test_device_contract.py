@@ -26,11 +26,14 @@ from lira_hw.config import Config
 from lira_hw.errors import DeviceClosed, DeviceLost
 from lira_hw.interfaces import Base, Camera, Device, DeviceState, Frame, Gamepad, GamepadState, Lidar, Scan
 from sim.emulators.joystick import FakeJoystick
+from sim.emulators.microros_firmware import MicroRosFirmware
 from sim.emulators.rosbot_firmware import RosbotFirmware
 from sim.emulators.rplidar_device import RPLidarEmulator
 
 BACKENDS = ("mock", "sim", "hw")
 KINDS = ("base", "lidar", "camera", "gamepad")
+# the hw base once more, on the ROS 2 (micro-ROS) firmware that ROSbot 2R / 2 PRO ship: "ros2-base"
+RIGS = [*((b, k) for b in BACKENDS for k in KINDS), ("ros2", "base")]
 
 
 @dataclass
@@ -79,6 +82,15 @@ def _rig(backend: str, kind: str, config: Config, tmp_path) -> Iterator[Rig]:
         sim = config.with_overrides({"sim.world": "forest", "sim.length": 10.0, "sim.lockstep": False})
         yield Rig(backend, kind, sim, lose=lambda device: device.world.close(),
                   stopped=lambda base: base.world.command.is_zero())  # fmt: skip
+    elif backend == "ros2":
+        with MicroRosFirmware(link=tmp_path / "ttyROSBOT") as fw:
+            hw = config.with_overrides({"base.port": fw.port, "base.firmware": "micro-ros"})
+            yield Rig(
+                "hw", kind, hw,
+                lose=lambda base: fw.unplug(),
+                stopped=lambda base: wait_for(lambda: bool(fw.wheel_frames) and not any(fw.targets)),
+                after_open=lambda base: base.wait_connected(10.0),
+            )  # fmt: skip
     elif kind == "base":
         with RosbotFirmware(link=tmp_path / "ttyROSBOT") as fw:
             hw = config.with_overrides({"base.port": fw.port})
@@ -109,7 +121,7 @@ def _rig(backend: str, kind: str, config: Config, tmp_path) -> Iterator[Rig]:
         )  # fmt: skip
 
 
-@pytest.fixture(params=[(b, k) for b in BACKENDS for k in KINDS], ids=lambda p: f"{p[0]}-{p[1]}")
+@pytest.fixture(params=RIGS, ids=lambda p: f"{p[0]}-{p[1]}")
 def rig(request, bus_config, tmp_path) -> Iterator[Rig]:
     """Every device kind of every backend."""
     backend, kind = request.param
@@ -117,7 +129,7 @@ def rig(request, bus_config, tmp_path) -> Iterator[Rig]:
         yield r
 
 
-@pytest.fixture(params=[(b, "base") for b in BACKENDS], ids=lambda p: f"{p[0]}-{p[1]}")
+@pytest.fixture(params=[r for r in RIGS if r[1] == "base"], ids=lambda p: f"{p[0]}-{p[1]}")
 def base_rig(request, bus_config, tmp_path) -> Iterator[Rig]:
     """The base of every backend."""
     with _rig(*request.param, bus_config, tmp_path) as r:
