@@ -2,7 +2,8 @@
 
 A command module offers ``add_arguments(parser)`` and ``run(args, config) -> int``. ``--config`` and
 ``--set`` work on every command; SIGTERM is turned into ``KeyboardInterrupt`` so that every ``with``
-block (zenoh sessions, devices) closes and the robot is left stopped.
+block (zenoh sessions, devices) closes and the robot is left stopped. Every command runs its numeric
+libraries on one thread (``lira_hw.threads``), set before numpy loads, so a run repeats bit for bit.
 """
 
 from __future__ import annotations
@@ -16,8 +17,12 @@ import sys
 from collections.abc import Callable
 from types import FrameType
 
-from lira_hw import config as config_mod
-from lira_hw.errors import LiraError
+from lira_hw.threads import pin_numeric_threads
+
+pin_numeric_threads()  # before lira_hw.config imports numpy: BLAS reads its thread count once, at load
+
+from lira_hw import config as config_mod  # noqa: E402
+from lira_hw.errors import LiraError  # noqa: E402
 
 # name -> (module, one-line help). Modules are imported only for the command that runs.
 COMMANDS: dict[str, tuple[str, str]] = {
