@@ -164,25 +164,28 @@ def tick_limit(length: float, config: Config) -> int:
 
 class TruthByTick:
     """The simulator's ground truths of the last ticks, by stamp: a tick is paired with its own, never
-    with whichever came last (the next tick's may be in already, and then a lap's figures would vary)."""
+    with whichever came last (the next tick's may be in already, or its own not yet)."""
 
     KEPT = 32
+    WAIT = 2.0  # [s] of wall time for a tick's truth (sent before its clock) to arrive
 
     def __init__(self, session: bus.Session) -> None:
         self._by_stamp: OrderedDict[int, Any] = OrderedDict()
-        self._lock = threading.Lock()
+        self._cond = threading.Condition()
         session.subscribe("ground_truth", self._on_truth)
 
     def _on_truth(self, msg: Any) -> None:
-        with self._lock:
+        with self._cond:
             self._by_stamp[round(msgs.seconds(msg.stamp) * 1e6)] = msg
             while len(self._by_stamp) > self.KEPT:
                 self._by_stamp.popitem(last=False)
+            self._cond.notify_all()
 
     def at(self, stamp: float) -> Any | None:
-        """The truth stamped ``stamp``, else the latest one before it; None before any."""
+        """The truth stamped ``stamp`` (waited for briefly), else the latest before it; None before any."""
         key = round(stamp * 1e6)
-        with self._lock:
+        with self._cond:
+            self._cond.wait_for(lambda: any(k >= key for k in self._by_stamp), self.WAIT)
             earlier = [k for k in self._by_stamp if k <= key]
             return self._by_stamp[max(earlier)] if earlier else None
 
