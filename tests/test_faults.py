@@ -68,9 +68,10 @@ class Watcher:
             return bool(self.odom) and abs(msgs.msg_to_odometry(self.odom[-1].msg).linear) > 0.02
 
     def taught(self) -> list[Seen]:
-        """Decisions of ticks on which LIRA decided (not the stops for stale sensors)."""
+        """Decisions of ticks on which LIRA decided, a query (creeping on) among them; not the stops
+        for stale sensors."""
         with self.lock:
-            return [d for d in self.decisions if d.msg.source != "none"]
+            return [d for d in self.decisions if d.msg.source != "none" or d.msg.queried]
 
 
 class Teaching:
