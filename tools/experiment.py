@@ -40,7 +40,6 @@ from rich.table import Table
 
 from lira_hw.config import Config
 from lira_hw.errors import ExperimentError, LiraError
-from lira_hw.threads import pin_numeric_threads
 
 STRATEGIES = ("no-expert", "averaging", "lira")
 QUICK = {"sim.length": 25.0}
@@ -320,7 +319,6 @@ def experts_ready(
 
 def run(args: argparse.Namespace, config: Config) -> int:
     """The whole experiment (resuming kept runs); 0 once its results are written, whatever they show."""
-    pin_numeric_threads()
     console = Console()
     started = time.monotonic()
     config = config.with_overrides({"sim.world": "paper-course", **(QUICK if args.quick else {})})

@@ -25,9 +25,8 @@ from rich.table import Table
 
 from lira_hw.config import Config
 from lira_hw.errors import PolicyError
-from lira_hw.threads import pin_numeric_threads
 
-if TYPE_CHECKING:  # numpy must load after pin_numeric_threads()
+if TYPE_CHECKING:  # the policies (torch) load only where they are used
     from lira_hw.learning.policy import GPPolicy
 
 QUICK = {"sim.length": 25.0}
@@ -194,7 +193,6 @@ def run(args: argparse.Namespace, config: Config) -> int:
     from tools.expert_training import table
     from tools.plots import plot_laps
 
-    pin_numeric_threads()
     console = Console()
     started = time.monotonic()
     overrides: dict[str, Any] = {"sim.world": "paper-course", **(QUICK if args.quick else {})}
