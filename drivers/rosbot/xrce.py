@@ -281,6 +281,8 @@ class Agent:
         if len(data) < offset:
             raise ValueError("shorter than its header (a session below 0x80 carries a client key)")
         subs = split_submessages(data, offset)
+        if not subs:
+            raise ValueError("a header without a submessage")
         if stream == STREAM_NONE:
             for sub in subs:
                 self._submessage(session, stream, *sub)
