@@ -453,19 +453,22 @@ class Session:
             LOG.warning("dropped a %s sample on %s: %s (counting the rest)", name, sample.key_expr, why)
         return False
 
-    def _declare_subscriber(self, name: str, callback: Callable[[zenoh.Sample], None]) -> Any:
+    def _declare_subscriber(
+        self, name: str, callback: Callable[[zenoh.Sample], None], direct: bool = False
+    ) -> Any:
         key_expr = self.codec.key_expr(name)
+        handler = zenoh.handlers.Callback(callback, indirect=not direct)
         if name in TOPICS and TOPICS[name].latched:  # ask the publishers for what they kept
             sub = zenoh.ext.declare_advanced_subscriber(
                 self._z,
                 key_expr,
-                callback,
+                handler,
                 history=zenoh.ext.HistoryConfig(detect_late_publishers=True, max_samples=1),
                 recovery=zenoh.ext.RecoveryConfig(heartbeat=True),
                 subscriber_detection=True,
             )
         else:
-            sub = self._z.declare_subscriber(key_expr, callback)
+            sub = self._z.declare_subscriber(key_expr, handler)
         if name in TOPICS:
             self.codec.subscriber(name)
         self._subscribers.append(sub)
@@ -481,10 +484,15 @@ class Session:
         self.subscribe(name, latest._set)
         return latest
 
-    def subscribe_raw(self, pattern: str, callback: Callable[[zenoh.Sample], None]) -> Any:
+    def subscribe_raw(
+        self, pattern: str, callback: Callable[[zenoh.Sample], None], *, direct: bool = False
+    ) -> Any:
         """Raw samples of a topic, or of every topic (``**``), that the codec accepts (recorder, lister).
 
-        Returns the zenoh subscriber, to ``undeclare()`` before the session closes.
+        ``direct``: ``callback`` runs on zenoh's receiving thread, not on a Python thread of its own fed
+        by an unbounded queue; for a callback that only puts into a bounded queue of the caller's, so
+        that queue is the one buffer. Returns the zenoh subscriber, to ``undeclare()`` before the
+        session closes.
         """
 
         def on_sample(sample: zenoh.Sample) -> None:
@@ -492,7 +500,7 @@ class Session:
             if name is not None and self._accept(name, sample):
                 callback(sample)
 
-        return self._declare_subscriber(pattern, on_sample)
+        return self._declare_subscriber(pattern, on_sample, direct)
 
     # -- presence
 

@@ -2,8 +2,10 @@
 
 Schemas are ``ros2msg`` with the full concatenated definition, messages ``cdr``, channels carry the
 ``offered_qos_profiles`` and ``topic_type_hash`` metadata that rosbag2 writes, chunks are compressed
-and a Statistics record closes the file. The zenoh callbacks only queue the raw bytes with their
-receipt time; one writer thread checks them (malformed ones are counted, not written), takes the
+and a Statistics record closes the file. The zenoh callbacks run on zenoh's receiving thread and only
+queue the raw bytes with their receipt time, so that bounded queue is the one buffer: a full one drops
+and counts (zenoh's default, a Python thread per topic, puts an unbounded queue before it, and cost the
+recorder 18 threads). One writer thread checks them (malformed ones are counted, not written), takes the
 publish time from the message stamp and writes. A chunk is closed at least every ``record.chunk_time``
 seconds and flushed to the OS, so a killed recorder loses at most its last chunk.
 
@@ -256,7 +258,7 @@ class Recorder:
         self._thread = threading.Thread(target=self._write_loop, name="recorder-writer", daemon=True)
         self._thread.start()
         for name in self.topics:
-            self._subscribers.append(self.session.subscribe_raw(name, self._callback(name)))
+            self._subscribers.append(self.session.subscribe_raw(name, self._callback(name), direct=True))
         return self
 
     def close(self) -> None:
