@@ -3,7 +3,9 @@
 A command module offers ``add_arguments(parser)`` and ``run(args, config) -> int``. ``--config`` and
 ``--set`` work on every command; SIGTERM is turned into ``KeyboardInterrupt`` so that every ``with``
 block (zenoh sessions, devices) closes and the robot is left stopped. Every command runs its numeric
-libraries on one thread (``lira_hw.threads``), set before numpy loads, so a run repeats bit for bit.
+libraries on one thread (``lira_hw.threads``), set before numpy loads, so a run repeats bit for bit,
+and hands its freed heap back to the OS every few seconds (``lira_hw.heap``), so a node that runs for
+hours holds what it uses, not its busiest minute.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ from lira_hw.threads import pin_numeric_threads
 pin_numeric_threads()  # before lira_hw.config imports numpy: BLAS reads its thread count once, at load
 
 from lira_hw import config as config_mod  # noqa: E402
+from lira_hw import heap  # noqa: E402
 from lira_hw.errors import LiraError  # noqa: E402
 
 # name -> (module, one-line help). Modules are imported only for the command that runs.
@@ -122,6 +125,7 @@ def main(argv: list[str] | None = None) -> int:
     os.environ.setdefault("CUDA_VISIBLE_DEVICES", "")  # fitting runs on the CPU; skip the CUDA probe
     argv = sys.argv[1:] if argv is None else argv
     signal.signal(signal.SIGTERM, _terminate)
+    trimming = heap.trim_every()
     try:
         args = build_parser(argv).parse_args(argv)
         args.config = args.config or args.global_config
@@ -144,6 +148,8 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     except KeyboardInterrupt:
         return 130
+    finally:
+        trimming.set()
 
 
 if __name__ == "__main__":

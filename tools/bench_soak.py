@@ -32,7 +32,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from lira_hw import bus, msgs
+from lira_hw import bus, heap, msgs
 from lira_hw.config import Config
 from lira_hw.errors import LiraError
 from lira_hw.logs import Log
@@ -98,6 +98,7 @@ def _driver_main() -> None:
     config = config_mod.load(None, a.set).with_overrides({"sim.lockstep": True})
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    heap.trim_every()  # as every lira-hw command does
     drive_laps(config, stop)
 
 
