@@ -9,8 +9,8 @@ extra threads (tokio's blocking pool, ``acc-N``/``net-N``, ended after 10 s idle
 driver waits ``PAUSE`` s, then reports the lap and waits for the sample to be taken. Growth is the last
 lap's sample against the first lap's (the issue's figures); ``*_after_warmup`` are the same from the
 first lap's end after the first ``WARMUP`` of the run, to tell a warm-up that levels off from a leak
-(the recorder's resident memory rose 10 MB over the first 4 min of a 20 min soak and then stayed
-flat, and rose less with ``MALLOC_ARENA_MAX=2``; see ``rss_mb_by_lap``). The novice's data is
+(see ``rss_mb_by_lap``; the processes hand freed heap back to the OS, ``lira_hw.heap``, so a busy
+minute's peak does not count as growth: ``peak_rss_mb`` keeps it). The novice's data is
 capped (``--novice-points``, full within the first lap), so later growth is a leak, not learning.
 Then the MCAP is read back: every tick's clock must have its decision (``lost_decisions``;
 ``sim_step_timeouts`` counts the ticks the simulator stepped without waiting any longer for one).
