@@ -2,7 +2,7 @@
 
 glibc keeps what a process frees: after a burst (a loaded machine, a recorder behind its messages) the
 freed pages stay resident, spread over one arena per allocating thread, and zenoh and Python have many.
-A recorder's resident memory rose 34 MB in 20 minutes that way while its Python objects rose 2 MB.
+A burst of 84 MB in 2 kB messages, nearly all freed, stays resident until trimmed, then 5 MB remain.
 ``malloc_trim`` returns the free pages; where the C library is not glibc, nothing here does anything.
 """
 
@@ -14,7 +14,7 @@ import threading
 from functools import cache
 from typing import Any
 
-TRIM_EVERY = 10.0  # [s] between trims: one costs well under a millisecond on a node's heap
+TRIM_EVERY = 10.0  # [s] between trims: the first in an 830 MB process took 2.8 ms, later ones ~0
 
 
 @cache
