@@ -260,6 +260,12 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "release_tol": Key(
             0.5, "the user lets go of green once that expert is this far from it (normalised)", positive
         ),
+        "reset_after": Key(
+            8.0,
+            "the scripted user lifts the robot back onto the course after holding blue this long "
+            "without progress (a reset; the lap fails) [s]",
+            positive,
+        ),
         "distance_tol": Key(
             0.25, "camera expert's training: take over when this far off the line [m]", positive
         ),

@@ -16,8 +16,13 @@ The user model, the same for every strategy (parameters in ``[teacher]``):
    obstacle), the robot farther than ``course_limit`` from the centre line, or a stall (no progress
    along the course for ``stall`` seconds). It corrects as in 1.
 3. Otherwise it leaves the gamepad alone: being off the user's own preferred path is no reason.
+4. Stuck (it has held blue ``reset_after`` seconds in all since the robot last got further along the
+   course, in one hold or several), it lifts the robot back onto its path at the same progress,
+   heading along it (``lift_if_stuck``, called by the simulator between periods, so no tick sees the
+   lift and no label comes of it): counted in ``resets``, and the lap counts as failed.
 
-"Its own command" is the ``Planner``'s pure pursuit of the path a careful driver takes. Every
+"Its own command" is the ``Planner``'s pure pursuit of the path a careful driver takes; a turn on the
+spot keeps the direction the robot is turning in while the path lies behind it. Every
 intervention is counted by reason (``asked``, ``safety``, ``stall``) in ``interventions``, every
 tick it holds blue in ``corrected_ticks``, and who was driving when it stepped in unasked (the
 decision's source: the novice, an expert, the experts' average) in ``unasked_over``.
@@ -41,6 +46,7 @@ from sim.planner import Planner, PlannerParams
 REASONS = ("asked", "safety", "stall")
 PROGRESS_STEP = 0.05  # [m] along the course that counts as progress (for the stall rule)
 SAFE_HEADING = math.radians(45.0)  # a correction ends only with the robot heading along the course
+LIFT_STEP = 0.05  # [m] along its path: how far on a lifted robot is set down when a spot is not clear
 
 
 @dataclass(frozen=True)
@@ -55,6 +61,7 @@ class UserParams:
     stall: float = 3.0
     agree_tol: float = 0.25
     release_tol: float = 0.5
+    reset_after: float = 8.0
 
     @classmethod
     def from_config(cls, config: Config) -> UserParams:
@@ -111,10 +118,12 @@ class TeacherGamepad(Gamepad):
         self._since = -math.inf
         self._green: str | None = None  # the expert green is held for
         self._best = (-math.inf, -math.inf)  # furthest progress and when it was reached
+        self._held_still = 0.0  # seconds it held blue since that progress (for the lift)
         self.reason = ""
         self.interventions: Counter[str] = Counter()
         self.corrected_ticks: Counter[str] = Counter()
         self.unasked_over: Counter[str] = Counter()  # who drove when it stepped in unasked (by source)
+        self.resets = 0  # times it lifted the robot back onto the course
         self.world: SimWorld | None = None  # the world it watches, when made by from_config
         self._owned_world: SimWorld | None = None
         super().__init__(clock=clock or (lambda: truth().stamp))
@@ -177,8 +186,8 @@ class TeacherGamepad(Gamepad):
             self._correcting, self._green, self.reason = None, None, ""
             return GamepadState(stamp=now)
         if truth.progress > self._best[0] + PROGRESS_STEP:
-            self._best = (truth.progress, now)
-        desired = self.planner.desired_action(truth)
+            self._best, self._held_still = (truth.progress, now), 0.0
+        desired = self.planner.desired_action(truth, turning=_turning(command))
         due = self._due(truth, view, command, now)
         if self._correcting is None and due is not None:
             self._start(due, truth, desired, view)
@@ -190,6 +199,7 @@ class TeacherGamepad(Gamepad):
         if self._correcting is None:
             return GamepadState(stamp=now, long_term=self._green is not None)
         self.corrected_ticks[self._correcting] += 1
+        self._held_still += self._period
         linear, angular = self.params.normalised(desired)
         return GamepadState(
             stamp=now,
@@ -198,6 +208,32 @@ class TeacherGamepad(Gamepad):
             deadman=True,
             long_term=self._green is not None,
         )
+
+    def lift_if_stuck(self) -> bool:
+        """Lift the robot back onto its path once blue has been held ``reset_after`` seconds in all
+        without progress; True if it did. Called between control periods, before the sensors are read."""
+        truth = self._truth()
+        if self.world is None or truth.done or self._held_still < self.user.reset_after - 1e-9:
+            return False
+        self.world.set_pose(*self._lift_pose(truth))
+        self.resets += 1
+        self._correcting, self._green, self.reason = None, None, ""
+        self._onset.clear()
+        self._best, self._held_still = (self.world.ground_truth().progress, truth.stamp), 0.0
+        return True
+
+    def _lift_pose(self, truth: GroundTruth) -> tuple[float, float, float]:
+        """Where a person sets the robot down: on its path, heading along it, at the first point from
+        the robot's progress on that is clear of every obstacle."""
+        profile = self.planner.profile_for(truth)
+        s = truth.progress
+        while True:
+            x, y, _ = self.planner.path_point(s, profile)
+            x2, y2, _ = self.planner.path_point(s + LIFT_STEP, profile)
+            yaw = math.atan2(y2 - y, x2 - x)
+            if s >= truth.course_length or self.foresight.gap(x, y, yaw) > self.user.collision_margin:
+                return x, y, yaw
+            s += LIFT_STEP
 
     def _due(self, truth: GroundTruth, view: ExpertView | None, command: Twist, now: float) -> str | None:
         """The reason to step in now, once it has held for the reaction time; None if there is none."""
@@ -280,3 +316,8 @@ class TeacherGamepad(Gamepad):
     @staticmethod
     def _experts(view: ExpertView) -> list[tuple[str, Twist]]:
         return [(n, a) for n, a in zip(view.names, view.actions, strict=False) if "novice" not in n.lower()]
+
+
+def _turning(command: Twist) -> float:
+    """The sign of the robot's turn on the spot (0 when it is not turning on the spot)."""
+    return math.copysign(1.0, command.angular) if command.linear == 0.0 and command.angular != 0.0 else 0.0

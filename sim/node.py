@@ -169,6 +169,8 @@ class SimNode:
         period, start, waiting = self.world.period, time.monotonic(), False
         offered: tuple[int, int] | None = None  # cmd_vel and decisions counted when tick 0 was first offered
         while not self.stop_event.is_set():
+            if isinstance(self.gamepad, TeacherGamepad):
+                self.gamepad.lift_if_stuck()  # between periods: no sensor, decision or label sees it
             t = self.world.clock()
             self.truth = self.world.ground_truth()
             pubs["scan"].put(msgs.scan_to_msg(self.lidar.read()))

@@ -22,6 +22,10 @@ from sim.world import Obstacle, WorldSpec
 
 DS = 0.05  # [m] resolution of the planned offset profile
 OTHER_SIDE = 0.1  # [m] the robot has taken an obstacle's other side once that far over its middle
+# [rad] an aim point this far round is behind the robot: a turn on the spot keeps its direction
+# (hysteresis), since the aim point there swaps sides with a small turn (it moves with the lookahead,
+# which is short while an obstacle lies ahead) and reversing each time made the robot wiggle in place
+BEHIND = math.radians(90.0)
 
 
 @dataclass(frozen=True)
@@ -118,16 +122,21 @@ class Planner:
         heading = float(self.spec.line.heading_at(s)) + math.atan(slope)
         return truth.distance - self.offset_at(s, profile), wrap_angle(truth.yaw - heading)
 
-    def desired_action(self, truth: GroundTruth) -> Twist:
+    def desired_action(self, truth: GroundTruth, turning: float = 0.0) -> Twist:
         """The command a careful person gives in ``truth``: pure pursuit of the planned path.
 
         Far off the path it aims at a nearer point of it; when the path lies well to the side, or an
         obstacle is close and the path is not straight ahead, it turns on the spot first; pushed
-        against an obstacle it backs off.
+        against an obstacle it backs away from it (drives on when the obstacle is behind).
+        ``turning`` is the sign of the turn on the spot the robot is already in (0 for none): while
+        the path lies behind it, it keeps turning that way rather than reverse the turn each time the
+        aim point crosses behind it.
         """
         p = self.params
         if truth.done:
             return Twist()
+        if truth.collision and abs(self._obstacle_bearing(truth)) > math.pi / 2:
+            return Twist(p.speed / 2, 0.0)  # hit from behind (turning on the spot): away from it
         if truth.collision or (truth.clearance < 0.1 and self._obstacle_ahead(truth)):
             return Twist(-p.speed / 2, 0.0)  # too close in front: back off before steering round
         profile = self.profile_for(truth)
@@ -143,6 +152,8 @@ class Planner:
         alpha = math.atan2(fy, fx)
         cramped = truth.clearance < 0.12 and abs(alpha) > math.radians(20.0)
         if abs(alpha) > math.radians(60.0) or cramped:
+            if turning * alpha < 0.0 and abs(alpha) > BEHIND:
+                alpha += math.copysign(2.0 * math.pi, turning)  # the long way round, as it was turning
             return Twist(0.0, math.copysign(min(p.max_angular / 2, 3.0 * abs(alpha)), alpha))
         v = p.speed * max(0.3, 1.0 - abs(alpha) / (math.pi / 2))
         w = v * 2.0 * math.sin(alpha) / max(math.hypot(fx, fy), 1e-3)
@@ -150,10 +161,14 @@ class Planner:
 
     def _obstacle_ahead(self, truth: GroundTruth) -> bool:
         """True when the nearest obstacle lies within 70 degrees of the robot's heading."""
+        return abs(self._obstacle_bearing(truth)) < math.radians(70.0)
+
+    def _obstacle_bearing(self, truth: GroundTruth) -> float:
+        """Where the nearest obstacle lies from the robot's heading [rad] (pi when there is none)."""
         if not self.spec.obstacles:
-            return False
+            return math.pi
         o = min(self.spec.obstacles, key=lambda o: math.hypot(o.x - truth.x, o.y - truth.y) - o.radius)
-        return abs(wrap_angle(math.atan2(o.y - truth.y, o.x - truth.x) - truth.yaw)) < math.radians(70.0)
+        return wrap_angle(math.atan2(o.y - truth.y, o.x - truth.x) - truth.yaw)
 
 
 @dataclass(frozen=True)

@@ -25,19 +25,23 @@ def pad():
     world.close()
 
 
-def tick(pad: TeacherGamepad, robot=None, **decision) -> tuple[bool, bool]:
-    """One control period as the loop runs it: the pad is read, the teach node decides (``decision``,
-    seen by the pad at its next read), the robot executes the stick's action while blue is held and
-    ``robot`` (default: creep on) otherwise. Returns (blue, green) of this read."""
+def tick(pad: TeacherGamepad, robot=None, *, wheels: bool = True, **decision) -> tuple[bool, bool]:
+    """One control period as the loop runs it: the user may lift the robot between periods, the pad
+    is read, the teach node decides (``decision``, seen by the pad at its next read), the robot
+    executes the stick's action while blue is held and ``robot`` (default: creep on) otherwise
+    (nothing at all with ``wheels`` False: wheels that are stuck). Returns (blue, green) of this read."""
     world = pad.world
+    pad.lift_if_stuck()
     truth = world.ground_truth()
     state = pad.read()
     if decision:
         pad.observe_decision(truth.stamp, **decision)
     if state.deadman:
-        command = pad.planner.desired_action(truth)
+        command = Twist(state.linear * pad.params.max_linear, state.angular * pad.params.max_angular)
     else:
         command = robot(truth) if callable(robot) else (robot or CREEP)
+    if not wheels:
+        command = Twist()
     pad.observe_command(command)
     world.command = command
     world.step()
@@ -180,3 +184,59 @@ def test_the_user_never_takes_the_pad_from_its_own_driving(name, seed):
             world.command = action
             world.step()
         assert world.ground_truth().done and pad.interventions == {}
+
+
+def beside_an_obstacle_facing_back(pad: TeacherGamepad) -> None:
+    """The robot 0.2 m to the left of the second obstacle, facing back along the course: the path it
+    should take lies behind it, and the aim point swaps sides as it turns (a short aim while the
+    obstacle is ahead, a long one once it is not)."""
+    o = pad.world.spec.obstacles[1]
+    pad.world.set_pose(o.x, o.y + o.radius + 0.2, math.pi)
+
+
+def test_the_turn_that_flip_flopped_beside_an_obstacle_now_keeps_its_direction_and_gets_going(pad):
+    world, planner = pad.world, pad.planner
+    beside_an_obstacle_facing_back(pad)
+    start = world.ground_truth().progress
+    plain = []  # the plain pursuit, followed without memory: the livelock the user had
+    for _ in range(10):
+        plain.append(planner.desired_action(world.ground_truth()))
+        world.command = plain[-1]
+        world.step()
+    assert all(a.linear == 0.0 and a.angular * b.angular < 0 for a, b in zip(plain, plain[1:], strict=False))
+    assert abs(world.ground_truth().progress - start) < 0.01  # it wiggled in place
+
+    beside_an_obstacle_facing_back(pad)
+    spins, progress = [], []
+    for _ in range(60):  # asked on every tick: the user takes the pad after its reaction time, stays on
+        blue, _ = tick(pad, Twist(), **decision(True, *STANDING))
+        truth = world.ground_truth()
+        progress.append(truth.progress)
+        if blue and pad._command.linear == 0.0:
+            spins.append(math.copysign(1.0, pad._command.angular))
+    assert spins and len(set(spins)) == 1  # one direction of turn, not a flip every tick
+    assert max(progress) > start + 0.5  # progress resumed: it went round and on along the course
+    assert world.ground_truth().collisions == 0 and pad.resets == 0
+
+
+def test_held_without_progress_for_reset_after_the_user_lifts_the_robot_back_onto_the_course(pad):
+    world, reset_after = pad.world, pad.user.reset_after
+    place(pad, 2.0, offset=0.3)
+    held = []
+    for _ in range(200):  # the wheels are stuck: nothing the user does moves the robot
+        held.append(tick(pad, wheels=False)[0])  # the lift comes before the read, within tick()
+        if pad.resets:
+            break
+    # it steps in for the stall (3 s, plus its reaction time), corrects, lets go (the robot is on a
+    # safe course), steps in again for the stall that still stands, ... and once it has held blue
+    # reset_after seconds in all, it lifts the robot between two periods: onto its path, heading
+    # along it, clear of every obstacle
+    assert held.index(True) == round((pad.user.stall + pad.user.reaction) / world.period)
+    assert sum(held) == round(reset_after / world.period) and held[-2]
+    truth = world.ground_truth()
+    lateral, heading = pad.planner.tracking_error(truth)
+    assert abs(lateral) < 0.01 and abs(heading) < 0.1 and truth.clearance > pad.user.collision_margin
+    assert truth.progress == pytest.approx(2.0, abs=0.1)
+    # a reset teaches nothing and starts afresh: the pad is let go, and no stall is due at once
+    assert not held[-1] and not tick(pad, wheels=False)[0] and not pad.reason
+    assert pad.resets == 1 and set(pad.interventions) == {"stall"}
