@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import pytest
@@ -203,7 +204,7 @@ def test_the_turn_that_flip_flopped_beside_an_obstacle_now_keeps_its_direction_a
         plain.append(planner.desired_action(world.ground_truth()))
         world.command = plain[-1]
         world.step()
-    assert all(a.linear == 0.0 and a.angular * b.angular < 0 for a, b in zip(plain, plain[1:], strict=False))
+    assert all(a.linear == 0.0 and a.angular * b.angular < 0 for a, b in itertools.pairwise(plain))
     assert abs(world.ground_truth().progress - start) < 0.01  # it wiggled in place
 
     beside_an_obstacle_facing_back(pad)

@@ -4,8 +4,11 @@ from __future__ import annotations
 
 import json
 
+import pytest
+
 from lira_hw.cli import main
 from lira_hw.logs import Log
+from tools.laps import Lap, TickRecord
 
 
 def test_the_simulated_session_writes_its_summary_plot_logs_and_policies(tmp_path, bus_config, policy_dir):
@@ -38,4 +41,35 @@ def test_the_simulated_session_writes_its_summary_plot_logs_and_policies(tmp_pat
     labelled = [d for d in decisions if d.labelled]
     assert sum(d.label_source == "human" for d in labelled) == summary["labels_human"]
     assert len(labelled) - summary["labels_human"] == summary["labels_expert"]
+    # the person's effort, as the log shows it: control passed to the human at each run of its ticks
+    human = [d.source == "human" for d in decisions]
+    runs = sum(1 for i, h in enumerate(human) if h and (i == 0 or not human[i - 1]))
+    assert summary["handoffs"] == runs
+    assert summary["human_seconds"] == pytest.approx(0.2 * sum(human), abs=0.1)
+    assert summary["human_control_share"] == pytest.approx(sum(human) / len(decisions), abs=0.01)
+    lap = summary["laps"][0]
+    assert lap["handoffs"] == runs and lap["queries"] == summary["queries"]
+    # the check on the scripted user: no livelock (held without progress at most reset_after), no reset
+    assert 0.0 <= summary["longest_held_without_progress_s"] <= 8.0
+    assert summary["ticks_held_without_progress"] >= 0 and summary["resets"] == lap["resets"] == 0
     assert (out / "policies" / "manifest.json").exists()
+
+
+def ticks(rows: list[tuple[str, float]]) -> list[TickRecord]:
+    """Ticks 0.2 s apart, each (who drove, progress along the course)."""
+    return [TickRecord(0.2 * i, 0.0, 0.0, 0.0, p, source, False, "") for i, (source, p) in enumerate(rows)]
+
+
+def test_a_lap_counts_hand_offs_time_at_the_gamepad_and_holds_without_progress():
+    rows = [("novice", 0.0), ("human", 0.1), ("human", 0.2), ("novice", 0.3)]  # a brief correction
+    rows += [("human", 0.4)] * 8 + [("human", 0.5), ("human", 0.6)]  # held 1.4 s still, then on
+    rows += [("expert:lidar", 0.7), ("human", 0.7), ("human", 0.7)]
+    lap = Lap(teaching=True, ticks=ticks(rows))
+    assert lap.handoffs == 3
+    assert lap.human_seconds == pytest.approx(0.2 * 14)
+    assert lap.human_control_share == pytest.approx(14 / 17)
+    assert lap.longest_held_without_progress == pytest.approx(1.4)  # taken at 0.4 m, still there 1.4 s on
+    assert lap.ticks_held_without_progress == 3  # those of 1.0, 1.2 and 1.4 s in the long hold
+    assert lap.success is False  # never finished
+    done = Lap(teaching=True, ticks=ticks(rows), finished=True)
+    assert done.success and not Lap(teaching=True, ticks=ticks(rows), finished=True, resets=1).success

@@ -225,6 +225,7 @@ def lap_to_json(lap: Any) -> dict[str, Any]:
         "finished": lap.finished,
         "course_length": lap.course_length,
         "wall_time": lap.wall_time,
+        "resets": lap.resets,
         "fields": list(fields),
         "ticks": [[getattr(t, f) for f in fields] for t in lap.ticks],
     }
@@ -242,6 +243,7 @@ def lap_from_json(data: Mapping[str, Any]) -> Any:
         finished=data["finished"],
         course_length=data["course_length"],
         wall_time=data["wall_time"],
+        resets=data.get("resets", 0),
     )
 
 

@@ -29,6 +29,10 @@ STALL = 20.0  # [s] of sim time without progress after which a lap alone has fai
 # [m] from the centre line beyond which the robot has left the course: passing an obstacle takes
 # about 0.5 m (half the obstacle, half the robot and the teacher's clearance).
 OFF_COURSE = 0.75
+PROGRESS_STEP = 0.05  # [m] along the course that counts as progress (as the scripted user counts it)
+# [s] held without progress: a tick at which the person has held the gamepad this long since the
+# robot last got PROGRESS_STEP further along the course (a turn on the spot of 90 degrees takes 1 s)
+NO_PROGRESS = 1.0
 
 
 @dataclass(frozen=True)
@@ -61,11 +65,12 @@ class Lap:
     interventions: Counter[str] = field(default_factory=Counter)  # the scripted user's, by reason
     corrected_ticks: Counter[str] = field(default_factory=Counter)  # ticks it held blue, by reason
     unasked_over: Counter[str] = field(default_factory=Counter)  # who drove when it stepped in unasked
+    resets: int = 0  # times the scripted user lifted the robot back onto the course
 
     @property
     def success(self) -> bool:
-        """The course was finished without a collision and without ever leaving it."""
-        return self.finished and self.collisions == 0 and self.max_distance <= OFF_COURSE
+        """The course was finished without a collision, without ever leaving it and without a reset."""
+        return self.finished and self.collisions == 0 and self.max_distance <= OFF_COURSE and not self.resets
 
     @property
     def max_distance(self) -> float:
@@ -91,8 +96,57 @@ class Lap:
     @property
     def queries(self) -> int:
         """Times the robot started asking (a run of asking ticks counts once)."""
-        flags = [t.queried for t in self.ticks]
-        return sum(1 for i, q in enumerate(flags) if q and (i == 0 or not flags[i - 1]))
+        return _starts([t.queried for t in self.ticks])
+
+    @property
+    def handoffs(self) -> int:
+        """Times control passed to the person: a tick the human drove after one it did not."""
+        return _starts([t.source == "human" for t in self.ticks])
+
+    @property
+    def human_ticks(self) -> int:
+        """Ticks the person drove (held blue with the stick moved)."""
+        return sum(t.source == "human" for t in self.ticks)
+
+    @property
+    def human_seconds(self) -> float:
+        """Seconds of sim time the person held the gamepad (each tick's command lasts a period)."""
+        return self.human_ticks * self.period
+
+    @property
+    def human_control_share(self) -> float:
+        """The share of the lap's driving time under the person's control (a fraction)."""
+        return self.human_ticks / len(self.ticks) if self.ticks else 0.0
+
+    @property
+    def period(self) -> float:
+        """Sim seconds between ticks (0 with fewer than two)."""
+        return self.sim_time / (len(self.ticks) - 1) if len(self.ticks) > 1 else 0.0
+
+    @property
+    def held_without_progress(self) -> list[float]:
+        """At each tick the person drove: seconds since the robot last got ``PROGRESS_STEP`` further
+        along the course while the person held the gamepad (0 on the tick it was taken)."""
+        held, best, since = [], -math.inf, -math.inf
+        previous = False
+        for t in self.ticks:
+            human = t.source == "human"
+            if human and (not previous or t.progress > best + PROGRESS_STEP):
+                best, since = t.progress, t.stamp
+            if human:
+                held.append(t.stamp - since)
+            previous = human
+        return held
+
+    @property
+    def longest_held_without_progress(self) -> float:
+        """The longest stretch the person held the gamepad without progress [s]."""
+        return max(self.held_without_progress, default=0.0)
+
+    @property
+    def ticks_held_without_progress(self) -> int:
+        """Ticks the person drove having held it ``NO_PROGRESS`` seconds or more without progress."""
+        return sum(h >= NO_PROGRESS - 1e-9 for h in self.held_without_progress)
 
     @property
     def sim_time(self) -> float:
@@ -151,6 +205,7 @@ def run_lap(
         lap.interventions = Counter(sim.gamepad.interventions)
         lap.corrected_ticks = Counter(sim.gamepad.corrected_ticks)
         lap.unasked_over = Counter(sim.gamepad.unasked_over)
+        lap.resets = sim.gamepad.resets
     lap.collisions = int(final.collisions)
     lap.finished = bool(final.done)
     lap.wall_time = time.monotonic() - started
@@ -233,6 +288,11 @@ def _keeper(
             progress(gt.progress, gt.course_length)
 
     return keep
+
+
+def _starts(flags: list[bool]) -> int:
+    """How many runs of True ``flags`` holds (a run that opens the list counts)."""
+    return sum(1 for i, f in enumerate(flags) if f and (i == 0 or not flags[i - 1]))
 
 
 def _recorder(session: bus.Session, path: Path | None) -> Any:

@@ -6,7 +6,9 @@
    the real bus, recording every message to MCAP; after each teaching lap the novice drives a lap
    alone, and teaching stops once it finishes without a collision (or after ``--laps``).
 3. Summary: labels by source, queries, collisions, success, RMS distance to the centre line, wall
-   time; a PNG of the trajectories coloured by who drove; ``--json`` for scripts.
+   time; the person's effort (hand-offs, seconds at the gamepad and their share of the driving) and
+   the check on the scripted user (its longest hold without progress, such ticks, resets); a PNG of
+   the trajectories coloured by who drove; ``--json`` for scripts.
 """
 
 from __future__ import annotations
@@ -91,6 +93,7 @@ class TeachingRecord:
             "unasked_over": dict(unasked_over),
             "queries": sum(lap.queries for lap in teaching),
             "query_ticks": sum(lap.query_ticks for lap in teaching),
+            **effort(teaching),
             "teaching_collisions": sum(lap.collisions for lap in teaching),
             "laps": [lap_summary(lap) for lap in self.laps],
             "expert_labels_table1": {r.sensor: r.total_labels for r in self.expert_reports},
@@ -99,14 +102,33 @@ class TeachingRecord:
         }
 
 
+def effort(laps: list[Any]) -> dict[str, Any]:
+    """The person's effort over ``laps``: hand-offs, time at the gamepad and its share of the driving,
+    and the check on the scripted user: the longest hold without progress, such ticks, and resets."""
+    ticks = sum(len(lap.ticks) for lap in laps)
+    return {
+        "handoffs": sum(lap.handoffs for lap in laps),
+        "human_seconds": round(sum(lap.human_seconds for lap in laps), 1),
+        "human_control_share": round(sum(lap.human_ticks for lap in laps) / ticks, 4) if ticks else 0.0,
+        "longest_held_without_progress_s": round(
+            max((lap.longest_held_without_progress for lap in laps), default=0.0), 1
+        ),
+        "ticks_held_without_progress": sum(lap.ticks_held_without_progress for lap in laps),
+        "resets": sum(lap.resets for lap in laps),
+    }
+
+
 def lap_summary(lap: Any) -> dict[str, Any]:
-    """One lap's figures: labels, the user's interventions by reason, sim and wall time."""
+    """One lap's figures: labels, queries, the person's effort, the user's interventions by reason,
+    sim and wall time."""
     return {
         "teaching": lap.teaching,
         "finished": lap.finished,
         "collisions": lap.collisions,
         "success": lap.success,
         "labels": dict(lap.labels),
+        "queries": lap.queries,
+        **effort([lap]),
         "interventions": {r: lap.interventions.get(r, 0) for r in REASONS},
         "corrected_ticks": {r: lap.corrected_ticks.get(r, 0) for r in REASONS},
         "sim_time_s": round(lap.sim_time, 1),
@@ -262,6 +284,17 @@ def _table(summary: dict[str, Any]) -> Table:
         ("labels from the experts", summary["labels_expert"]),
         ("labels by source", ", ".join(f"{k} {v}" for k, v in sorted(summary["labels_by_source"].items()))),
         ("queries (ticks asking)", f"{summary['queries']} ({summary['query_ticks']})"),
+        ("hand-offs to the human", summary["handoffs"]),
+        (
+            "the human at the gamepad",
+            f"{summary['human_seconds']:.0f} s ({summary['human_control_share']:.0%} of the driving)",
+        ),
+        (
+            "longest hold without progress",
+            f"{summary['longest_held_without_progress_s']:.1f} s "
+            f"({summary['ticks_held_without_progress']} ticks held without progress in all)",
+        ),
+        ("resets (robot lifted back)", summary["resets"]),
         (
             "the user stepped in (ticks)",
             ", ".join(
