@@ -287,12 +287,12 @@ def _table(summary: dict[str, Any]) -> Table:
         ("hand-offs to the human", summary["handoffs"]),
         (
             "the human at the gamepad",
-            f"{summary['human_seconds']:.0f} s ({summary['human_control_share']:.0%} of the driving)",
+            f"{summary['human_seconds']:.0f} s ({summary['human_control_share']:.1%} of the driving)",
         ),
         (
             "longest hold without progress",
             f"{summary['longest_held_without_progress_s']:.1f} s "
-            f"({summary['ticks_held_without_progress']} ticks held without progress in all)",
+            f"({summary['ticks_held_without_progress']} ticks held 1 s or more without progress)",
         ),
         ("resets (robot lifted back)", summary["resets"]),
         (
