@@ -47,7 +47,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "the robot on one screen: devices, battery, link, who drives, bus keys",
     ),
     "probe": ("drivers.probe", "find and identify the robot's devices"),
-    "bench": ("tools.bench", "benchmarks: bus, sim, learn, drivers, record, view, soak"),
+    "bench": ("tools.bench", "benchmarks: bus, sim, learn, drivers, record, view, soak, calibration"),
     "keys": ("lira_hw.keys", "make the certificates of a keyed bus: a CA, robots, teachers, observers"),
     "config": ("lira_hw.cli", "print the effective config"),
 }
@@ -115,6 +115,12 @@ def _add_common(parser: argparse.ArgumentParser, prefix: str) -> None:
     )
 
 
+def add_nested_common(parser: argparse.ArgumentParser) -> None:
+    """``--config``, ``--set`` and ``-v`` on a command's own subcommand (``bench NAME``), so they work
+    after its name too; ``main`` merges them with those given earlier."""
+    _add_common(parser, "nested_")
+
+
 def _terminate(signum: int, frame: FrameType | None) -> None:
     raise KeyboardInterrupt(f"signal {signum}")
 
@@ -128,9 +134,10 @@ def main(argv: list[str] | None = None) -> int:
     trimming = heap.trim_every()
     try:
         args = build_parser(argv).parse_args(argv)
-        args.config = args.config or args.global_config
-        args.set = args.global_set + args.set
-        args.verbose += args.global_verbose
+        # given after a nested choice too (``bench NAME --set ...``): see ``add_nested_common``
+        args.config = getattr(args, "nested_config", None) or args.config or args.global_config
+        args.set = args.global_set + args.set + getattr(args, "nested_set", [])
+        args.verbose += args.global_verbose + getattr(args, "nested_verbose", 0)
         logging.basicConfig(
             level=logging.WARNING - 10 * min(args.verbose, 2),
             format="%(asctime)s %(levelname)s %(name)s: %(message)s",

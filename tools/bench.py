@@ -1,4 +1,5 @@
-"""``lira-hw bench NAME``: dispatch to ``tools.bench_NAME`` (bus, sim, learn, drivers, record, view, soak)."""
+"""``lira-hw bench NAME``: dispatch to ``tools.bench_NAME`` (bus, sim, learn, drivers, record, view, soak,
+calibration)."""
 
 from __future__ import annotations
 
@@ -8,7 +9,8 @@ import importlib
 from lira_hw import cli
 from lira_hw.config import Config
 
-BENCHES = ("bus", "sim", "learn", "drivers", "record", "view", "soak")
+BENCHES = ("bus", "sim", "learn", "drivers", "record", "view", "soak", "calibration")
+JSON_FILE = ("calibration",)  # benches that may write their JSON to a file: --json [FILE]
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -18,7 +20,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     chosen = next((a for a in argv if a in BENCHES), None)
     for name in BENCHES:
         p = sub.add_parser(name, help=f"benchmark: {name}")
-        p.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
+        cli.add_nested_common(p)
+        if name in JSON_FILE:
+            p.add_argument(
+                "--json", nargs="?", const="-", metavar="FILE", help="one JSON object to FILE (none: stdout)"
+            )
+        else:
+            p.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
         if name == chosen:
             importlib.import_module(f"tools.bench_{name}").add_arguments(p)
 

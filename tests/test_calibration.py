@@ -1,0 +1,112 @@
+"""``lira-hw bench calibration``: the AUROC, the judged lap and the whole command on a tiny real run."""
+
+from __future__ import annotations
+
+import itertools
+import json
+import math
+
+import numpy as np
+import pytest
+
+from lira_hw import config as config_mod
+from lira_hw.cli import main
+from lira_hw.learning.gp import Hyperparameters, OnlineGP
+from lira_hw.learning.policy import GPPolicy, action_scale
+from sim.physics import SimWorld
+from sim.world import make_world
+from tools.calibration import auroc, figures, judge_lap, line_in_view
+
+
+def _pairwise_auroc(scores, positives) -> float:
+    """The definition: P(a positive scores above a negative), ties counting one half."""
+    pos = [s for s, p in zip(scores, positives, strict=True) if p]
+    neg = [s for s, p in zip(scores, positives, strict=True) if not p]
+    wins = sum((a > b) + 0.5 * (a == b) for a, b in itertools.product(pos, neg))
+    return wins / (len(pos) * len(neg))
+
+
+def test_auroc_of_known_cases():
+    wrong = [False, False, True, True]
+    assert auroc([0.1, 0.2, 0.8, 0.9], wrong) == 1.0  # unsure exactly where wrong
+    assert auroc([0.9, 0.8, 0.2, 0.1], wrong) == 0.0  # unsure exactly where right
+    assert auroc([0.3, 0.3, 0.3, 0.3], wrong) == 0.5  # one value everywhere tells nothing
+    assert math.isnan(auroc([0.1, 0.2], [True, True]))  # no right tick: undefined
+    rng = np.random.default_rng(3)
+    scores = rng.integers(0, 5, 200) / 4  # many ties
+    positives = rng.random(200) < 0.3 + 0.4 * scores
+    assert auroc(scores, positives) == pytest.approx(_pairwise_auroc(scores, positives))
+
+
+class ConstantEncoder:
+    """A camera encoder that maps every view to the same latent: the policy sees one situation."""
+
+    sensor, latent = "camera", 2
+
+    def encode(self, views: np.ndarray) -> np.ndarray:
+        return np.zeros((len(views), self.latent))
+
+
+def test_a_policy_confidently_wrong_is_confident_at_nearly_every_wrong_tick():
+    config = config_mod.defaults()
+    # taught once to reverse and spin, at the only latent it will ever see: s ~ 0 everywhere
+    gp = OnlineGP(Hyperparameters(np.ones(2), 1.0, 1e-4), 2, 10, np.zeros((1, 2)), np.array([[-1.0, 1.0]]))
+    policy = GPPolicy("spinner", {"camera": ConstantEncoder()}, gp, action_scale(config))
+    spec = make_world("line", 1000, length=12.0)
+    ticks = judge_lap(policy, spec, config, max_ticks=60)
+    result = figures(ticks, float(config["learning"]["theta"]))
+    assert result["ticks"] == 60 and result["wrong_ticks"] >= 55
+    assert result["confident_when_wrong"] > 0.95
+    # the scripted user took over (a stall, or the robot leaving the course), so the lap went on
+    assert any(t.driver.startswith("user:") for t in ticks)
+    assert any(t.driver == "spinner" for t in ticks)
+
+
+def test_line_in_view_agrees_with_the_rendered_camera_image():
+    config = config_mod.defaults()
+    spec = make_world("line", 1000, length=12.0)
+    with SimWorld.from_config(config, spec) as world:
+        x, y, yaw = spec.start
+        world.set_pose(x + 2.0, y, yaw)  # on the line, looking along it
+        assert line_in_view(spec, world.pose, world.camera)
+        assert (world.image().image < 100).sum() > 20
+        world.set_pose(x + 2.0, y + 1.5, yaw + math.pi / 2)  # beside the line, looking away from it
+        assert not line_in_view(spec, world.pose, world.camera)
+        assert (world.image().image < 100).sum() == 0
+
+
+def _fractions(entry: dict) -> None:
+    for key in ("auroc", "confident_when_wrong", "unsure_when_right"):
+        assert key in entry
+        assert entry[key] is None or 0.0 <= entry[key] <= 1.0, (key, entry[key])
+    assert entry["ticks"] == entry["wrong_ticks"] + entry["right_ticks"] > 0
+
+
+def test_bench_calibration_teaches_a_novice_and_writes_each_policys_figures(tmp_path, bus_config, policy_dir):
+    out, result_file = tmp_path / "calibration", tmp_path / "calibration.json"
+    argv = ["bench", "calibration", "--experts", str(policy_dir), "--laps", "1", "--layouts", "1"]
+    argv += ["--out", str(out), "--json", str(result_file), "--set", "sim.length=12"]
+    argv += ["--set", f"bus.port={bus_config['bus']['port']}"]
+    assert main(argv) == 0
+    result = json.loads(result_file.read_text())
+    assert set(result["policies"]) == {"novice", "camera", "lidar"}
+    _fractions(result["policies"]["novice"])
+    for expert, world in (("camera", "line"), ("lidar", "forest")):
+        entry = result["policies"][expert]
+        assert entry["world"] == world
+        _fractions(entry)
+        _fractions(entry["paper_course"])
+    share = result["unasked_while_confident"]
+    assert share is None or 0.0 <= share <= 1.0
+    assert result["seeds"] == [1000]
+    assert (out / "calibration.png").stat().st_size > 10_000
+    # the taught set is kept with its teaching summary: measured again as it is, the same novice
+    again = tmp_path / "again.json"
+    argv = ["bench", "calibration", "--policies", str(out / "policies"), "--seeds", "1000"]
+    argv += ["--out", str(tmp_path / "again"), "--json", str(again), "--set", "sim.length=12"]
+    assert main(argv) == 0
+    novice, before = json.loads(again.read_text())["policies"]["novice"], result["policies"]["novice"]
+    assert novice["ticks"] == before["ticks"] and novice["wrong_ticks"] == before["wrong_ticks"]
+    assert novice["confident_when_wrong"] == pytest.approx(before["confident_when_wrong"], abs=0.02)
+    measured = json.loads(again.read_text())
+    assert measured["unasked_while_confident"] == share

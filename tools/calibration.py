@@ -1,0 +1,193 @@
+"""Does a policy's confidence predict its mistakes? One lap driven by the policy, judged tick by tick.
+
+The policy drives the world in-process (no bus), and the scripted user (``sim.gamepad``) watches: it
+steps in for safety or a stall exactly as while teaching, so the lap goes on through the off-course
+states the policy gets itself into. At every tick the reference is the user's own command
+(``Planner.desired_action``); the policy is *wrong* where its action is more than
+``learning.agree_tol`` from it (the larger component difference in units of the base's limits, as
+LIRA compares actions) or where keeping its action would bring the body within
+``teacher.collision_margin`` of an obstacle within ``teacher.horizon``. A calibrated policy is
+unsure (s >= ``learning.theta``) where it is wrong and confident where it is right.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from lira_hw.config import Config
+from lira_hw.interfaces import Twist
+from lira_hw.learning.policy import GPPolicy
+from sim.world import WorldSpec
+
+NEAR, FAR = 0.02, 3.0  # [m] the camera renderer's clipping planes (sim.physics)
+USER = "user"  # who drove a tick the scripted user held the gamepad (its reason follows, "user:safety")
+
+
+@dataclass(frozen=True)
+class TickSample:
+    """One tick of a judged lap: the policy's normalised variance, whether its action was wrong, who
+    drove (the policy's name, or ``user:<reason>``) and whether the painted line was in the camera's view."""
+
+    s: float
+    wrong: bool
+    driver: str
+    line_in_view: bool
+
+
+def auroc(scores: Sequence[float] | np.ndarray, positives: Sequence[bool] | np.ndarray) -> float:
+    """Area under the ROC curve of ``scores`` as a predictor of ``positives`` (NaN with one class only).
+
+    The Mann-Whitney statistic on ranks, ties taking their average rank: the chance that a random
+    positive scores above a random negative, a tie counting one half.
+    """
+    s = np.asarray(scores, dtype=np.float64)
+    y = np.asarray(positives, dtype=bool)
+    if s.shape != y.shape or s.ndim != 1:
+        raise ValueError(f"need two equal 1-D sequences, got shapes {s.shape} and {y.shape}")
+    n_pos = int(y.sum())
+    n_neg = len(y) - n_pos
+    if n_pos == 0 or n_neg == 0:
+        return math.nan
+    _, inverse, counts = np.unique(s, return_inverse=True, return_counts=True)
+    average_rank = np.cumsum(counts) - (counts - 1) / 2.0  # ranks from 1, ties sharing their mean
+    ranks = average_rank[inverse]
+    return float((ranks[y].sum() - n_pos * (n_pos + 1) / 2.0) / (n_pos * n_neg))
+
+
+def _share(part: np.ndarray, of: np.ndarray) -> float | None:
+    """The fraction of ``of`` (a mask) where ``part`` holds; None when ``of`` is empty."""
+    n = int(of.sum())
+    return float((part & of).sum() / n) if n else None
+
+
+def figures(samples: Sequence[TickSample], theta: float, *, bins: int = 10) -> dict[str, Any]:
+    """Calibration figures of a policy's ticks: AUROC of s for "wrong", the share of wrong ticks it was
+    confident at, of right ticks it was unsure at, of no-line ticks it was unsure at, tick counts, and
+    reliability bins (equal-count bins of s: mean s, rate of wrong ticks, ticks)."""
+    s = np.array([t.s for t in samples], dtype=np.float64)
+    wrong = np.array([t.wrong for t in samples], dtype=bool)
+    no_line = np.array([not t.line_in_view for t in samples], dtype=bool)
+    by_user = np.array([t.driver.startswith(USER) for t in samples], dtype=bool)
+    unsure = s >= theta
+    value = auroc(s, wrong) if len(s) else math.nan
+    return {
+        "auroc": None if math.isnan(value) else value,
+        "confident_when_wrong": _share(~unsure, wrong),
+        "unsure_when_right": _share(unsure, ~wrong),
+        "unsure_when_no_line": _share(unsure, no_line),
+        "wrong_rate": _share(wrong, np.ones_like(wrong)),
+        "ticks": len(s),
+        "wrong_ticks": int(wrong.sum()),
+        "right_ticks": int((~wrong).sum()),
+        "no_line_ticks": int(no_line.sum()),
+        "user_drove_ticks": int(by_user.sum()),
+        "s_median": float(np.median(s)) if len(s) else None,
+        "s_p95": float(np.percentile(s, 95)) if len(s) else None,
+        "s_max": float(s.max()) if len(s) else None,
+        "reliability": reliability(s, wrong, bins),
+    }
+
+
+def reliability(s: np.ndarray, wrong: np.ndarray, bins: int) -> list[dict[str, float]]:
+    """Equal-count bins of s (so a squashed s still shows a trend): each bin's mean s, rate of wrong
+    ticks and tick count."""
+    if not len(s):
+        return []
+    order = np.argsort(s, kind="stable")
+    out = []
+    for rows in np.array_split(order, min(bins, len(s))):
+        out.append({"s": float(s[rows].mean()), "wrong_rate": float(wrong[rows].mean()), "ticks": len(rows)})
+    return out
+
+
+def line_in_view(spec: WorldSpec, pose: tuple[float, float, float], camera: Any) -> bool:
+    """True when a point of the painted line (its middle or an edge) is in the floor camera's view frustum.
+
+    Ground truth, not the image: the line's points within reach are put in the camera's frame (as the
+    simulator places it: ``forward`` ahead of the body's centre, ``height`` up, pitched ``pitch`` down,
+    square field of ``fov_deg``, depth up to the renderer's far plane of 3 m).
+    """
+    if not spec.painted:
+        return False
+    x, y, yaw = pose
+    c, s = math.cos(yaw), math.sin(yaw)
+    eye = np.array([x + camera.forward * c, y + camera.forward * s, camera.height])
+    centre, normals = spec.line.points, spec.line.normals()
+    pts = np.concatenate([centre + k * spec.line_width / 2 * normals for k in (-1, 0, 1)])
+    near = np.hypot(pts[:, 0] - eye[0], pts[:, 1] - eye[1]) < FAR
+    if not near.any():
+        return False
+    line = pts[near]
+    d = np.column_stack([line - eye[:2], np.full(len(line), -camera.height)])
+    cp, sp = math.cos(camera.pitch), math.sin(camera.pitch)
+    axis = np.array([cp * c, cp * s, -sp])
+    right = np.array([s, -c, 0.0])
+    up = np.cross(right, axis)
+    depth, across, above = d @ axis, d @ right, d @ up
+    half = math.tan(math.radians(camera.fov_deg) / 2)
+    inside = (depth > NEAR) & (depth < FAR) & (np.abs(across) < half * depth) & (np.abs(above) < half * depth)
+    return bool(inside.any())
+
+
+def judge_lap(
+    policy: GPPolicy,
+    spec: WorldSpec,
+    config: Config,
+    *,
+    progress: Callable[[float, float], None] | None = None,
+    max_ticks: int | None = None,
+) -> list[TickSample]:
+    """``policy`` drives ``spec`` once in-process with the scripted user watching; every tick judged.
+
+    The user takes the gamepad for safety or a stall as while teaching (it is never asked); while it
+    holds blue its command is executed. The lap ends at the end of the course or after as many ticks
+    as a lap may take (``tools.laps.tick_limit``).
+    """
+    from sim.gamepad import TeacherGamepad
+    from sim.physics import SimWorld
+    from tools.expert_training import views
+    from tools.laps import tick_limit
+
+    learning, teacher, base = config["learning"], config["teacher"], config["base"]
+    agree_tol = float(learning["agree_tol"])
+    margin, horizon = float(teacher["collision_margin"]), float(teacher["horizon"])
+    limits = np.array([base["max_linear"], base["max_angular"]], dtype=np.float64)
+    samples: list[TickSample] = []
+    with (
+        SimWorld.from_config(config, spec) as world,
+        TeacherGamepad.from_config(config, world=world) as user,
+    ):
+        for _ in range(max_ticks or tick_limit(spec.length, config)):
+            truth = world.ground_truth()
+            if truth.done:
+                break
+            pad = user.read()  # the user judges what it saw last tick, as over the bus
+            pred = policy.predict(views(world, config))
+            action = Twist(*np.clip(pred.action, -limits, limits))
+            desired = user.planner.desired_action(truth)
+            gap = user.foresight.predicted_gap(
+                truth.x, truth.y, truth.yaw, action.linear, action.angular, horizon
+            )
+            wrong = user.params.difference(action, desired) > agree_tol or gap < margin
+            executed, driver = action, policy.name
+            if pad.active:
+                executed = Twist(pad.linear * limits[0], pad.angular * limits[1])
+                driver = f"{USER}:{user.reason}"
+            samples.append(
+                TickSample(pred.variance, bool(wrong), driver, line_in_view(spec, world.pose, world.camera))
+            )
+            source = "human" if pad.active else policy.name
+            user.observe_decision(
+                truth.stamp, False, (policy.name,), (action.linear,), (action.angular,), source=source
+            )
+            user.observe_command(executed)
+            world.command = executed
+            world.step()
+            if progress is not None:
+                progress(truth.progress, spec.length)
+    return samples
