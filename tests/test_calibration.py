@@ -96,6 +96,7 @@ def test_bench_calibration_teaches_a_novice_and_writes_each_policys_figures(tmp_
         assert entry["world"] == world
         _fractions(entry)
         _fractions(entry["paper_course"])
+        _fractions(entry["vs_demonstrator"])  # against the demonstrator it learnt from, as well
     share = result["unasked_while_confident"]
     assert share is None or 0.0 <= share <= 1.0
     assert result["seeds"] == [1000]

@@ -134,7 +134,8 @@ def unasked_while_confident(teaching: dict[str, Any] | None) -> float | None:
 def judged(
     runs: Sequence[tuple[str, Any, str]], seeds: Sequence[int], config: Config, console: Console
 ) -> dict[tuple[str, str], list[Any]]:
-    """Every (label, policy, world) of ``runs`` driven on each seed; the ticks by (label, world)."""
+    """Every (label, policy, world) of ``runs`` driven on each seed; the ticks by (label, world). An
+    expert in its own world is also judged against its demonstrator."""
     from sim.world import world_from_config
     from tools.calibration import judge_lap
 
@@ -152,6 +153,7 @@ def judged(
                         spec,
                         config,
                         progress=lambda done, total, t=lap: bar.update(t, completed=round(done)),
+                        demonstrator=label if SENSOR_WORLDS.get(label) == world else None,
                     )
                 )
                 bar.remove_task(lap)
@@ -161,7 +163,7 @@ def judged(
 
 def run(args: argparse.Namespace, config: Config) -> int:
     """Measure and report; 0 once measured, whatever the figures say."""
-    from tools.calibration import figures
+    from tools.calibration import figures, judged_by_demonstrator
     from tools.plots import plot_reliability
 
     to_stdout = args.json == "-"
@@ -190,9 +192,14 @@ def run(args: argparse.Namespace, config: Config) -> int:
     measured = {key: figures(samples, theta) for key, samples in ticks.items()}
     policies: dict[str, Any] = {"novice": {"world": PAPER, **measured[("novice", PAPER)]}}
     for name, world in SENSOR_WORLDS.items():
-        policies[name] = {"world": world, **measured[(name, world)], "paper_course": measured[(name, PAPER)]}
+        policies[name] = {
+            "world": world,
+            **measured[(name, world)],
+            "paper_course": measured[(name, PAPER)],
+            "vs_demonstrator": figures(judged_by_demonstrator(ticks[(name, world)]), theta),
+        }
     png = plot_reliability(
-        {f"{label} on {world}": samples for (label, world), samples in ticks.items()},
+        {f"{label} on {world}": samples for (label, world), samples in sorted(ticks.items())},
         out / "calibration.png",
         theta,
     )
@@ -233,6 +240,8 @@ def _table(result: dict[str, Any]) -> Table:
         t.add_column(col, justify="right")
     for name, entry in result["policies"].items():
         rows = [(entry["world"].replace(PAPER, "paper"), entry)]
+        if "vs_demonstrator" in entry:
+            rows.append((f"{entry['world']}, vs its demonstrator", entry["vs_demonstrator"]))
         if "paper_course" in entry:
             rows.append(("paper", entry["paper_course"]))
         for world, f in rows:

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -31,12 +31,23 @@ USER = "user"  # who drove a tick the scripted user held the gamepad (its reason
 @dataclass(frozen=True)
 class TickSample:
     """One tick of a judged lap: the policy's normalised variance, whether its action was wrong, who
-    drove (the policy's name, or ``user:<reason>``) and whether the painted line was in the camera's view."""
+    drove (the policy's name, or ``user:<reason>``), whether the painted line was in the camera's view,
+    whether its action led into a collision, and whether it was wrong against the demonstrator that
+    trained it (None when not judged so)."""
 
     s: float
     wrong: bool
     driver: str
     line_in_view: bool
+    collision: bool = False
+    wrong_vs_demonstrator: bool | None = None
+
+
+def judged_by_demonstrator(samples: Sequence[TickSample]) -> list[TickSample]:
+    """The ticks with "wrong" taken against the expert's own demonstrator instead of the user."""
+    if any(t.wrong_vs_demonstrator is None for t in samples):
+        raise ValueError("these ticks were not judged against a demonstrator")
+    return [replace(t, wrong=bool(t.wrong_vs_demonstrator)) for t in samples]
 
 
 def auroc(scores: Sequence[float] | np.ndarray, positives: Sequence[bool] | np.ndarray) -> float:
@@ -83,6 +94,7 @@ def figures(samples: Sequence[TickSample], theta: float, *, bins: int = 10) -> d
         "wrong_rate": _share(wrong, np.ones_like(wrong)),
         "ticks": len(s),
         "wrong_ticks": int(wrong.sum()),
+        "collision_ticks": sum(t.collision for t in samples),
         "right_ticks": int((~wrong).sum()),
         "no_line_ticks": int(no_line.sum()),
         "user_drove_ticks": int(by_user.sum()),
@@ -141,16 +153,19 @@ def judge_lap(
     *,
     progress: Callable[[float, float], None] | None = None,
     max_ticks: int | None = None,
+    demonstrator: str | None = None,
 ) -> list[TickSample]:
     """``policy`` drives ``spec`` once in-process with the scripted user watching; every tick judged.
 
     The user takes the gamepad for safety or a stall as while teaching (it is never asked); while it
     holds blue its command is executed. The lap ends at the end of the course or after as many ticks
-    as a lap may take (``tools.laps.tick_limit``).
+    as a lap may take (``tools.laps.tick_limit``). With ``demonstrator`` (a sensor of
+    ``tools.expert_training.DEMONSTRATORS``) each tick is also judged against what that expert's
+    demonstrator would do: the LiDAR expert learnt from a reactive avoider, not from the user.
     """
     from sim.gamepad import TeacherGamepad
     from sim.physics import SimWorld
-    from tools.expert_training import views
+    from tools.expert_training import DEMONSTRATORS, views
     from tools.laps import tick_limit
 
     learning, teacher, base = config["learning"], config["teacher"], config["base"]
@@ -162,6 +177,7 @@ def judge_lap(
         SimWorld.from_config(config, spec) as world,
         TeacherGamepad.from_config(config, world=world) as user,
     ):
+        demo = DEMONSTRATORS[demonstrator](world, config) if demonstrator else None
         for _ in range(max_ticks or tick_limit(spec.length, config)):
             truth = world.ground_truth()
             if truth.done:
@@ -173,14 +189,17 @@ def judge_lap(
             gap = user.foresight.predicted_gap(
                 truth.x, truth.y, truth.yaw, action.linear, action.angular, horizon
             )
-            wrong = user.params.difference(action, desired) > agree_tol or gap < margin
+            collision = gap < margin
+            wrong = user.params.difference(action, desired) > agree_tol or collision
+            wrong_demo = None
+            if demo is not None:
+                wrong_demo = user.params.difference(action, demo.desired(truth)) > agree_tol or collision
             executed, driver = action, policy.name
             if pad.active:
                 executed = Twist(pad.linear * limits[0], pad.angular * limits[1])
                 driver = f"{USER}:{user.reason}"
-            samples.append(
-                TickSample(pred.variance, bool(wrong), driver, line_in_view(spec, world.pose, world.camera))
-            )
+            in_view = line_in_view(spec, world.pose, world.camera)
+            samples.append(TickSample(pred.variance, wrong, driver, in_view, collision, wrong_demo))
             source = "human" if pad.active else policy.name
             user.observe_decision(
                 truth.stamp, False, (policy.name,), (action.linear,), (action.angular,), source=source
