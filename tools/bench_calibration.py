@@ -31,6 +31,7 @@ from tools.expert_training import SENSOR_WORLDS
 
 QUICK = {"sim.length": 25.0}
 HELDOUT_BASE = 1000
+EXPERIMENT_SEEDS = 10  # lira-hw experiment teaches its novices on the paper-course seeds below this
 LAYOUTS, QUICK_LAYOUTS = 3, 2
 PAPER = "paper-course"
 TEACHING = "teaching.json"  # the teaching summary kept beside a set this bench taught
@@ -174,6 +175,9 @@ def run(args: argparse.Namespace, config: Config) -> int:
     if args.quick:
         config = config.with_overrides(QUICK)
     seeds = held_out_seeds(args, config)
+    taught = [s for s in seeds if s < EXPERIMENT_SEEDS]
+    if taught:
+        console.print(f"[yellow]seeds {taught}: `lira-hw experiment` teaches on seeds 0-9 (not held out)[/]")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     experts, novice, teaching, stages = prepared_policies(args, config, out, console)
