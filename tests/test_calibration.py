@@ -111,3 +111,10 @@ def test_bench_calibration_teaches_a_novice_and_writes_each_policys_figures(tmp_
     assert novice["confident_when_wrong"] == pytest.approx(before["confident_when_wrong"], abs=0.02)
     measured = json.loads(again.read_text())
     assert measured["unasked_while_confident"] == share
+
+
+def test_bench_calibration_refuses_a_taught_layout_as_held_out(capsys):
+    assert main(["bench", "calibration", "--seeds", "1000", "0"]) == 2
+    assert "--seeds: 0 is the layout taught on (sim.seed)" in capsys.readouterr().err
+    assert main(["bench", "calibration", "--layouts", "0"]) == 2
+    assert "--layouts must be at least 1" in capsys.readouterr().err
