@@ -183,7 +183,7 @@ def judge_lap(
             if truth.done:
                 break
             pad = user.read()  # the user judges what it saw last tick, as over the bus
-            pred = policy.predict(views(world, config))
+            pred = policy.predict(views(world, config, policy.sensors))  # no render a LiDAR never sees
             action = Twist(*np.clip(pred.action, -limits, limits))
             desired = user.planner.desired_action(truth)
             gap = user.foresight.predicted_gap(

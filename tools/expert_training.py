@@ -14,7 +14,7 @@ from __future__ import annotations
 import argparse
 import logging
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -52,9 +52,13 @@ class ExpertReport:
         return sum(self.labels)
 
 
-def views(world, config: Config) -> dict[str, np.ndarray]:
-    """Both sensors' policy views of the world's current state."""
-    return {"lidar": lidar_view(world.scan(), config), "camera": camera_view(world.image(), config)}
+def views(world, config: Config, sensors: Sequence[str] = ("lidar", "camera")) -> dict[str, np.ndarray]:
+    """The policy views of the world's current state, of both sensors or only of ``sensors``."""
+    made = {
+        "lidar": lambda: lidar_view(world.scan(), config),
+        "camera": lambda: camera_view(world.image(), config),
+    }
+    return {sensor: made[sensor]() for sensor in sensors}
 
 
 def _lap_ticks(world, config: Config) -> int:
@@ -275,7 +279,7 @@ def _drive_round(
         if truth.done or (expert is None and truth.progress >= demo_length):
             break
         desired = demo.desired(truth)
-        view = views(world, config)[sensor]
+        view = views(world, config, (sensor,))[sensor]
         if expert is None:
             label, executed = True, _perturbed(desired, rng, config)
         else:
