@@ -80,6 +80,9 @@ def _fractions(entry: dict) -> None:
         assert key in entry
         assert entry[key] is None or 0.0 <= entry[key] <= 1.0, (key, entry[key])
     assert entry["ticks"] == entry["wrong_ticks"] + entry["right_ticks"] > 0
+    if "steering" in entry:  # a wrong speed alone not counted: fewer or as many wrong ticks
+        _fractions(entry["steering"])
+        assert entry["steering"]["wrong_ticks"] <= entry["wrong_ticks"]
 
 
 def test_bench_calibration_teaches_a_novice_and_writes_each_policys_figures(tmp_path, bus_config, policy_dir):
@@ -97,6 +100,10 @@ def test_bench_calibration_teaches_a_novice_and_writes_each_policys_figures(tmp_
         _fractions(entry)
         _fractions(entry["paper_course"])
         _fractions(entry["vs_demonstrator"])  # against the demonstrator it learnt from, as well
+    assert (
+        "steering" in result["policies"]["novice"]
+        and "steering" in result["policies"]["lidar"]["paper_course"]
+    )
     share = result["unasked_while_confident"]
     assert share is None or 0.0 <= share <= 1.0
     assert result["seeds"] == [1000]

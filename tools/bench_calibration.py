@@ -164,13 +164,13 @@ def judged(
 
 def run(args: argparse.Namespace, config: Config) -> int:
     """Measure and report; 0 once measured, whatever the figures say."""
-    from tools.calibration import figures, judged_by_demonstrator
+    from tools.calibration import figures, judged_by_demonstrator, steering_only
     from tools.plots import plot_reliability
 
     to_stdout = args.json == "-"
     console = Console(stderr=to_stdout)
     if not console.is_terminal:
-        console.width = 120  # a log keeps the table on one line per row
+        console.width = 150  # a log keeps the table on one line per row
     started = time.monotonic()
     if args.quick:
         config = config.with_overrides(QUICK)
@@ -193,14 +193,17 @@ def run(args: argparse.Namespace, config: Config) -> int:
     ticks = judged(runs, seeds, config, console)
     stages["judging_s"] = time.monotonic() - judge_started
     theta = float(config["learning"]["theta"])
-    measured = {key: figures(samples, theta) for key, samples in ticks.items()}
+    measured = {
+        key: figures(samples, theta) | {"steering": _headline(figures(steering_only(samples), theta))}
+        for key, samples in ticks.items()
+    }
     policies: dict[str, Any] = {"novice": {"world": PAPER, **measured[("novice", PAPER)]}}
     for name, world in SENSOR_WORLDS.items():
         policies[name] = {
             "world": world,
             **measured[(name, world)],
             "paper_course": measured[(name, PAPER)],
-            "vs_demonstrator": figures(judged_by_demonstrator(ticks[(name, world)]), theta),
+            "vs_demonstrator": _headline(figures(judged_by_demonstrator(ticks[(name, world)]), theta)),
         }
     png = plot_reliability(
         {f"{label} on {world}": samples for (label, world), samples in sorted(ticks.items())},
@@ -232,32 +235,56 @@ def run(args: argparse.Namespace, config: Config) -> int:
     return 0
 
 
+def _headline(f: dict[str, Any]) -> dict[str, Any]:
+    """The figures that change with what counts as wrong (the breakdown of "wrong" is the user's)."""
+    keys = ("auroc", "confident_when_wrong", "unsure_when_right", "wrong_rate", "ticks", "wrong_ticks")
+    return {k: f[k] for k in (*keys, "right_ticks", "s_median", "s_p95")}
+
+
 def _fraction(value: float | None) -> str:
     return "-" if value is None else f"{value:.2f}"
+
+
+def _why(f: dict[str, Any]) -> str:
+    """Why ticks were wrong: shares of the wrong ticks with the linear or the angular velocity off, and
+    with a collision ahead (a tick may count under several)."""
+    n = f["wrong_ticks"]
+    if "collision_ticks" not in f or not n:
+        return "-"
+    keys = ("wrong_linear_ticks", "wrong_angular_ticks", "collision_ticks")
+    return "/".join(f"{f[k] / n:.2f}" for k in keys)
 
 
 def _table(result: dict[str, Any]) -> Table:
     t = Table(title=f"calibration (theta {result['theta']}, agree_tol {result['agree_tol']})")
     t.add_column("policy")
     t.add_column("world")
-    for col in ("ticks", "wrong", "AUROC", "conf.|wrong", "unsure|right", "unsure|no line", "s p50 / p95"):
+    t.add_column("wrong against")
+    columns = ("ticks", "wrong", "lin/ang/hit", "AUROC", "conf.|wrong", "unsure|right", "unsure|no line")
+    for col in (*columns, "s p50 / p95"):
         t.add_column(col, justify="right")
     for name, entry in result["policies"].items():
-        rows = [(entry["world"].replace(PAPER, "paper"), entry)]
+        world = entry["world"].replace(PAPER, "paper")
+        rows = [(world, "user", entry), (world, "steering", entry["steering"])]
         if "vs_demonstrator" in entry:
-            rows.append((f"{entry['world']}, vs its demonstrator", entry["vs_demonstrator"]))
+            rows.append((world, "demonstrator", entry["vs_demonstrator"]))
         if "paper_course" in entry:
-            rows.append(("paper", entry["paper_course"]))
-        for world, f in rows:
+            rows += [
+                ("paper", "user", entry["paper_course"]),
+                ("paper", "steering", entry["paper_course"]["steering"]),
+            ]
+        for world, judge, f in rows:
             t.add_row(
                 name,
                 world,
+                judge,
                 str(f["ticks"]),
                 _fraction(f["wrong_rate"]),
+                _why(f),
                 _fraction(f["auroc"]),
                 _fraction(f["confident_when_wrong"]),
                 _fraction(f["unsure_when_right"]),
-                _fraction(f["unsure_when_no_line"]) if name == "camera" else "",
+                _fraction(f.get("unsure_when_no_line")) if name == "camera" else "",
                 f"{f['s_median']:.2g} / {f['s_p95']:.2g}" if f["ticks"] else "-",
             )
     share = _fraction(result["unasked_while_confident"])

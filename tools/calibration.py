@@ -32,15 +32,24 @@ USER = "user"  # who drove a tick the scripted user held the gamepad (its reason
 class TickSample:
     """One tick of a judged lap: the policy's normalised variance, whether its action was wrong, who
     drove (the policy's name, or ``user:<reason>``), whether the painted line was in the camera's view,
-    whether its action led into a collision, and whether it was wrong against the demonstrator that
-    trained it (None when not judged so)."""
+    why it was wrong (its linear or its angular velocity off by more than the tolerance, its action
+    leading into a collision), and whether it was wrong against the demonstrator that trained it
+    (None when not judged so)."""
 
     s: float
     wrong: bool
     driver: str
     line_in_view: bool
+    linear_off: bool = False
+    angular_off: bool = False
     collision: bool = False
     wrong_vs_demonstrator: bool | None = None
+
+
+def steering_only(samples: Sequence[TickSample]) -> list[TickSample]:
+    """The ticks with "wrong" only where the policy steered wrong or into a collision: the speed it
+    chose, however far from the user's, does not count."""
+    return [replace(t, wrong=t.angular_off or t.collision) for t in samples]
 
 
 def judged_by_demonstrator(samples: Sequence[TickSample]) -> list[TickSample]:
@@ -94,7 +103,9 @@ def figures(samples: Sequence[TickSample], theta: float, *, bins: int = 10) -> d
         "wrong_rate": _share(wrong, np.ones_like(wrong)),
         "ticks": len(s),
         "wrong_ticks": int(wrong.sum()),
-        "collision_ticks": sum(t.collision for t in samples),
+        "wrong_linear_ticks": int(sum(t.linear_off for t in samples)),
+        "wrong_angular_ticks": int(sum(t.angular_off for t in samples)),
+        "collision_ticks": int(sum(t.collision for t in samples)),
         "right_ticks": int((~wrong).sum()),
         "no_line_ticks": int(no_line.sum()),
         "user_drove_ticks": int(by_user.sum()),
@@ -184,13 +195,15 @@ def judge_lap(
                 break
             pad = user.read()  # the user judges what it saw last tick, as over the bus
             pred = policy.predict(views(world, config, policy.sensors))  # no render a LiDAR never sees
-            action = Twist(*np.clip(pred.action, -limits, limits))
+            action = Twist(*(float(v) for v in np.clip(pred.action, -limits, limits)))
             desired = user.planner.desired_action(truth)
             gap = user.foresight.predicted_gap(
                 truth.x, truth.y, truth.yaw, action.linear, action.angular, horizon
             )
             collision = gap < margin
-            wrong = user.params.difference(action, desired) > agree_tol or collision
+            (al, aa), (dl, da) = user.params.normalised(action), user.params.normalised(desired)
+            linear_off, angular_off = abs(al - dl) > agree_tol, abs(aa - da) > agree_tol
+            wrong = linear_off or angular_off or collision  # PlannerParams.difference > agree_tol, or a hit
             wrong_demo = None
             if demo is not None:
                 wrong_demo = user.params.difference(action, demo.desired(truth)) > agree_tol or collision
@@ -199,7 +212,8 @@ def judge_lap(
                 executed = Twist(pad.linear * limits[0], pad.angular * limits[1])
                 driver = f"{USER}:{user.reason}"
             in_view = line_in_view(spec, world.pose, world.camera)
-            samples.append(TickSample(pred.variance, wrong, driver, in_view, collision, wrong_demo))
+            why = (linear_off, angular_off, collision)
+            samples.append(TickSample(pred.variance, wrong, driver, in_view, *why, wrong_demo))
             source = "human" if pad.active else policy.name
             user.observe_decision(
                 truth.stamp, False, (policy.name,), (action.linear,), (action.angular,), source=source
