@@ -118,7 +118,8 @@ def prepared_policies(
     )
     stages["teaching_s"] = time.monotonic() - started
     teaching = TeachingRecord(laps=laps).summary(strategy_name)
-    teaching = {k: v for k, v in teaching.items() if k not in ("laps", "files", "expert_labels_table1")}
+    dropped = ("laps", "files", "expert_labels_table1", "wall_time_s")  # teaching_s is the wall time
+    teaching = {k: v for k, v in teaching.items() if k not in dropped}
     where = save_policy_set(out / "policies", experts, strategy.novice, config)
     (where / TEACHING).write_text(json.dumps(teaching, indent=1) + "\n")
     return experts, strategy.novice, teaching, stages
