@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import itertools
 import json
 import math
@@ -108,6 +109,12 @@ def test_bench_calibration_teaches_a_novice_and_writes_each_policys_figures(tmp_
     assert share is None or 0.0 <= share <= 1.0
     assert result["seeds"] == [1000]
     assert (out / "calibration.png").stat().st_size > 10_000
+    with open(result["ticks_csv"]) as f:  # every judged tick, readable by another tool
+        rows = list(csv.DictReader(f))
+    assert len(rows) == sum(lap["ticks"] for lap in result["laps"])
+    novice_rows = [r for r in rows if r["policy"] == "novice"]
+    assert len(novice_rows) == result["policies"]["novice"]["ticks"]
+    assert sum(r["wrong"] == "True" for r in novice_rows) == result["policies"]["novice"]["wrong_ticks"]
     # the taught set is kept with its teaching summary: measured again as it is, the same novice
     again = tmp_path / "again.json"
     argv = ["bench", "calibration", "--policies", str(out / "policies"), "--seeds", "1000"]

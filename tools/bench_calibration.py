@@ -135,13 +135,13 @@ def unasked_while_confident(teaching: dict[str, Any] | None) -> float | None:
 
 def judged(
     runs: Sequence[tuple[str, Any, str]], seeds: Sequence[int], config: Config, console: Console
-) -> dict[tuple[str, str], list[Any]]:
-    """Every (label, policy, world) of ``runs`` driven on each seed; the ticks by (label, world). An
-    expert in its own world is also judged against its demonstrator."""
+) -> dict[tuple[str, str, int], list[Any]]:
+    """Every (label, policy, world) of ``runs`` driven on each seed; the ticks by (label, world, seed).
+    An expert in its own world is also judged against its demonstrator."""
     from sim.world import world_from_config
     from tools.calibration import judge_lap
 
-    ticks: dict[tuple[str, str], list[Any]] = {}
+    laps: dict[tuple[str, str, int], list[Any]] = {}
     columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
     with Progress(*columns, console=console) as bar:
         overall = bar.add_task("judged laps", total=len(runs) * len(seeds))
@@ -149,23 +149,21 @@ def judged(
             for seed in seeds:
                 spec = world_from_config(config.with_overrides({"sim.world": world, "sim.seed": seed}))
                 lap = bar.add_task(f"{label} on {world} {seed}", total=round(spec.length))
-                ticks.setdefault((label, world), []).extend(
-                    judge_lap(
-                        policy,
-                        spec,
-                        config,
-                        progress=lambda done, total, t=lap: bar.update(t, completed=round(done)),
-                        demonstrator=label if SENSOR_WORLDS.get(label) == world else None,
-                    )
+                laps[(label, world, seed)] = judge_lap(
+                    policy,
+                    spec,
+                    config,
+                    progress=lambda done, total, t=lap: bar.update(t, completed=round(done)),
+                    demonstrator=label if SENSOR_WORLDS.get(label) == world else None,
                 )
                 bar.remove_task(lap)
                 bar.advance(overall)
-    return ticks
+    return laps
 
 
 def run(args: argparse.Namespace, config: Config) -> int:
     """Measure and report; 0 once measured, whatever the figures say."""
-    from tools.calibration import figures, judged_by_demonstrator, steering_only
+    from tools.calibration import figures, judged_by_demonstrator, steering_only, write_ticks
     from tools.plots import plot_reliability
 
     to_stdout = args.json == "-"
@@ -191,7 +189,10 @@ def run(args: argparse.Namespace, config: Config) -> int:
     runs.append(("novice", novice, PAPER))
     console.rule(f"judging on held-out layouts {', '.join(map(str, seeds))}")
     judge_started = time.monotonic()
-    ticks = judged(runs, seeds, config, console)
+    laps = judged(runs, seeds, config, console)
+    ticks: dict[tuple[str, str], list[Any]] = {}
+    for (label, world, _), samples in laps.items():
+        ticks.setdefault((label, world), []).extend(samples)
     stages["judging_s"] = time.monotonic() - judge_started
     theta = float(config["learning"]["theta"])
     measured = {
@@ -211,6 +212,7 @@ def run(args: argparse.Namespace, config: Config) -> int:
         out / "calibration.png",
         theta,
     )
+    csv_path = write_ticks(out / "ticks.csv", laps)
     result = {
         "policies": policies,
         "unasked_while_confident": unasked_while_confident(teaching),
@@ -222,11 +224,23 @@ def run(args: argparse.Namespace, config: Config) -> int:
         "expert_points": {e.name: int(e.size) for e in experts},
         "teaching": teaching,
         "plot": str(png),
+        "ticks_csv": str(csv_path),
+        "laps": [
+            {
+                "policy": label,
+                "world": world,
+                "seed": seed,
+                "ticks": len(samples),
+                "reached_m": round(max((t.progress for t in samples), default=0.0), 1),
+                "user_drove_ticks": sum(t.driver.startswith("user") for t in samples),
+            }
+            for (label, world, seed), samples in laps.items()
+        ],
         **{k: round(v, 1) for k, v in stages.items()},
         "wall_time_s": round(time.monotonic() - started, 1),
     }
     console.print(_table(result))
-    console.print(f"reliability plot: {png}")
+    console.print(f"reliability plot: {png}; every tick: {csv_path}")
     text = json.dumps(result, indent=1) + "\n"
     if to_stdout:
         sys.stdout.write(text)

@@ -12,9 +12,11 @@ unsure (s >= ``learning.theta``) where it is wrong and confident where it is rig
 
 from __future__ import annotations
 
+import csv
 import math
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass, replace
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, fields, replace
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -34,7 +36,7 @@ class TickSample:
     drove (the policy's name, or ``user:<reason>``), whether the painted line was in the camera's view,
     why it was wrong (its linear or its angular velocity off by more than the tolerance, its action
     leading into a collision), and whether it was wrong against the demonstrator that trained it
-    (None when not judged so)."""
+    (None when not judged so); where it was: along the course and off its centre line [m]."""
 
     s: float
     wrong: bool
@@ -44,6 +46,8 @@ class TickSample:
     angular_off: bool = False
     collision: bool = False
     wrong_vs_demonstrator: bool | None = None
+    progress: float = 0.0
+    distance: float = 0.0
 
 
 def steering_only(samples: Sequence[TickSample]) -> list[TickSample]:
@@ -157,6 +161,19 @@ def line_in_view(spec: WorldSpec, pose: tuple[float, float, float], camera: Any)
     return bool(inside.any())
 
 
+def write_ticks(path: Path, laps: Mapping[tuple[str, str, int], Sequence[TickSample]]) -> Path:
+    """Every judged tick as a CSV row, by (policy, world, seed), for a closer look than the figures."""
+    names = [f.name for f in fields(TickSample)]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "w", newline="") as f:
+        out = csv.writer(f)
+        out.writerow(["policy", "world", "seed", "tick", *names])
+        for (policy, world, seed), samples in laps.items():
+            for i, t in enumerate(samples):
+                out.writerow([policy, world, seed, i, *(getattr(t, n) for n in names)])
+    return path
+
+
 def judge_lap(
     policy: GPPolicy,
     spec: WorldSpec,
@@ -213,7 +230,8 @@ def judge_lap(
                 driver = f"{USER}:{user.reason}"
             in_view = line_in_view(spec, world.pose, world.camera)
             why = (linear_off, angular_off, collision)
-            samples.append(TickSample(pred.variance, wrong, driver, in_view, *why, wrong_demo))
+            where = (truth.progress, truth.distance)
+            samples.append(TickSample(pred.variance, wrong, driver, in_view, *why, wrong_demo, *where))
             source = "human" if pad.active else policy.name
             user.observe_decision(
                 truth.stamp, False, (policy.name,), (action.linear,), (action.angular,), source=source
