@@ -16,7 +16,7 @@ from lira_hw.learning.gp import Hyperparameters, OnlineGP
 from lira_hw.learning.policy import GPPolicy, action_scale
 from sim.physics import SimWorld
 from sim.world import make_world
-from tools.calibration import auroc, figures, judge_lap, line_in_view
+from tools.calibration import PUSH, Pushes, auroc, figures, judge_lap, line_in_view
 
 
 def _pairwise_auroc(scores, positives) -> float:
@@ -63,6 +63,23 @@ def test_a_policy_confidently_wrong_is_confident_at_nearly_every_wrong_tick():
     assert any(t.driver == "spinner" for t in ticks)
 
 
+def test_a_pushed_lap_has_the_same_pushes_for_the_same_seed_and_they_are_not_judged():
+    config = config_mod.defaults()
+    gp = OnlineGP(Hyperparameters(np.ones(2), 1.0, 1e-4), 2, 10, np.zeros((1, 2)), np.array([[0.1, 0.0]]))
+    policy = GPPolicy("creeper", {"camera": ConstantEncoder()}, gp, action_scale(config))  # 0.1 m/s ahead
+    spec = make_world("line", 1000, length=12.0)
+    laps = [
+        judge_lap(policy, spec, config, max_ticks=60, pushes=Pushes(seed, every=4.0)) for seed in (7, 7, 8)
+    ]
+    pushed = [[i for i, t in enumerate(lap) if t.driver == PUSH] for lap in laps]
+    assert pushed[0] == pushed[1] and [t.distance for t in laps[0]] == [t.distance for t in laps[1]]
+    assert pushed[0] and pushed[0][0] == 20  # the first push at 4 s of sim time (5 Hz), none before
+    assert [t.distance for t in laps[0]] != [t.distance for t in laps[2]]  # another seed, other pushes
+    result = figures(laps[0], float(config["learning"]["theta"]))
+    assert result["push_ticks"] == len(pushed[0]) and result["ticks"] == 60 - len(pushed[0])
+    assert laps[0][pushed[0][-1] + 1].driver == "creeper"  # afterwards the policy drives again
+
+
 def test_line_in_view_agrees_with_the_rendered_camera_image():
     config = config_mod.defaults()
     spec = make_world("line", 1000, length=12.0)
@@ -101,6 +118,17 @@ def test_bench_calibration_teaches_a_novice_and_writes_each_policys_figures(tmp_
         _fractions(entry)
         _fractions(entry["paper_course"])
         _fractions(entry["vs_demonstrator"])  # against the demonstrator it learnt from, as well
+        # its own world with the user's pushes, undisturbed beside it; pushes only counted, not judged
+        assert entry["laps"] == "pushed" and entry["push_ticks"] > 0
+        _fractions(entry["undisturbed"])
+        _fractions(entry["undisturbed"]["vs_demonstrator"])
+        assert entry["undisturbed"]["push_ticks"] == entry["paper_course"]["push_ticks"] == 0
+    assert result["policies"]["camera"]["wrong_ticks"] > 0  # pushed off its line, it goes wrong
+    assert result["policies"]["camera"]["auroc"] is not None
+    novice = result["policies"]["novice"]
+    assert (
+        novice["laps"] == "undisturbed" and novice["push_ticks"] == 0 and novice["pushed"]["push_ticks"] > 0
+    )
     assert (
         "steering" in result["policies"]["novice"]
         and "steering" in result["policies"]["lidar"]["paper_course"]
@@ -112,7 +140,7 @@ def test_bench_calibration_teaches_a_novice_and_writes_each_policys_figures(tmp_
     with open(result["ticks_csv"]) as f:  # every judged tick, readable by another tool
         rows = list(csv.DictReader(f))
     assert len(rows) == sum(lap["ticks"] for lap in result["laps"])
-    novice_rows = [r for r in rows if r["policy"] == "novice"]
+    novice_rows = [r for r in rows if r["policy"] == "novice" and r["pushed"] == "False"]
     assert len(novice_rows) == result["policies"]["novice"]["ticks"]
     assert sum(r["wrong"] == "True" for r in novice_rows) == result["policies"]["novice"]["wrong_ticks"]
     # the taught set is kept with its teaching summary: measured again as it is, the same novice (its

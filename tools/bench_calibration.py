@@ -5,6 +5,11 @@
 2. Each policy drives held-out layouts (default seeds 1000 on, never 0-9, which the experiment
    teaches on) in-process with the scripted user watching: each expert its own training world and
    the paper-course, the novice the paper-course. Every tick is judged against the user's command.
+   Each expert in its own world and the novice also drive each layout pushed: every 8 s the user
+   pushes the robot off its path for 0.6-1.6 s (seeded), and the ticks after are judged (an expert
+   that drives its own world well is never wrong there undisturbed). An expert's main own-world
+   figures are the pushed ones (``undisturbed`` beside them), the novice's the undisturbed ones
+   (``pushed`` beside them); the paper-course figures of the experts are undisturbed.
 3. Per policy: AUROC of s as a predictor of "wrong", the share of wrong ticks it was confident at,
    of right ticks it was unsure at (for the camera expert also of no-line ticks it was unsure at); for
    the novice also the share of the user's unasked interventions while teaching that came while it was
@@ -134,27 +139,30 @@ def unasked_while_confident(teaching: dict[str, Any] | None) -> float | None:
 
 
 def judged(
-    runs: Sequence[tuple[str, Any, str]], seeds: Sequence[int], config: Config, console: Console
-) -> dict[tuple[str, str, int], list[Any]]:
-    """Every (label, policy, world) of ``runs`` driven on each seed; the ticks by (label, world, seed).
-    An expert in its own world is also judged against its demonstrator."""
+    runs: Sequence[tuple[str, Any, str, bool]], seeds: Sequence[int], config: Config, console: Console
+) -> dict[tuple[str, str, int, bool], list[Any]]:
+    """Every (label, policy, world, pushed) of ``runs`` driven on each seed (pushed with that seed's
+    pushes); the ticks by (label, world, seed, pushed). An expert in its own world is also judged
+    against its demonstrator."""
     from sim.world import world_from_config
-    from tools.calibration import judge_lap
+    from tools.calibration import Pushes, judge_lap
 
-    laps: dict[tuple[str, str, int], list[Any]] = {}
+    laps: dict[tuple[str, str, int, bool], list[Any]] = {}
     columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
     with Progress(*columns, console=console) as bar:
         overall = bar.add_task("judged laps", total=len(runs) * len(seeds))
-        for label, policy, world in runs:
+        for label, policy, world, pushed in runs:
             for seed in seeds:
                 spec = world_from_config(config.with_overrides({"sim.world": world, "sim.seed": seed}))
-                lap = bar.add_task(f"{label} on {world} {seed}", total=round(spec.length))
-                laps[(label, world, seed)] = judge_lap(
+                how = " pushed" if pushed else ""
+                lap = bar.add_task(f"{label} on {world} {seed}{how}", total=round(spec.length))
+                laps[(label, world, seed, pushed)] = judge_lap(
                     policy,
                     spec,
                     config,
                     progress=lambda done, total, t=lap: bar.update(t, completed=round(done)),
                     demonstrator=label if SENSOR_WORLDS.get(label) == world else None,
+                    pushes=Pushes(seed) if pushed else None,
                 )
                 bar.remove_task(lap)
                 bar.advance(overall)
@@ -163,7 +171,14 @@ def judged(
 
 def run(args: argparse.Namespace, config: Config) -> int:
     """Measure and report; 0 once measured, whatever the figures say."""
-    from tools.calibration import figures, judged_by_demonstrator, steering_only, write_ticks
+    from tools.calibration import (
+        PUSH,
+        figures,
+        judged_by_demonstrator,
+        judged_ticks,
+        steering_only,
+        write_ticks,
+    )
     from tools.plots import plot_reliability
 
     to_stdout = args.json == "-"
@@ -184,31 +199,49 @@ def run(args: argparse.Namespace, config: Config) -> int:
     missing = [s for s in SENSOR_WORLDS if s not in by_name]
     if missing:
         raise LiraError(f"the policy set has no {' or '.join(missing)} expert")
-    runs = [(name, by_name[name], world) for name, world in SENSOR_WORLDS.items()]
-    runs += [(name, by_name[name], PAPER) for name in SENSOR_WORLDS]
-    runs.append(("novice", novice, PAPER))
+    own = [(name, by_name[name], world) for name, world in SENSOR_WORLDS.items()]
+    own.append(("novice", novice, PAPER))
+    runs = [(*r, pushed) for pushed in (False, True) for r in own]
+    runs[len(own) - 1 : len(own) - 1] = [(name, by_name[name], PAPER, False) for name in SENSOR_WORLDS]
     console.rule(f"judging on held-out layouts {', '.join(map(str, seeds))}")
     judge_started = time.monotonic()
     laps = judged(runs, seeds, config, console)
-    ticks: dict[tuple[str, str], list[Any]] = {}
-    for (label, world, _), samples in laps.items():
-        ticks.setdefault((label, world), []).extend(samples)
+    ticks: dict[tuple[str, str, bool], list[Any]] = {}
+    for (label, world, _, pushed), samples in laps.items():
+        ticks.setdefault((label, world, pushed), []).extend(samples)
     stages["judging_s"] = time.monotonic() - judge_started
     theta = float(config["learning"]["theta"])
     measured = {
         key: figures(samples, theta) | {"steering": _headline(figures(steering_only(samples), theta))}
         for key, samples in ticks.items()
     }
-    policies: dict[str, Any] = {"novice": {"world": PAPER, **measured[("novice", PAPER)]}}
+    novice_key = ("novice", PAPER)
+    policies: dict[str, Any] = {
+        "novice": {
+            "world": PAPER,
+            "laps": "undisturbed",
+            **measured[(*novice_key, False)],
+            "pushed": measured[(*novice_key, True)],
+        }
+    }
     for name, world in SENSOR_WORLDS.items():
+        demonstrated = {
+            pushed: _headline(figures(judged_by_demonstrator(ticks[(name, world, pushed)]), theta))
+            for pushed in (False, True)
+        }
         policies[name] = {
             "world": world,
-            **measured[(name, world)],
-            "paper_course": measured[(name, PAPER)],
-            "vs_demonstrator": _headline(figures(judged_by_demonstrator(ticks[(name, world)]), theta)),
+            "laps": "pushed",
+            **measured[(name, world, True)],
+            "vs_demonstrator": demonstrated[True],
+            "undisturbed": measured[(name, world, False)] | {"vs_demonstrator": demonstrated[False]},
+            "paper_course": measured[(name, PAPER, False)],
         }
     png = plot_reliability(
-        {f"{label} on {world}": samples for (label, world), samples in sorted(ticks.items())},
+        {
+            f"{label} on {world}{', pushed' if pushed else ''}": judged_ticks(samples)
+            for (label, world, pushed), samples in sorted(ticks.items())
+        },
         out / "calibration.png",
         theta,
     )
@@ -230,11 +263,13 @@ def run(args: argparse.Namespace, config: Config) -> int:
                 "policy": label,
                 "world": world,
                 "seed": seed,
+                "pushed": pushed,
                 "ticks": len(samples),
+                "push_ticks": sum(t.driver == PUSH for t in samples),
                 "reached_m": round(max((t.progress for t in samples), default=0.0), 1),
                 "user_drove_ticks": sum(t.driver.startswith("user") for t in samples),
             }
-            for (label, world, seed), samples in laps.items()
+            for (label, world, seed, pushed), samples in laps.items()
         ],
         **{k: round(v, 1) for k, v in stages.items()},
         "wall_time_s": round(time.monotonic() - started, 1),
@@ -270,28 +305,34 @@ def _why(f: dict[str, Any]) -> str:
     return "/".join(f"{f[k] / n:.2f}" for k in keys)
 
 
+def _rows(world: str, laps: str, f: dict[str, Any]) -> list[tuple[str, str, str, dict[str, Any]]]:
+    """Table rows of one set of figures: wrong against the user, steering only, the demonstrator."""
+    rows = [(world, laps, "user", f), (world, laps, "steering", f["steering"])]
+    if "vs_demonstrator" in f:
+        rows.append((world, laps, "demonstrator", f["vs_demonstrator"]))
+    return rows
+
+
 def _table(result: dict[str, Any]) -> Table:
     t = Table(title=f"calibration (theta {result['theta']}, agree_tol {result['agree_tol']})")
     t.add_column("policy")
     t.add_column("world")
+    t.add_column("laps")
     t.add_column("wrong against")
     columns = ("ticks", "wrong", "lin/ang/hit", "AUROC", "conf.|wrong", "unsure|right", "unsure|no line")
     for col in (*columns, "s p50 / p95"):
         t.add_column(col, justify="right")
     for name, entry in result["policies"].items():
         world = entry["world"].replace(PAPER, "paper")
-        rows = [(world, "user", entry), (world, "steering", entry["steering"])]
-        if "vs_demonstrator" in entry:
-            rows.append((world, "demonstrator", entry["vs_demonstrator"]))
+        other = "undisturbed" if entry["laps"] == "pushed" else "pushed"
+        rows = [*_rows(world, entry["laps"], entry), *_rows(world, other, entry[other])]
         if "paper_course" in entry:
-            rows += [
-                ("paper", "user", entry["paper_course"]),
-                ("paper", "steering", entry["paper_course"]["steering"]),
-            ]
-        for world, judge, f in rows:
+            rows += _rows("paper", "undisturbed", entry["paper_course"])
+        for world, laps, judge, f in rows:
             t.add_row(
                 name,
                 world,
+                laps,
                 judge,
                 str(f["ticks"]),
                 _fraction(f["wrong_rate"]),

@@ -8,6 +8,12 @@ states the policy gets itself into. At every tick the reference is the user's ow
 LIRA compares actions) or where keeping its action would bring the body within
 ``teacher.collision_margin`` of an obstacle within ``teacher.horizon``. A calibrated policy is
 unsure (s >= ``learning.theta``) where it is wrong and confident where it is right.
+
+A policy that drives its own world well is never wrong there, which says nothing about whether it
+knows when it would be. So a lap may be *pushed*: every ``Pushes.every`` seconds of sim time the user
+drives a seeded random command for a short seeded time (a turn to one side at a random rate, at a
+random speed up to the base's limit), then lets the policy drive on from wherever that left it. The
+push ticks are recorded (driver ``user:push``) but not judged: the policy did not choose them.
 """
 
 from __future__ import annotations
@@ -28,6 +34,8 @@ from sim.world import WorldSpec
 
 NEAR, FAR = 0.02, 3.0  # [m] the camera renderer's clipping planes (sim.physics)
 USER = "user"  # who drove a tick the scripted user held the gamepad (its reason follows, "user:safety")
+PUSH = f"{USER}:push"  # who drove a tick of a push: recorded, never judged
+PUSH_SALT = 24  # keeps a layout's pushes apart from its world's own draws of the same seed
 
 
 @dataclass(frozen=True)
@@ -48,6 +56,33 @@ class TickSample:
     wrong_vs_demonstrator: bool | None = None
     progress: float = 0.0
     distance: float = 0.0
+
+
+@dataclass(frozen=True)
+class Pushes:
+    """The user's pushes off the path in a lap: the k-th (k >= 1) starts at ``k * every`` s of sim time
+    and lasts a random time in [``shortest``, ``longest``] s; each drawn from ``seed`` and k alone, so
+    the same seed gives the same pushes however the lap went."""
+
+    seed: int
+    every: float = 8.0
+    shortest: float = 0.6
+    longest: float = 1.6
+
+    def command(self, stamp: float, limits: np.ndarray) -> Twist | None:
+        """The push's command at sim time ``stamp`` (within the base's ``limits``), None between pushes."""
+        k = int(stamp // self.every)
+        if k < 1:
+            return None
+        rng = np.random.default_rng([self.seed, PUSH_SALT, k])
+        duration = rng.uniform(self.shortest, self.longest)
+        linear, rate, side = rng.uniform(0.0, limits[0]), rng.uniform(0.0, limits[1]), rng.choice((-1.0, 1.0))
+        return Twist(float(linear), float(side * rate)) if stamp - k * self.every < duration else None
+
+
+def judged_ticks(samples: Sequence[TickSample]) -> list[TickSample]:
+    """The ticks that are judged: all but a push's."""
+    return [t for t in samples if t.driver != PUSH]
 
 
 def steering_only(samples: Sequence[TickSample]) -> list[TickSample]:
@@ -92,7 +127,11 @@ def _share(part: np.ndarray, of: np.ndarray) -> float | None:
 def figures(samples: Sequence[TickSample], theta: float, *, bins: int = 10) -> dict[str, Any]:
     """Calibration figures of a policy's ticks: AUROC of s for "wrong", the share of wrong ticks it was
     confident at, of right ticks it was unsure at, of no-line ticks it was unsure at, tick counts, and
-    reliability bins (equal-count bins of s: mean s, rate of wrong ticks, ticks)."""
+    reliability bins (equal-count bins of s: mean s, rate of wrong ticks, ticks). A push's ticks are
+    only counted (``push_ticks``), not judged."""
+    pushed = len(samples)
+    samples = judged_ticks(samples)
+    pushed -= len(samples)
     s = np.array([t.s for t in samples], dtype=np.float64)
     wrong = np.array([t.wrong for t in samples], dtype=bool)
     no_line = np.array([not t.line_in_view for t in samples], dtype=bool)
@@ -113,6 +152,7 @@ def figures(samples: Sequence[TickSample], theta: float, *, bins: int = 10) -> d
         "right_ticks": int((~wrong).sum()),
         "no_line_ticks": int(no_line.sum()),
         "user_drove_ticks": int(by_user.sum()),
+        "push_ticks": pushed,
         "s_median": float(np.median(s)) if len(s) else None,
         "s_p95": float(np.percentile(s, 95)) if len(s) else None,
         "s_max": float(s.max()) if len(s) else None,
@@ -161,16 +201,16 @@ def line_in_view(spec: WorldSpec, pose: tuple[float, float, float], camera: Any)
     return bool(inside.any())
 
 
-def write_ticks(path: Path, laps: Mapping[tuple[str, str, int], Sequence[TickSample]]) -> Path:
-    """Every judged tick as a CSV row, by (policy, world, seed), for a closer look than the figures."""
+def write_ticks(path: Path, laps: Mapping[tuple[str, str, int, bool], Sequence[TickSample]]) -> Path:
+    """Every tick as a CSV row, by (policy, world, seed, pushed lap), for a closer look than the figures."""
     names = [f.name for f in fields(TickSample)]
     path.parent.mkdir(parents=True, exist_ok=True)
     with open(path, "w", newline="") as f:
         out = csv.writer(f)
-        out.writerow(["policy", "world", "seed", "tick", *names])
-        for (policy, world, seed), samples in laps.items():
+        out.writerow(["policy", "world", "seed", "pushed", "tick", *names])
+        for (policy, world, seed, pushed), samples in laps.items():
             for i, t in enumerate(samples):
-                out.writerow([policy, world, seed, i, *(getattr(t, n) for n in names)])
+                out.writerow([policy, world, seed, pushed, i, *(getattr(t, n) for n in names)])
     return path
 
 
@@ -182,6 +222,7 @@ def judge_lap(
     progress: Callable[[float, float], None] | None = None,
     max_ticks: int | None = None,
     demonstrator: str | None = None,
+    pushes: Pushes | None = None,
 ) -> list[TickSample]:
     """``policy`` drives ``spec`` once in-process with the scripted user watching; every tick judged.
 
@@ -189,7 +230,9 @@ def judge_lap(
     holds blue its command is executed. The lap ends at the end of the course or after as many ticks
     as a lap may take (``tools.laps.tick_limit``). With ``demonstrator`` (a sensor of
     ``tools.expert_training.DEMONSTRATORS``) each tick is also judged against what that expert's
-    demonstrator would do: the LiDAR expert learnt from a reactive avoider, not from the user.
+    demonstrator would do: the LiDAR expert learnt from a reactive avoider, not from the user. With
+    ``pushes`` the user pushes the robot off its path now and then (``Pushes``); its safety takeover
+    comes first.
     """
     from sim.gamepad import TeacherGamepad
     from sim.physics import SimWorld
@@ -225,14 +268,17 @@ def judge_lap(
             if demo is not None:
                 wrong_demo = user.params.difference(action, demo.desired(truth)) > agree_tol or collision
             executed, driver = action, policy.name
+            push = pushes.command(truth.stamp, limits) if pushes is not None else None
             if pad.active:
                 executed = Twist(pad.linear * limits[0], pad.angular * limits[1])
                 driver = f"{USER}:{user.reason}"
+            elif push is not None:
+                executed, driver = push, PUSH
             in_view = line_in_view(spec, world.pose, world.camera)
             why = (linear_off, angular_off, collision)
             where = (truth.progress, truth.distance)
             samples.append(TickSample(pred.variance, wrong, driver, in_view, *why, wrong_demo, *where))
-            source = "human" if pad.active else policy.name
+            source = policy.name if driver == policy.name else "human"
             user.observe_decision(
                 truth.stamp, False, (policy.name,), (action.linear,), (action.angular,), source=source
             )
