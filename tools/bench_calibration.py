@@ -184,7 +184,7 @@ def run(args: argparse.Namespace, config: Config) -> int:
     to_stdout = args.json == "-"
     console = Console(stderr=to_stdout)
     if not console.is_terminal:
-        console.width = 150  # a log keeps the table on one line per row
+        console.width = 170  # a log keeps the table on one line per row
     started = time.monotonic()
     if args.quick:
         config = config.with_overrides(QUICK)
