@@ -201,8 +201,8 @@ def run(args: argparse.Namespace, config: Config) -> int:
         raise LiraError(f"the policy set has no {' or '.join(missing)} expert")
     own = [(name, by_name[name], world) for name, world in SENSOR_WORLDS.items()]
     own.append(("novice", novice, PAPER))
-    runs = [(*r, pushed) for pushed in (False, True) for r in own]
-    runs[len(own) - 1 : len(own) - 1] = [(name, by_name[name], PAPER, False) for name in SENSOR_WORLDS]
+    paper = [(name, by_name[name], PAPER, False) for name in SENSOR_WORLDS]
+    runs = [*((*r, False) for r in own), *paper, *((*r, True) for r in own)]  # pushed in its own world too
     console.rule(f"judging on held-out layouts {', '.join(map(str, seeds))}")
     judge_started = time.monotonic()
     laps = judged(runs, seeds, config, console)

@@ -41,10 +41,11 @@ PUSH_SALT = 24  # keeps a layout's pushes apart from its world's own draws of th
 @dataclass(frozen=True)
 class TickSample:
     """One tick of a judged lap: the policy's normalised variance, whether its action was wrong, who
-    drove (the policy's name, or ``user:<reason>``), whether the painted line was in the camera's view,
-    why it was wrong (its linear or its angular velocity off by more than the tolerance, its action
-    leading into a collision), and whether it was wrong against the demonstrator that trained it
-    (None when not judged so); where it was: along the course and off its centre line [m]."""
+    drove (the policy's name, ``user:<reason>``, or ``user:push`` for a push's ticks, never judged),
+    whether the painted line was in the camera's view, why it was wrong (its linear or its angular
+    velocity off by more than the tolerance, its action leading into a collision), and whether it was
+    wrong against the demonstrator that trained it (None when not judged so); where it was: along the
+    course and off its centre line [m]."""
 
     s: float
     wrong: bool
