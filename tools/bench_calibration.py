@@ -1,0 +1,348 @@
+"""``lira-hw bench calibration``: does each policy's confidence predict its mistakes (``tools.calibration``)?
+
+1. Policies: the experts trained by demonstration in their worlds and a novice taught on the
+   paper-course (as ``lira-hw sim`` does it, seed ``sim.seed``), or an existing set with ``--policies``.
+2. Each policy drives held-out layouts (default seeds 1000 on, never 0-9, which the experiment
+   teaches on) in-process with the scripted user watching: each expert its own training world and
+   the paper-course, the novice the paper-course. Every tick is judged against the user's command.
+   Each expert in its own world and the novice also drive each layout pushed: every 8 s the user
+   pushes the robot off its path for 0.6-1.6 s (seeded), and the ticks after are judged (an expert
+   that drives its own world well is never wrong there undisturbed). An expert's main own-world
+   figures are the pushed ones (``undisturbed`` beside them), the novice's the undisturbed ones
+   (``pushed`` beside them); the paper-course figures of the experts are undisturbed.
+3. Per policy: AUROC of s as a predictor of "wrong", the share of wrong ticks it was confident at,
+   of right ticks it was unsure at (for the camera expert also of no-line ticks it was unsure at); for
+   the novice also the share of the user's unasked interventions while teaching that came while it was
+   confident. A table, a reliability plot (PNG) and, with ``--json``, one JSON object.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.table import Table
+
+from lira_hw.config import Config
+from lira_hw.errors import LiraError
+from tools.expert_training import SENSOR_WORLDS
+
+QUICK = {"sim.length": 25.0}
+HELDOUT_BASE = 1000
+EXPERIMENT_SEEDS = 10  # lira-hw experiment teaches its novices on the paper-course seeds below this
+LAYOUTS, QUICK_LAYOUTS = 3, 2
+PAPER = "paper-course"
+TEACHING = "teaching.json"  # the teaching summary kept beside a set this bench taught
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``lira-hw bench calibration`` (``--json [FILE]`` comes from ``lira-hw bench``)."""
+    parser.add_argument("--quick", action="store_true", help="the 25 m worlds and 2 layouts: a few minutes")
+    parser.add_argument(
+        "--policies",
+        metavar="DIR",
+        help="measure this policy set (experts and a taught novice) instead of training and teaching",
+    )
+    parser.add_argument(
+        "--experts", metavar="DIR", help="take the experts of this set (no training) and teach a new novice"
+    )
+    parser.add_argument(
+        "--layouts",
+        type=int,
+        help=f"layouts per world, seeds {HELDOUT_BASE} on (default {LAYOUTS}, --quick {QUICK_LAYOUTS})",
+    )
+    parser.add_argument("--seeds", type=int, nargs="+", metavar="S", help="the held-out layout seeds")
+    parser.add_argument("--out", metavar="DIR", default="runs/calibration", help="where policies, PNG go")
+    parser.add_argument("--laps", type=int, default=8, help="teaching laps at most (default 8)")
+    parser.add_argument(
+        "--strategy", choices=("lira", "no-expert", "averaging"), help="teaching strategy (teach.strategy)"
+    )
+
+
+def held_out_seeds(args: argparse.Namespace, config: Config) -> list[int]:
+    """The layouts to judge on: ``--seeds``, or ``--layouts`` of them from 1000; never the taught seed."""
+    if args.seeds:
+        seeds = list(dict.fromkeys(args.seeds))
+    else:
+        count = args.layouts if args.layouts is not None else (QUICK_LAYOUTS if args.quick else LAYOUTS)
+        if count < 1:
+            raise LiraError(f"--layouts must be at least 1, got {count}")
+        seeds = [HELDOUT_BASE + i for i in range(count)]
+    taught = int(config["sim"]["seed"])
+    if taught in seeds:
+        raise LiraError(f"--seeds: {taught} is the layout taught on (sim.seed), not a held-out one")
+    if any(s < 0 for s in seeds):
+        raise LiraError(f"--seeds must be non-negative, got {seeds}")
+    return seeds
+
+
+def prepared_policies(
+    args: argparse.Namespace, config: Config, out: Path, console: Console
+) -> tuple[list[Any], Any, dict[str, Any] | None, dict[str, float]]:
+    """(experts, novice, teaching summary or None, seconds per stage): the set of ``--policies``; else
+    the experts of ``--experts`` or trained now, and a novice taught now."""
+    from lira_hw.learning.policy_set import load_policy_set, save_policy_set
+    from tools.sim_teaching import TeachingRecord, load_or_train_experts, teach
+
+    if args.policies and args.experts:
+        raise LiraError("--policies measures a set as it is, --experts teaches a new novice: give one")
+    if args.policies:
+        where = Path(args.policies)
+        policies = load_policy_set(where, config)
+        kept = where / TEACHING
+        teaching = json.loads(kept.read_text()) if kept.exists() else None
+        console.print(f"measuring the policy set {where} (novice of {policies.novice.size} points)")
+        return policies.experts, policies.novice, teaching, {}
+    stages: dict[str, float] = {}
+    started = time.monotonic()
+    if args.experts:
+        experts = load_policy_set(Path(args.experts), config).experts
+        console.print(f"experts loaded from {args.experts}")
+    else:
+        console.rule("experts: trained by demonstration in their worlds")
+        experts, _ = load_or_train_experts(config, out / "experts", retrain=True, say=console.print)
+        stages["training_s"] = time.monotonic() - started
+    strategy_name = args.strategy or config["teach"]["strategy"]
+    console.rule(f"novice: taught with {strategy_name} on the {PAPER} (seed {config['sim']['seed']})")
+    started = time.monotonic()
+    laps, strategy = teach(
+        config.with_overrides({"sim.world": PAPER}),
+        experts,
+        strategy_name,
+        out / "teaching",
+        laps=args.laps,
+        record=False,
+        console=console,
+    )
+    stages["teaching_s"] = time.monotonic() - started
+    teaching = TeachingRecord(laps=laps).summary(strategy_name)
+    dropped = ("laps", "files", "expert_labels_table1", "wall_time_s")  # teaching_s is the wall time
+    teaching = {k: v for k, v in teaching.items() if k not in dropped}
+    where = save_policy_set(out / "policies", experts, strategy.novice, config)
+    (where / TEACHING).write_text(json.dumps(teaching, indent=1) + "\n")
+    return experts, strategy.novice, teaching, stages
+
+
+def unasked_while_confident(teaching: dict[str, Any] | None) -> float | None:
+    """Share of the user's unasked interventions while teaching that came while the novice drove
+    (so was confident); None without a teaching summary or with no unasked intervention."""
+    over = (teaching or {}).get("unasked_over") or {}
+    total = sum(over.values())
+    return over.get("novice", 0) / total if total else None
+
+
+def judged(
+    runs: Sequence[tuple[str, Any, str, bool]], seeds: Sequence[int], config: Config, console: Console
+) -> dict[tuple[str, str, int, bool], list[Any]]:
+    """Every (label, policy, world, pushed) of ``runs`` driven on each seed (pushed with that seed's
+    pushes); the ticks by (label, world, seed, pushed). An expert in its own world is also judged
+    against its demonstrator."""
+    from sim.world import world_from_config
+    from tools.calibration import Pushes, judge_lap
+
+    laps: dict[tuple[str, str, int, bool], list[Any]] = {}
+    columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
+    with Progress(*columns, console=console) as bar:
+        overall = bar.add_task("judged laps", total=len(runs) * len(seeds))
+        for label, policy, world, pushed in runs:
+            for seed in seeds:
+                spec = world_from_config(config.with_overrides({"sim.world": world, "sim.seed": seed}))
+                how = " pushed" if pushed else ""
+                lap = bar.add_task(f"{label} on {world} {seed}{how}", total=round(spec.length))
+                laps[(label, world, seed, pushed)] = judge_lap(
+                    policy,
+                    spec,
+                    config,
+                    progress=lambda done, total, t=lap: bar.update(t, completed=round(done)),
+                    demonstrator=label if SENSOR_WORLDS.get(label) == world else None,
+                    pushes=Pushes(seed) if pushed else None,
+                )
+                bar.remove_task(lap)
+                bar.advance(overall)
+    return laps
+
+
+def run(args: argparse.Namespace, config: Config) -> int:
+    """Measure and report; 0 once measured, whatever the figures say."""
+    from tools.calibration import (
+        PUSH,
+        figures,
+        judged_by_demonstrator,
+        judged_ticks,
+        steering_only,
+        write_ticks,
+    )
+    from tools.plots import plot_reliability
+
+    to_stdout = args.json == "-"
+    console = Console(stderr=to_stdout)
+    if not console.is_terminal:
+        console.width = 170  # a log keeps the table on one line per row
+    started = time.monotonic()
+    if args.quick:
+        config = config.with_overrides(QUICK)
+    seeds = held_out_seeds(args, config)
+    taught = [s for s in seeds if s < EXPERIMENT_SEEDS]
+    if taught:
+        console.print(f"[yellow]seeds {taught}: `lira-hw experiment` teaches on seeds 0-9 (not held out)[/]")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    experts, novice, teaching, stages = prepared_policies(args, config, out, console)
+    by_name = {e.name: e for e in experts}
+    missing = [s for s in SENSOR_WORLDS if s not in by_name]
+    if missing:
+        raise LiraError(f"the policy set has no {' or '.join(missing)} expert")
+    own = [(name, by_name[name], world) for name, world in SENSOR_WORLDS.items()]
+    own.append(("novice", novice, PAPER))
+    paper = [(name, by_name[name], PAPER, False) for name in SENSOR_WORLDS]
+    runs = [*((*r, False) for r in own), *paper, *((*r, True) for r in own)]  # pushed in its own world too
+    console.rule(f"judging on held-out layouts {', '.join(map(str, seeds))}")
+    judge_started = time.monotonic()
+    laps = judged(runs, seeds, config, console)
+    ticks: dict[tuple[str, str, bool], list[Any]] = {}
+    for (label, world, _, pushed), samples in laps.items():
+        ticks.setdefault((label, world, pushed), []).extend(samples)
+    stages["judging_s"] = time.monotonic() - judge_started
+    theta = float(config["learning"]["theta"])
+    measured = {
+        key: figures(samples, theta) | {"steering": _headline(figures(steering_only(samples), theta))}
+        for key, samples in ticks.items()
+    }
+    novice_key = ("novice", PAPER)
+    policies: dict[str, Any] = {
+        "novice": {
+            "world": PAPER,
+            "laps": "undisturbed",
+            **measured[(*novice_key, False)],
+            "pushed": measured[(*novice_key, True)],
+        }
+    }
+    for name, world in SENSOR_WORLDS.items():
+        demonstrated = {
+            pushed: _headline(figures(judged_by_demonstrator(ticks[(name, world, pushed)]), theta))
+            for pushed in (False, True)
+        }
+        policies[name] = {
+            "world": world,
+            "laps": "pushed",
+            **measured[(name, world, True)],
+            "vs_demonstrator": demonstrated[True],
+            "undisturbed": measured[(name, world, False)] | {"vs_demonstrator": demonstrated[False]},
+            "paper_course": measured[(name, PAPER, False)],
+        }
+    png = plot_reliability(
+        {
+            f"{label} on {world}{', pushed' if pushed else ''}": judged_ticks(samples)
+            for (label, world, pushed), samples in sorted(ticks.items())
+        },
+        out / "calibration.png",
+        theta,
+    )
+    csv_path = write_ticks(out / "ticks.csv", laps)
+    result = {
+        "policies": policies,
+        "unasked_while_confident": unasked_while_confident(teaching),
+        "theta": theta,
+        "agree_tol": float(config["learning"]["agree_tol"]),
+        "seeds": seeds,
+        "course_length_m": config["sim"]["length"] or None,
+        "novice_points": int(novice.size),
+        "expert_points": {e.name: int(e.size) for e in experts},
+        "teaching": teaching,
+        "plot": str(png),
+        "ticks_csv": str(csv_path),
+        "laps": [
+            {
+                "policy": label,
+                "world": world,
+                "seed": seed,
+                "pushed": pushed,
+                "ticks": len(samples),
+                "push_ticks": sum(t.driver == PUSH for t in samples),
+                "reached_m": round(max((t.progress for t in samples), default=0.0), 1),
+                "user_drove_ticks": sum(t.driver.startswith("user") for t in samples),
+            }
+            for (label, world, seed, pushed), samples in laps.items()
+        ],
+        **{k: round(v, 1) for k, v in stages.items()},
+        "wall_time_s": round(time.monotonic() - started, 1),
+    }
+    console.print(_table(result))
+    console.print(f"reliability plot: {png}; every tick: {csv_path}")
+    text = json.dumps(result, indent=1) + "\n"
+    if to_stdout:
+        sys.stdout.write(text)
+    elif args.json:
+        Path(args.json).write_text(text)
+        console.print(f"JSON: {args.json}")
+    return 0
+
+
+def _headline(f: dict[str, Any]) -> dict[str, Any]:
+    """The figures that change with what counts as wrong (the breakdown of "wrong" is the user's)."""
+    keys = ("auroc", "confident_when_wrong", "unsure_when_right", "wrong_rate", "ticks", "wrong_ticks")
+    return {k: f[k] for k in (*keys, "right_ticks", "s_median", "s_p95")}
+
+
+def _fraction(value: float | None) -> str:
+    return "-" if value is None else f"{value:.2f}"
+
+
+def _why(f: dict[str, Any]) -> str:
+    """Why ticks were wrong: shares of the wrong ticks with the linear or the angular velocity off, and
+    with a collision ahead (a tick may count under several)."""
+    n = f["wrong_ticks"]
+    if "collision_ticks" not in f or not n:
+        return "-"
+    keys = ("wrong_linear_ticks", "wrong_angular_ticks", "collision_ticks")
+    return "/".join(f"{f[k] / n:.2f}" for k in keys)
+
+
+def _rows(world: str, laps: str, f: dict[str, Any]) -> list[tuple[str, str, str, dict[str, Any]]]:
+    """Table rows of one set of figures: wrong against the user, steering only, the demonstrator."""
+    rows = [(world, laps, "user", f), (world, laps, "steering", f["steering"])]
+    if "vs_demonstrator" in f:
+        rows.append((world, laps, "demonstrator", f["vs_demonstrator"]))
+    return rows
+
+
+def _table(result: dict[str, Any]) -> Table:
+    t = Table(title=f"calibration (theta {result['theta']}, agree_tol {result['agree_tol']})")
+    t.add_column("policy")
+    t.add_column("world")
+    t.add_column("laps")
+    t.add_column("wrong against")
+    columns = ("ticks", "wrong", "lin/ang/hit", "AUROC", "conf.|wrong", "unsure|right", "unsure|no line")
+    for col in (*columns, "s p50 / p95"):
+        t.add_column(col, justify="right")
+    for name, entry in result["policies"].items():
+        world = entry["world"].replace(PAPER, "paper")
+        other = "undisturbed" if entry["laps"] == "pushed" else "pushed"
+        rows = [*_rows(world, entry["laps"], entry), *_rows(world, other, entry[other])]
+        if "paper_course" in entry:
+            rows += _rows("paper", "undisturbed", entry["paper_course"])
+        for world, laps, judge, f in rows:
+            t.add_row(
+                name,
+                world,
+                laps,
+                judge,
+                str(f["ticks"]),
+                _fraction(f["wrong_rate"]),
+                _why(f),
+                _fraction(f["auroc"]),
+                _fraction(f["confident_when_wrong"]),
+                _fraction(f["unsure_when_right"]),
+                _fraction(f.get("unsure_when_no_line")) if name == "camera" else "",
+                f"{f['s_median']:.2g} / {f['s_p95']:.2g}" if f["ticks"] else "-",
+            )
+    share = _fraction(result["unasked_while_confident"])
+    t.caption = f"the user's unasked interventions while the novice was confident: {share}"
+    return t
