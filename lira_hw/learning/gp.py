@@ -57,20 +57,11 @@ class Hyperparameters:
 
 
 def fit_hyperparameters(
-    X: np.ndarray,
-    Y: np.ndarray,
-    *,
-    seed: int = 0,
-    max_points: int = 500,
-    maxiter: int = 300,
-    lengthscale_cap: float = 0.0,
+    X: np.ndarray, Y: np.ndarray, *, seed: int = 0, max_points: int = 500, maxiter: int = 300
 ) -> Hyperparameters:
     """Maximise GPflow's GPR marginal likelihood (ARD SE kernel, L-BFGS-B) over all columns of Y.
 
     At most ``max_points`` rows (a seeded random subset) enter the fit: the fit is O(N^3) per step.
-    With ``lengthscale_cap`` > 0 each lengthscale is bounded to at most that many spreads of its
-    input in X (a hard bound, as the authors' group bounds theirs): ARD cannot then switch an input
-    off, so a view that differs in any latent from every taught one stays new.
     """
     import gpflow  # heavy: only where fitting happens
     import tensorflow as tf
@@ -84,17 +75,9 @@ def fit_hyperparameters(
     tf.random.set_seed(seed)
     spread = X.std(axis=0)
     y_var = max(float(np.mean(Y**2)), 1e-4)
-    spread = np.where(spread > 1e-6, spread, 1.0)
-    start = spread * math.sqrt(X.shape[1])
-    kernel = gpflow.kernels.SquaredExponential(variance=y_var, lengthscales=start)
-    if lengthscale_cap > 0:
-        import tensorflow_probability as tfp
-
-        high = lengthscale_cap * spread
-        kernel.lengthscales = gpflow.Parameter(
-            np.minimum(start, 0.9 * high),
-            transform=tfp.bijectors.Sigmoid(low=tf.constant(1e-3 * high), high=tf.constant(high)),
-        )
+    kernel = gpflow.kernels.SquaredExponential(
+        variance=y_var, lengthscales=np.where(spread > 1e-6, spread, 1.0) * math.sqrt(X.shape[1])
+    )
     model = gpflow.models.GPR((X, Y), kernel=kernel, noise_variance=0.1 * y_var)
     gpflow.optimizers.Scipy().minimize(
         model.training_loss, model.trainable_variables, method="L-BFGS-B", options={"maxiter": maxiter}
