@@ -69,3 +69,17 @@ def test_one_tick_from_a_scan_and_a_frame(experts):
     assert d.source == "human" and d.novice_size == 1 and d.policy_names == ("novice", "lidar", "camera")
     d = strategy.decide(obs, HumanInput())
     assert d.source == "novice" and d.linear == pytest.approx(0.15, abs=0.01)
+
+
+def test_novice_taught_on_a_clear_way_is_unsure_where_only_the_lidar_sees_something_new(experts, demos):
+    """The paper's Fig. 5 B: the camera's view is one it was taught at, but an obstacle stands in the
+    LiDAR's: the novice must not carry on with what it learnt on the clear way."""
+    lidar_views, _ = demos["lidar"]
+    clear = lidar_views[np.argmax(lidar_views.min(axis=1))]  # the emptiest scan
+    busy = lidar_views[np.argmin(lidar_views.min(axis=1))]  # an obstacle close ahead
+    novice = make_novice(experts, CONFIG)
+    for frame, action in zip(demos["camera"][0][:40], demos["camera"][1][:40], strict=True):
+        novice.update({"lidar": clear, "camera": frame}, action, THETA)
+    taught = {"lidar": clear, "camera": demos["camera"][0][0]}
+    assert novice.predict(taught).confident(THETA)
+    assert not novice.predict({**taught, "lidar": busy}).confident(THETA)

@@ -154,10 +154,11 @@ def make_novice(experts: Sequence[GPPolicy], config: Mapping[str, Any]) -> GPPol
     at ``learning.novice_lengthscale_cap`` times the spread of that latent in the expert's data. ARD
     makes a latent the expert's action does not depend on nearly flat, which is right for the
     expert's prediction but wrong for the novice's confidence: the novice must notice a new
-    situation in any latent (an obstacle the camera expert never saw), or it is confident where it
-    has never been. Too short a cap (1) is as bad the other way: in 16 latents every view is new, so
-    the novice stays unsure and its mean falls to zero. The signal and noise variances are the
-    experts' means (in units of the limits).
+    situation in any latent (an obstacle the camera expert never saw, a bend after a straight), or
+    it is confident where it has never been. Chosen by ``lira-hw bench calibration`` on held-out
+    layouts: at a cap of 3 spreads the taught novice was confident at 99-100 % of its wrong ticks
+    (AUROC of s for "wrong" 0.29-0.77); at 1 spread, 20 % (AUROC 0.90). The signal and noise
+    variances are the experts' means (in units of the limits).
     """
     if not experts:
         raise ValueError("the novice needs at least one expert")
