@@ -203,18 +203,24 @@ SCHEMA: dict[str, dict[str, Key]] = {
         ),
     },
     "sim": {
-        "world": Key("paper-course", "world layout", choices=("line", "forest", "paper-course")),
+        "world": Key(
+            "paper-course",
+            "world layout",
+            choices=("line", "forest", "paper-course", "corridor", "corridor-empty"),
+        ),
         "seed": Key(0, "world layout seed", non_negative),
         "lockstep": Key(True, "step only when the tick's cmd_vel came (else follow the wall clock)"),
         "step_timeout": Key(1.0, "in lockstep, step anyway after this long without cmd_vel [s]", positive),
         "gui": Key(False, "show the PyBullet window"),
         "odom_noise": Key(0.0, "relative noise on wheel odometry", non_negative),
         "length": Key(
-            0.0, "course length [m]; 0: the world's own (line 60, forest 40, paper-course 120)", non_negative
+            0.0,
+            "course length [m]; 0: the world's own (line 60, forest 40, paper-course 120, corridor 24)",
+            non_negative,
         ),
         "obstacles": Key(
             -1,
-            "obstacle count; -1: the world's own density (paper-course 21 per 120 m)",
+            "obstacle count; -1: the world's own (paper-course 21 per 120 m, corridor 3)",
             lambda v: None if v >= -1 else "must be >= -1",
         ),
         "obstacle_size": Key(0.3, "nominal obstacle width [m]; each varies by +-20% with the seed", positive),

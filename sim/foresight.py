@@ -1,8 +1,9 @@
 """Where the robot will be if it keeps its command, and how close that takes it to an obstacle.
 
 What a person watching the robot judges at a glance: the body (a rectangle) swept along the arc of
-the current command for a short horizon, against the obstacles of the world (boxes and cylinders).
-Pure geometry on the world's spec, so it needs no physics engine and does not move the robot.
+the current command for a short horizon, against the obstacles of the world (boxes and cylinders)
+and its walls. Pure geometry on the world's spec, so it needs no physics engine and does not move
+the robot.
 """
 
 from __future__ import annotations
@@ -42,16 +43,16 @@ def _box_distance(points: np.ndarray, cx: float, cy: float, yaw: float, hl: floa
 
 
 class Foresight:
-    """Predicted gaps between the robot's body and the obstacles of ``spec``."""
+    """Predicted gaps between the robot's body and the obstacles and walls of ``spec``."""
 
     def __init__(self, spec: WorldSpec, robot: RobotSpec) -> None:
         self.spec, self.robot = spec, robot
         self._outline = _outline(robot)
 
     def gap(self, x: float, y: float, yaw: float) -> float:
-        """Smallest gap between the body at this pose and any obstacle [m] (negative: overlapping)."""
+        """Smallest gap between the body at this pose and any obstacle or wall [m] (negative: overlapping)."""
         reach = math.hypot(self.robot.length, self.robot.width) / 2
-        near = [o for o in self.spec.obstacles if math.hypot(o.x - x, o.y - y) < o.radius + reach + 1.0]
+        near = [o for o in self.spec.solids if math.hypot(o.x - x, o.y - y) < o.radius + reach + 1.0]
         if not near:
             return math.inf
         c, s = math.cos(yaw), math.sin(yaw)

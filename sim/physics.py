@@ -1,9 +1,9 @@
 """The PyBullet world: a ROSbot-sized kinematic body, a 2D LiDAR, a floor camera, odometry, ground truth.
 
-The body is moved exactly (unicycle) each substep and checked against the obstacles with
-``getClosestPoints``; a move that would overlap an obstacle is refused and counted as a collision, so
-the robot stops at the obstacle like a real one does. The world is deliberately small in bodies: the
-floor, the painted line and the obstacles are one mesh or compound shape each, which keeps a control
+The body is moved exactly (unicycle) each substep and checked against the obstacles and walls with
+``getClosestPoints``; a move that would overlap one is refused and counted as a collision, so the
+robot stops at it like a real one does. The world is deliberately small in bodies: the floor, the
+painted line, the obstacles and the walls are one mesh or compound shape each, which keeps a control
 tick (130 rays, one 32x32 TinyRenderer image, the substeps) at a couple of milliseconds.
 """
 
@@ -26,9 +26,8 @@ from lira_hw.config import Config
 from lira_hw.errors import DeviceError, DriverNotAvailable
 from lira_hw.geometry import unicycle, wrap_angle
 from lira_hw.interfaces import Frame, Odometry, Scan, Twist
-from sim.world import Obstacle, WorldSpec, world_from_config
+from sim.world import WALL_SHADE, Obstacle, WorldSpec, world_from_config
 
-FLOOR_GRAY = 0.85  # the light floor; the line and the obstacles are black
 ROBOT_RGBA, QUERY_RGBA = [0.8, 0.15, 0.1, 1.0], [0.1, 0.3, 0.9, 1.0]
 HIDDEN_RGBA = [0.0, 0.0, 0.0, 0.0]  # TinyRenderer skips a fully transparent shape
 FINISH = 0.3  # [m] the course is done when the robot is this close to the end of the line
@@ -76,7 +75,7 @@ class GroundTruth:
     """What only the simulator knows: the true pose, where it is on the course, and collisions.
 
     ``distance`` is signed (left of the centre line positive), ``clearance`` is the gap between the
-    body and the nearest obstacle (inf without obstacles), ``collision`` says the last control period
+    body and the nearest obstacle or wall (inf without any), ``collision`` says the last control period
     hit something and ``collisions`` counts contact episodes since the start.
     """
 
@@ -209,18 +208,14 @@ class SimWorld:
         pts = np.array(spec.centre)
         lo, hi = pts.min(0) - 15.0, pts.max(0) + 15.0
         floor = [[lo[0], lo[1], 0.0], [hi[0], lo[1], 0.0], [hi[0], hi[1], 0.0], [lo[0], hi[1], 0.0]]
-        self._visual_body(floor, [0, 1, 2, 0, 2, 3], [FLOOR_GRAY, FLOOR_GRAY, FLOOR_GRAY, 1.0])
+        self._visual_body(floor, [0, 1, 2, 0, 2, 3], _grey(spec.floor_shade))
         if spec.painted:
-            self._visual_body(*ribbon(spec, z=0.001), [0.0, 0.0, 0.0, 1.0])
-        self._obstacles = -1
-        if spec.obstacles:
-            verts, idx = prisms(spec.obstacles)
-            visual = p.createVisualShape(
-                p.GEOM_MESH, vertices=verts, indices=idx, rgbaColor=[0, 0, 0, 1], physicsClientId=cid
-            )
-            self._obstacles = p.createMultiBody(
-                0, obstacle_shapes(p, cid, spec.obstacles), visual, physicsClientId=cid
-            )
+            self._visual_body(*ribbon(spec, z=0.001), _grey(spec.line_shade))
+        self._solids = [  # the bodies the robot can hit: the obstacles, the walls
+            self._solid_body(group, shade)
+            for group, shade in ((spec.obstacles, spec.obstacle_shade), (spec.walls, WALL_SHADE))
+            if group
+        ]
         r = self.robot
         half = [r.length / 2, r.width / 2, (r.height - 0.02) / 2]
         self._body_z = 0.02 + half[2]
@@ -231,6 +226,15 @@ class SimWorld:
         lid = self.lidar
         self._beam_angles = np.linspace(-lid.fov / 2, lid.fov / 2, lid.beams)
         self._proj = p.computeProjectionMatrixFOV(self.camera.fov_deg, 1.0, 0.02, 3.0, physicsClientId=cid)
+
+    def _solid_body(self, solids: tuple[Obstacle, ...], shade: float) -> int:
+        """One body of obstacles (or walls): a mesh to see, a compound shape to hit."""
+        p, cid = self._p, self._cid
+        verts, idx = prisms(solids)
+        visual = p.createVisualShape(
+            p.GEOM_MESH, vertices=verts, indices=idx, rgbaColor=_grey(shade), physicsClientId=cid
+        )
+        return p.createMultiBody(0, obstacle_shapes(p, cid, solids), visual, physicsClientId=cid)
 
     def _visual_body(self, verts: list, idx: list, rgba: list[float]) -> int:
         p, cid = self._p, self._cid
@@ -290,7 +294,7 @@ class SimWorld:
         old = self._x, self._y, self._yaw
         self._x, self._y, self._yaw = unicycle(*old, v, w, dt)
         self._place_robot()
-        if self._obstacles >= 0 and self._touching():
+        if self._touching():
             self._x, self._y, self._yaw = old
             self._place_robot()
             self._collided = True
@@ -301,8 +305,11 @@ class SimWorld:
             self._in_contact = False
 
     def _touching(self) -> bool:
-        pts = self._p.getClosestPoints(self._robot, self._obstacles, 0.0, physicsClientId=self._cid)
-        return any(pt[8] <= 0.0 for pt in pts)
+        return any(
+            pt[8] <= 0.0
+            for body in self._solids
+            for pt in self._p.getClosestPoints(self._robot, body, 0.0, physicsClientId=self._cid)
+        )
 
     def _integrate_odometry(self, v: float, w: float, dt: float) -> None:
         if self.odom_noise > 0.0:
@@ -354,7 +361,8 @@ class SimWorld:
 
     @_serialised
     def image(self) -> Frame:
-        """The floor camera's mono8 image of the current state: dark on the line and obstacles."""
+        """The floor camera's mono8 image of the current state: floor, line, obstacles and walls in
+        their world's shades."""
         if "image" not in self._cache:
             p, cam = self._p, self.camera
             c, s = math.cos(self._yaw), math.sin(self._yaw)
@@ -406,11 +414,13 @@ class SimWorld:
 
     @_serialised
     def clearance(self) -> float:
-        """Gap between the body and the nearest obstacle [m] (inf without obstacles within 3 m)."""
-        if self._obstacles < 0:
-            return math.inf
-        pts = self._p.getClosestPoints(self._robot, self._obstacles, 3.0, physicsClientId=self._cid)
-        return max(0.0, min((pt[8] for pt in pts), default=math.inf))
+        """Gap between the body and the nearest obstacle or wall [m] (inf with none within 3 m)."""
+        gaps = [
+            pt[8]
+            for body in self._solids
+            for pt in self._p.getClosestPoints(self._robot, body, 3.0, physicsClientId=self._cid)
+        ]
+        return max(0.0, min(gaps, default=math.inf))
 
     @_serialised
     def ground_truth(self) -> GroundTruth:
@@ -470,6 +480,11 @@ class SimWorld:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def _grey(shade: float) -> list[float]:
+    """An opaque grey of ``shade`` (0 black, 1 white) as PyBullet's RGBA."""
+    return [shade, shade, shade, 1.0]
 
 
 # PyBullet keeps a reference to every list and number it is handed as mesh or shape data and never

@@ -4,6 +4,17 @@
 - ``forest``: obstacles scattered on open floor along an unpainted straight route (the LiDAR expert's).
 - ``paper-course``: the paper's test, a 120 m black line with 21 black obstacles standing on it, so the
   floor camera cannot tell an obstacle from the line while the LiDAR (26 cm up) sees only obstacles.
+- ``corridor``: the paper's real-world test (Sect. IV-B): a 24 m corridor, 2 m wide between grey walls,
+  a white line along its middle on a dark floor, three white obstacles standing on the line (the
+  camera can hardly tell them from it). Two bends of 45-90 degrees each (radius 1.5 m at the line,
+  0.5 m at the inner wall), one between each pair of obstacles, the corridor's heading within 90
+  degrees of +x so it never folds back; obstacles only on the straights, >= 1 m from a bend, so that
+  passing one and taking a bend are separate tasks. 24 m holds three obstacles at the paper-course's
+  density (one per 5.7 m) with a lead-in and a run-out; the walls are 1 m from the line, beyond the
+  0.75 m at which a lap has left the course, so a novice that stays on the course never touches them,
+  while the LiDAR sees them all the way (something its expert, trained in the forest, never saw).
+- ``corridor-empty``: the same corridor (same seed: same bends and walls) without obstacles: where
+  the camera expert learns to follow the white line.
 
 Same name, seed and parameters give the same world; the generator keeps curves wide (radius >= 2 m) and
 the heading within 60 degrees of the course's direction, so the course never comes back near itself.
@@ -11,6 +22,7 @@ the heading within 60 degrees of the course's direction, so the course never com
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass
 from functools import cached_property
@@ -27,7 +39,8 @@ STEP = 0.1  # [m] spacing of the centre line's points
 
 @dataclass(frozen=True)
 class Obstacle:
-    """A black obstacle standing on the floor: a box (``length`` along ``yaw``) or a cylinder."""
+    """An obstacle standing on the floor (or a piece of wall): a box (``length`` along ``yaw``) or a
+    cylinder."""
 
     x: float
     y: float
@@ -45,18 +58,31 @@ class Obstacle:
 
 @dataclass(frozen=True)
 class WorldDefaults:
-    """A world kind's own length, obstacle count and whether its centre line is painted."""
+    """A world kind's own length, obstacle count, whether its centre line is painted, its grey levels
+    (0 black, 1 white: what the camera sees) and, for a corridor, the width between its walls [m]."""
 
     length: float
     obstacles: int
     painted: bool
+    floor: float = 0.85
+    paint: float = 0.0
+    solid: float = 0.0
+    corridor: float = 0.0
+    fixed_count: bool = False  # the obstacle count stays as it is for any length (else: the density)
 
 
+CORRIDOR = {"length": 24.0, "painted": True, "floor": 0.3, "paint": 1.0, "solid": 0.95, "corridor": 2.0}
 WORLDS: dict[str, WorldDefaults] = {
     "line": WorldDefaults(length=60.0, obstacles=0, painted=True),
     "forest": WorldDefaults(length=40.0, obstacles=30, painted=False),
     "paper-course": WorldDefaults(length=120.0, obstacles=21, painted=True),
+    "corridor": WorldDefaults(obstacles=3, fixed_count=True, **CORRIDOR),
+    "corridor-empty": WorldDefaults(obstacles=0, fixed_count=True, **CORRIDOR),
 }
+WALL_SHADE = 0.6  # the corridor's walls: between the dark floor and the white line and obstacles
+WALL_THICKNESS, WALL_HEIGHT = 0.1, 1.0  # [m]
+CORRIDOR_SLOTS = 3  # the corridor's bends lie between the slots of its three obstacles
+BEND_RADIUS = 1.5  # [m] at the centre line
 
 
 @dataclass(frozen=True)
@@ -69,6 +95,16 @@ class WorldSpec:
     obstacles: tuple[Obstacle, ...] = ()
     painted: bool = True
     line_width: float = 0.08
+    walls: tuple[Obstacle, ...] = ()
+    corridor_width: float = 0.0  # [m] between the walls' inner faces (0: no walls)
+    floor_shade: float = 0.85
+    line_shade: float = 0.0
+    obstacle_shade: float = 0.0
+
+    @property
+    def solids(self) -> tuple[Obstacle, ...]:
+        """Everything the robot can hit and the LiDAR sees: the obstacles and the walls."""
+        return self.obstacles + self.walls
 
     @cached_property
     def line(self) -> Polyline:
@@ -104,11 +140,16 @@ def make_world(
     if length < 6.0:
         raise ConfigError("sim.length", f"a course needs at least 6 m, got {length}")
     if obstacles is None:
-        obstacles = round(kind.obstacles * length / kind.length)
+        obstacles = kind.obstacles if kind.fixed_count else round(kind.obstacles * length / kind.length)
     rng = np.random.default_rng([seed, _NAME_SALT[name]])
+    walls: list[Obstacle] = []
     if name == "forest":
         centre = np.stack([np.arange(0.0, length + 1e-9, STEP), np.zeros(int(length / STEP + 1e-9) + 1)], 1)
         placed = _forest(rng, Polyline(centre), obstacles, obstacle_size)
+    elif kind.corridor:
+        centre = corridor_line(rng, length)
+        placed = _on_line(rng, Polyline(centre), obstacles, obstacle_size, jitter=0.1)
+        walls = corridor_walls(Polyline(centre), kind.corridor)
     else:
         centre = winding_line(rng, length)
         placed = _on_line(rng, Polyline(centre), obstacles, obstacle_size)
@@ -119,6 +160,11 @@ def make_world(
         obstacles=tuple(placed),
         painted=kind.painted,
         line_width=float(line_width),
+        walls=tuple(walls),
+        corridor_width=kind.corridor,
+        floor_shade=kind.floor,
+        line_shade=kind.paint,
+        obstacle_shade=kind.solid,
     )
 
 
@@ -135,7 +181,7 @@ def world_from_config(config: Config) -> WorldSpec:
     )
 
 
-_NAME_SALT = {"line": 1, "forest": 2, "paper-course": 3}
+_NAME_SALT = {"line": 1, "forest": 2, "paper-course": 3, "corridor": 4, "corridor-empty": 4}
 
 
 def winding_line(
@@ -174,21 +220,72 @@ def winding_line(
     return np.vstack([[0.0, 0.0], np.cumsum(steps_xy, axis=0)])
 
 
+def corridor_line(rng: np.random.Generator, length: float) -> np.ndarray:
+    """Points every ``STEP`` m of the corridor's centre line, shape (N, 2): straights joined by two
+    bends of 45-90 degrees (radius ``BEND_RADIUS``), each centred between two obstacle slots.
+
+    The slots are those of ``_on_line`` for ``CORRIDOR_SLOTS`` obstacles, so the corridor and the
+    corridor without obstacles of one seed have the same bends. The second bend turns back when the
+    same way would take the heading beyond 90 degrees of +x.
+    """
+    n = round(length / STEP)
+    first, last = _ON_LINE_SPAN[0], length - _ON_LINE_SPAN[1]
+    spacing = (last - first) / CORRIDOR_SLOTS
+    curvature, heading = np.zeros(n), 0.0
+    for k in range(1, CORRIDOR_SLOTS):
+        turn = math.copysign(rng.uniform(math.radians(45.0), math.radians(90.0)), rng.uniform(-1.0, 1.0))
+        if abs(heading + turn) > math.radians(90.0) + 1e-9:
+            turn = -turn
+        steps = round(BEND_RADIUS * abs(turn) / STEP)
+        mid = round((first + k * spacing) / STEP)
+        curvature[max(0, mid - steps // 2) : mid - steps // 2 + steps] = math.copysign(
+            1.0 / BEND_RADIUS, turn
+        )
+        heading += turn
+    headings = np.concatenate([[0.0], np.cumsum(curvature * STEP)])
+    mid_h = (headings[:-1] + headings[1:]) / 2
+    steps_xy = np.stack([np.cos(mid_h), np.sin(mid_h)], 1) * STEP
+    return np.vstack([[0.0, 0.0], np.cumsum(steps_xy, axis=0)])
+
+
+def corridor_walls(line: Polyline, width: float, tolerance: float = 0.01) -> list[Obstacle]:
+    """The corridor's two walls as thin boxes whose inner faces run ``width / 2`` either side of the
+    line: one box per straight, short ones round a bend (within ``tolerance`` of the true curve)."""
+    walls = []
+    for side in (1.0, -1.0):
+        offset = width / 2 + WALL_THICKNESS / 2
+        edge = Polyline(line.points + side * offset * line.normals())
+        pts = edge.points[edge.simplified(tolerance)]
+        for (x0, y0), (x1, y1) in itertools.pairwise(pts):
+            length = math.hypot(x1 - x0, y1 - y0) + WALL_THICKNESS  # overlapping: no gap at a joint
+            yaw = math.atan2(y1 - y0, x1 - x0)
+            walls.append(
+                Obstacle((x0 + x1) / 2, (y0 + y1) / 2, "box", length, WALL_THICKNESS, WALL_HEIGHT, yaw)
+            )
+    return walls
+
+
 def _jittered(rng: np.random.Generator, size: float) -> float:
     return float(size * rng.uniform(0.8, 1.2))
 
 
-def _on_line(rng: np.random.Generator, line: Polyline, count: int, size: float) -> list[Obstacle]:
-    """``count`` boxes centred on the line, evenly spread with jitter, clear of the start and the end."""
+_ON_LINE_SPAN = (4.5, 2.5)  # [m] kept free of obstacles at the start and at the end of a course
+
+
+def _on_line(
+    rng: np.random.Generator, line: Polyline, count: int, size: float, *, jitter: float = 0.2
+) -> list[Obstacle]:
+    """``count`` boxes centred on the line, evenly spread with jitter (a fraction of their spacing),
+    clear of the start and the end."""
     if count <= 0:
         return []
-    first, last = 4.5, line.length - 2.5
+    first, last = _ON_LINE_SPAN[0], line.length - _ON_LINE_SPAN[1]
     spacing = (last - first) / count
     if spacing < 2.0:
         raise ConfigError("sim.obstacles", f"{count} obstacles do not fit on a {line.length:.0f} m course")
     out = []
     for k in range(count):
-        s = first + (k + 0.5) * spacing + rng.uniform(-0.2, 0.2) * spacing
+        s = first + (k + 0.5) * spacing + rng.uniform(-jitter, jitter) * spacing
         (x, y), yaw = line.points_at(s), float(line.heading_at(s))
         out.append(Obstacle(float(x), float(y), "box", _jittered(rng, size), _jittered(rng, size), 0.5, yaw))
     return out

@@ -193,3 +193,31 @@ def test_sim_backend_opens_every_device_kind():
             assert device.kind == kind
             if kind != "base":
                 assert device.read() is not None
+
+
+def test_camera_sees_the_white_line_in_the_empty_corridor_and_the_lidar_its_walls():
+    spec = make_world("corridor-empty", 0)
+    with SimWorld(spec) as world, SimCamera(world) as camera:
+        on_line = camera.read().image
+        scan = world.scan()
+        world.set_pose(1.5, 0.15, 0.0)  # 0.15 m left of the line, heading along it
+        aside = camera.read().image
+    near, floor = on_line[16:, 14:18], on_line[16:, :6]
+    assert near.min() > 200 and floor.max() < 120  # a white line in the middle, dark floor beside it
+    assert (on_line[:, 12:20] > 200).any(axis=1).all()  # ... through every row
+    bright = np.nonzero(aside[16:] > 200)[1]
+    assert bright.size and bright.min() > 16  # the line now on the right of the view
+    # the walls 1 m either side: the outermost beams (65 degrees off ahead) hit them at 1/sin(65)
+    assert scan.ranges[0] == pytest.approx(1.0 / math.sin(math.radians(65.0)), abs=0.02)
+    assert scan.ranges[-1] == pytest.approx(1.0 / math.sin(math.radians(65.0)), abs=0.02)
+
+
+def test_driving_into_a_corridor_wall_is_a_collision():
+    with SimWorld(make_world("corridor-empty", 0)) as world:
+        world.set_pose(1.5, 0.0, math.pi / 2)  # facing the left wall, 1 m away
+        world.command = Twist(0.2, 0.0)
+        for _ in range(30):
+            world.step()
+        truth = world.ground_truth()
+    assert truth.collisions == 1 and truth.clearance < 0.01
+    assert truth.y == pytest.approx(1.0 - world.robot.length / 2, abs=0.01)

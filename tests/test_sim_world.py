@@ -96,3 +96,60 @@ def test_polyline_distance_progress_and_tangent():
     assert u.project(1.0, 0.6, near=1.0, window=1.0).distance == pytest.approx(0.6)
     idx = line.simplified(1e-9)
     assert list(idx) == [0, 1, 2]
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_corridor_has_walls_both_sides_and_three_obstacles_on_its_white_line(seed):
+    world = make_world("corridor", seed)
+    assert world.length == pytest.approx(24.0, abs=0.01)
+    assert world.painted and world.line_shade == 1.0 and world.floor_shade < 0.5  # white on dark
+    assert world.obstacle_shade > 0.9  # white, as the line: the camera can hardly tell them apart
+    assert len(world.obstacles) == 3
+    for o in world.obstacles:
+        assert abs(world.line.project(o.x, o.y).distance) < 1e-6  # standing on the line
+        assert o.height > 0.26  # the LiDAR plane cuts every obstacle
+    # the walls' inner faces run 1 m either side of the line, along its whole length
+    sides = {1: 0, -1: 0}
+    for w in world.walls:
+        d = world.line.project(w.x, w.y).distance
+        sides[int(math.copysign(1, d))] += w.length
+        assert w.height > 0.26
+    for along in sides.values():
+        assert along >= 0.9 * world.length
+    probe = world.line.points[:: int(1.0 / STEP)]
+    normals = world.line.normals()[:: int(1.0 / STEP)]
+    for p, n in zip(probe, normals, strict=True):
+        for side in (1, -1):
+            inside, beyond = p + side * 0.95 * n, p + side * 1.05 * n
+            assert not _in_any_wall(world.walls, *inside)
+            assert _in_any_wall(world.walls, *beyond)
+
+
+def test_corridor_bends_and_never_folds_back():
+    for seed in range(6):
+        pts = make_world("corridor", seed).line.points
+        heading = np.unwrap(np.arctan2(np.diff(pts[:, 1]), np.diff(pts[:, 0])))
+        assert np.abs(heading).max() <= math.radians(90.0) + 0.02
+        curvature = np.abs(np.diff(heading)) / STEP
+        assert curvature.max() <= 1 / 1.5 + 1e-6
+        bends = np.diff((curvature > 0.1).astype(int)) == 1
+        assert bends.sum() == 2
+
+
+def test_corridor_layouts_repeat_for_a_seed_differ_by_seed_and_the_empty_one_has_no_obstacles():
+    a, b, c = make_world("corridor", 7), make_world("corridor", 7), make_world("corridor", 8)
+    assert a == b
+    assert a.centre != c.centre and a.obstacles != c.obstacles
+    empty = make_world("corridor-empty", 7)
+    assert empty.obstacles == () and empty.centre == a.centre and empty.walls == a.walls
+    assert len(make_world("corridor", 0, length=30).obstacles) == 3  # three for any length
+
+
+def _in_any_wall(walls, x: float, y: float) -> bool:
+    """True when (x, y) lies inside one of the wall boxes."""
+    for w in walls:
+        c, s = math.cos(w.yaw), math.sin(w.yaw)
+        fx, fy = c * (x - w.x) + s * (y - w.y), -s * (x - w.x) + c * (y - w.y)
+        if abs(fx) <= w.length / 2 and abs(fy) <= w.width / 2:
+            return True
+    return False

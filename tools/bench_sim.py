@@ -153,7 +153,7 @@ def _table(result: dict[str, Any]) -> None:
 
 
 def plot_course(spec: WorldSpec, path: list[tuple[float, float]], out: str, title: str) -> None:
-    """A PNG of the world from above: centre line, obstacles and the driven path."""
+    """A PNG of the world from above: centre line, obstacles, walls and the driven path."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -164,6 +164,9 @@ def plot_course(spec: WorldSpec, path: list[tuple[float, float]], out: str, titl
     ax.plot(line[:, 0], line[:, 1], "k-" if spec.painted else "k:", lw=2, label="centre line")
     for o in spec.obstacles:
         ax.add_patch(plt.Circle((o.x, o.y), o.radius, color="tab:red"))
+    for w in spec.walls:
+        c, s = np.cos(w.yaw) * w.length / 2, np.sin(w.yaw) * w.length / 2
+        ax.plot([w.x - c, w.x + c], [w.y - s, w.y + s], color="0.4", lw=2)
     if path:
         xy = np.array(path)
         ax.plot(xy[:, 0], xy[:, 1], "-", color="tab:blue", lw=1, label="driven")

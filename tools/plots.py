@@ -27,22 +27,28 @@ def _pyplot() -> Any:
     return plt
 
 
-def _obstacle_patch(o: Any) -> Any:
-    """An obstacle's footprint to scale: a rotated rectangle, or a circle for a cylinder."""
+def _obstacle_patch(o: Any, shade: float = 0.0) -> Any:
+    """An obstacle's footprint to scale, in its grey (outlined in black): a rotated rectangle, or a
+    circle for a cylinder."""
     plt = _pyplot()
+    style = {"facecolor": str(shade), "edgecolor": "black", "lw": 0.8, "zorder": 2}
     if o.shape == "cylinder":
-        return plt.Circle((o.x, o.y), o.width / 2, color="black", zorder=2)
+        return plt.Circle((o.x, o.y), o.width / 2, **style)
     c, s = np.cos(o.yaw), np.sin(o.yaw)
     corner = (o.x - c * o.length / 2 + s * o.width / 2, o.y - s * o.length / 2 - c * o.width / 2)
-    return plt.Rectangle(corner, o.length, o.width, angle=float(np.degrees(o.yaw)), color="black", zorder=2)
+    return plt.Rectangle(corner, o.length, o.width, angle=float(np.degrees(o.yaw)), **style)
 
 
 def _course(ax: Any, spec: Any) -> None:
-    """The centre line and the obstacles of a world spec, to scale."""
+    """The centre line, the obstacles and the walls of a world spec, to scale."""
+    from sim.world import WALL_SHADE
+
     centre = np.array(spec.centre)
     ax.plot(centre[:, 0], centre[:, 1], color="#cccccc", lw=1.5, zorder=1, label="centre line")
     for o in spec.obstacles:
-        ax.add_patch(_obstacle_patch(o))
+        ax.add_patch(_obstacle_patch(o, spec.obstacle_shade))
+    for o in spec.walls:
+        ax.add_patch(_obstacle_patch(o, WALL_SHADE))
     ax.set_aspect("equal")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
@@ -109,7 +115,8 @@ def plot_offsets(
     spec: Any, laps: Mapping[str, Any], path: Path, *, limit: float | None = None, title: str = ""
 ) -> Path:
     """One panel per named lap: the signed distance to the centre line against the distance along the
-    course, each tick coloured by who drove, every obstacle a band where it stands (to scale)."""
+    course, each tick coloured by who drove, every obstacle a band where it stands (to scale), and a
+    corridor's walls as grey bands at their offset."""
     from sim.planner import line_footprint
 
     plt = _pyplot()
@@ -118,8 +125,18 @@ def plot_offsets(
         for o in spec.obstacles:
             s_o, d_o, half_s, half_d = line_footprint(spec, o)
             ax.add_patch(
-                plt.Rectangle((s_o - half_s, d_o - half_d), 2 * half_s, 2 * half_d, color="black", alpha=0.8)
+                plt.Rectangle(
+                    (s_o - half_s, d_o - half_d),
+                    2 * half_s,
+                    2 * half_d,
+                    facecolor=str(spec.obstacle_shade),
+                    edgecolor="black",
+                    alpha=0.8,
+                )
             )
+        if spec.corridor_width:  # the walls, at their offset
+            for sign in (-1, 1):
+                ax.axhspan(sign * spec.corridor_width / 2, sign * 1.2, color="0.6", zorder=1)
         ax.axhline(0.0, color="#cccccc", lw=1, zorder=1)
         if limit is not None:
             for sign in (-1, 1):
@@ -128,7 +145,7 @@ def plot_offsets(
         d = np.array([t.distance for t in lap.ticks])
         _by_source(ax, s, d, [t.source for t in lap.ticks], size=3)
         ax.set_ylabel("offset [m]")
-        ax.set_ylim(-1.0, 1.0)
+        ax.set_ylim(-1.2 if spec.walls else -1.0, 1.2 if spec.walls else 1.0)
         ax.set_title(_lap_title(name, lap), fontsize=10)
         ax.legend(loc="upper right", fontsize=7, markerscale=3, ncol=6)
     axes[-1, 0].set_xlabel("distance along the course [m]")
