@@ -84,6 +84,22 @@ WALL_THICKNESS, WALL_HEIGHT = 0.1, 1.0  # [m]
 CORRIDOR_SLOTS = 3  # the corridor's bends lie between the slots of its three obstacles
 BEND_RADIUS = 1.5  # [m] at the centre line
 
+# The world each expert trains in, for each world a novice is taught in: on the paper-course the
+# LiDAR's forest and the camera's black line (Sect. IV-A); in the corridor the same open forest for
+# the LiDAR (the paper's "open space with obstacles") and the corridor without obstacles for the camera
+# (Sect. IV-B). The forest's obstacles stand on open floor with no walls, so the corridor's walls are
+# something the LiDAR expert never saw.
+SENSOR_WORLDS = {
+    "paper-course": {"lidar": "forest", "camera": "line"},
+    "corridor": {"lidar": "forest", "camera": "corridor-empty"},
+}
+SENSORS = ("lidar", "camera")  # the experts, one per sensor
+
+
+def training_world(sensor: str, world: str) -> str:
+    """The world ``sensor``'s expert trains in: its own for a teaching world, else ``world`` itself."""
+    return SENSOR_WORLDS[world][sensor] if world in SENSOR_WORLDS else world
+
 
 @dataclass(frozen=True)
 class WorldSpec:

@@ -12,7 +12,7 @@ import json
 
 from lira_hw import cli
 from lira_hw import config as config_mod
-from tools import experiment
+from tools import experiment, reports
 from tools.laps import Lap, TickRecord
 
 
@@ -46,7 +46,7 @@ def test_experiment_writes_the_tables_and_resumes_without_recomputing(bus_config
     first = capsys.readouterr().out
     assert "computing 2" in first
 
-    runs = {p.stem: json.loads(p.read_text()) for p in (out / "runs").glob("*.json")}
+    runs = {p.stem: json.loads(p.read_text()) for p in (out / "runs").glob("*/*-seed*.json")}
     assert set(runs) == {"no-expert-seed0", "lira-seed0"}
     assert rc == 0  # results written: whether every novice learnt is a result, not a failure
     for r in runs.values():
@@ -54,7 +54,7 @@ def test_experiment_writes_the_tables_and_resumes_without_recomputing(bus_config
         assert r["teaching_laps"] >= 1
         assert r["final_lap"]["ticks"] and not r["final_lap"]["teaching"]
         assert [h["seed"] for h in r["heldout"]] == [experiment.HELDOUT_BASE]
-        assert (out / "runs" / f"{r['strategy']}-seed0" / "policies" / "manifest.json").exists()
+        assert (out / "runs" / r["key"] / f"{r['strategy']}-seed0" / "policies" / "manifest.json").exists()
     # No Expert learns from the human alone; LIRA takes labels from the experts too.
     assert runs["no-expert-seed0"]["labels_human"] > 0
     assert runs["no-expert-seed0"]["labels_expert"] == 0
@@ -75,7 +75,7 @@ def test_experiment_writes_the_tables_and_resumes_without_recomputing(bus_config
         # who drove when it stepped in unasked: one source for each safety or stall intervention
         unasked = r["interventions"]["safety"] + r["interventions"]["stall"]
         assert sum(r["unasked_over"].values()) == unasked
-        assert f"| {experiment.PAPER_NAMES[r['strategy']]} | {unasked} |" in md
+        assert f"| {reports.PAPER_NAMES[r['strategy']]} | {unasked} |" in md
     assert "Who stepped in, and why" in md and "Lockstep periods stepped without" in md
     for lap in (lap for r in runs.values() for lap in r["laps"]):  # driving is a part of the lap's wall time
         assert 0 < lap["driving_time_s"] <= lap["wall_time_s"]
@@ -96,10 +96,10 @@ def test_experiment_writes_the_tables_and_resumes_without_recomputing(bus_config
     ]
     teach = {r["strategy"]: r for r in rows if r["kind"] == "teach"}
     assert int(teach["no-expert"]["labels_human"]) == runs["no-expert-seed0"]["labels_human"]
-    for png in ("human_labels.png", "offsets.png", "trajectories.png"):
+    for png in ("human_labels.png", "effort.png", "offsets.png", "trajectories.png"):
         assert (out / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
-    kept = {p: p.stat().st_mtime_ns for p in [*(out / "runs").glob("*.json"), out / "experts.json"]}
+    kept = {p: p.stat().st_mtime_ns for p in [*(out / "runs").glob("*/*-seed*.json"), out / "experts.json"]}
     assert cli.main(_argv(bus_config, out, "--workers", "1")) == 0
     second = capsys.readouterr().out
     assert "experts loaded" in second
@@ -113,7 +113,7 @@ def test_a_run_kept_under_other_settings_is_not_reused(tmp_path):
     assert experiment.settings_key(base) != experiment.settings_key(base.with_overrides({"sim.length": 25.0}))
     job = experiment.Job("lira", 3, {}, str(tmp_path), 3, (1000,), False, key="new")
     assert experiment.kept_result(job) is None
-    (tmp_path / "runs" / "lira-seed3" / "policies").mkdir(parents=True)
+    (job.run_dir / "policies").mkdir(parents=True)
     lap = {"seed": 1000, "success": True}
     kept = {"key": "new", "strategy": "lira", "seed": 3, "heldout": [lap, {"seed": 1001}]}
     job.path.write_text(json.dumps(kept | {"key": "old"}))
@@ -134,7 +134,7 @@ def test_a_kept_lap_comes_back_as_the_same_lap():
         for i in range(5)
     ]
     lap = Lap(teaching=False, ticks=ticks, collisions=1, finished=True, course_length=10.0, wall_time=2.5)
-    back = experiment.lap_from_json(json.loads(json.dumps(experiment.lap_to_json(lap))))
+    back = reports.lap_from_json(json.loads(json.dumps(reports.lap_to_json(lap))))
     assert back == lap
     assert back.rms_distance == lap.rms_distance and back.labels == lap.labels
 
@@ -160,7 +160,7 @@ def test_findings_compare_lira_with_the_baselines_on_the_same_seeds():
         run("lira", 0, 120, 0.15, expert=40),
         run("lira", 1, 140, 0.22, expert=60),
     ]
-    lines = experiment.findings(experiment.by_strategy(runs, experiment.STRATEGIES))
+    lines = reports.findings(reports.by_strategy(runs, experiment.STRATEGIES))
     assert (
         "fewer human labels than No Expert? **yes**: mean 130 vs 200 (ratio 0.65); lower on 1 of 2"
         in lines[0]

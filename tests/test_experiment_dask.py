@@ -37,7 +37,9 @@ def _argv(out: Path, *extra: str) -> list[str]:
 
 
 def _labels(out: Path) -> dict[str, dict[str, int]]:
-    return {p.stem: json.loads(p.read_text())["labels_by_source"] for p in (out / "runs").glob("*.json")}
+    return {
+        p.stem: json.loads(p.read_text())["labels_by_source"] for p in (out / "runs").glob("*/*-seed*.json")
+    }
 
 
 def _with_experts(out: Path, policies: Path) -> Path:
@@ -48,9 +50,7 @@ def _with_experts(out: Path, policies: Path) -> Path:
         {"sensor": s, "world": w, "total_labels": 150, "labels": [150], "success": True}
         for s, w in (("lidar", "forest"), ("camera", "line"))
     ]
-    (out / "experts.json").write_text(
-        json.dumps({"key": experiment.settings_key(config), "reports": reports})
-    )
+    (out / "experts.json").write_text(json.dumps({"key": experiment.experts_key(config), "reports": reports}))
     return out
 
 

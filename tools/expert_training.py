@@ -28,9 +28,14 @@ from lira_hw.interfaces import Twist
 from lira_hw.learning.observation import camera_view, lidar_view
 from lira_hw.learning.policy import GPPolicy, encode_views, train_expert
 from sim.planner import Planner, PlannerParams
+from sim.world import SENSOR_WORLDS, SENSORS, training_world
 
 LOG = logging.getLogger(__name__)
-SENSOR_WORLDS = {"lidar": "forest", "camera": "line"}
+
+
+def experts_dir(out: Path, world: str) -> Path:
+    """Where the experts for teaching in ``world`` are kept under ``out``: each teaching world's apart."""
+    return out / ("experts" if world == "paper-course" else f"experts-{world}")
 
 
 @dataclass
@@ -197,7 +202,8 @@ def train_by_demonstration(
     from sim.world import make_world
 
     sim = config["sim"]
-    name = world_name or SENSOR_WORLDS[sensor]
+    teaching = sim["world"] if sim["world"] in SENSOR_WORLDS else "paper-course"
+    name = training_world(sensor, world_name or teaching)
     seed = int(sim["seed"] if seed is None else seed)
     spec = make_world(name, seed, length=sim["length"] or None, obstacle_size=sim["obstacle_size"])
     report = ExpertReport(sensor, name, seed)
@@ -397,9 +403,17 @@ def train_and_store(
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``lira-hw expert``."""
-    parser.add_argument("sensor", choices=tuple(SENSOR_WORLDS), help="the expert to train")
+    from sim.world import WORLDS
+
+    parser.add_argument("sensor", choices=SENSORS, help="the expert to train")
     parser.add_argument("--policies", metavar="DIR", help="policy set to add it to (default: teach.policies)")
-    parser.add_argument("--world", help="world to train in (default: forest for lidar, line for camera)")
+    parser.add_argument(
+        "--world",
+        choices=tuple(WORLDS),
+        help="world to train in, or a world a novice is taught in for its expert's world there "
+        "(paper-course: forest for lidar, line for camera; corridor: forest, corridor-empty); "
+        "default: that of sim.world",
+    )
     parser.add_argument("--seed", type=int, help="world seed (default: sim.seed)")
 
 

@@ -1,12 +1,14 @@
 """``lira-hw sim``: the simulated teaching session, start to finish, with no hardware.
 
-1. Experts: load them from ``--policies`` or train both by demonstration (LiDAR in the forest, camera
-   on the line) and keep them there for next time; prints the paper's Table I.
-2. Teach a new novice on the paper-course with the scripted teacher at the gamepad, in lockstep over
+1. Experts: load them from ``--policies`` or train both by demonstration in their worlds for
+   ``--world`` (paper-course: LiDAR in the forest, camera on the line; corridor: LiDAR in the forest,
+   camera in the empty corridor) and keep them there for next time; prints the paper's Table I.
+2. Teach a new novice in ``--world`` with the scripted teacher at the gamepad, in lockstep over
    the real bus, recording every message to MCAP; after each teaching lap the novice drives a lap
    alone, and teaching stops once it finishes without a collision (or after ``--laps``).
-3. Summary: labels by source, queries, collisions, success, RMS distance to the centre line, wall
-   time; a PNG of the trajectories coloured by who drove; ``--json`` for scripts.
+3. Summary: labels by source, queries, the person's effort, collisions, success, RMS distance to the
+   centre line, wall time; PNGs of the trajectories and of the offset along the course, coloured by
+   who drove; ``--json`` for scripts.
 """
 
 from __future__ import annotations
@@ -25,11 +27,12 @@ from rich.table import Table
 
 from lira_hw.config import Config
 from lira_hw.errors import PolicyError
+from sim.world import SENSOR_WORLDS, SENSORS
 
 if TYPE_CHECKING:  # the policies (torch) load only where they are used
     from lira_hw.learning.policy import GPPolicy
 
-QUICK = {"sim.length": 25.0}
+QUICK = {"sim.length": 25.0}  # the paper-course only: the corridor is short already (24 m)
 REASONS = ("asked", "safety", "stall")  # why the scripted user took the gamepad (sim.gamepad)
 
 
@@ -44,7 +47,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--strategy", choices=("lira", "no-expert", "averaging"), help="default: teach.strategy"
     )
-    parser.add_argument("--quick", action="store_true", help="a short course (25 m) for a first look")
+    parser.add_argument(
+        "--world",
+        choices=tuple(SENSOR_WORLDS),
+        default="paper-course",
+        help="where the novice is taught: the paper's simulated course, or its corridor (Sect. IV-B)",
+    )
+    parser.add_argument(
+        "--quick",
+        action="store_true",
+        help="a short paper-course (25 m) for a first look (the corridor: as is)",
+    )
     parser.add_argument("--seed", type=int, help="course layout seed (default: sim.seed)")
     parser.add_argument("--laps", type=int, default=8, help="teaching laps at most (default: 8)")
     parser.add_argument("--retrain", action="store_true", help="train the experts even if some are stored")
@@ -135,9 +148,7 @@ def load_or_train_experts(
                 return experts, []
         except PolicyError as exc:
             say(f"[yellow]not using {policies}: {exc}; training new experts[/]")
-    reports = [
-        train_and_store(s, config, policies, progress=say, log_dir=log_dir) for s in ("lidar", "camera")
-    ]
+    reports = [train_and_store(s, config, policies, progress=say, log_dir=log_dir) for s in SENSORS]
     return load_policy_set(policies, config).experts, reports
 
 
@@ -190,19 +201,21 @@ def teach(
 def run(args: argparse.Namespace, config: Config) -> int:
     """The whole session; 0 once it ran (whether the novice made it is in the summary and ``--json``)."""
     from lira_hw.learning.policy_set import save_policy_set
-    from tools.expert_training import table
-    from tools.plots import plot_laps
+    from tools.expert_training import experts_dir, table
+    from tools.laps import OFF_COURSE
+    from tools.plots import plot_laps, plot_offsets
 
     console = Console()
     started = time.monotonic()
-    overrides: dict[str, Any] = {"sim.world": "paper-course", **(QUICK if args.quick else {})}
+    quick = args.quick and args.world == "paper-course"
+    overrides: dict[str, Any] = {"sim.world": args.world, **(QUICK if quick else {})}
     if args.gui:
         overrides["sim.gui"] = True
     trained = config.with_overrides(overrides)  # experts: their worlds' layout does not follow --seed
     config = trained if args.seed is None else trained.with_overrides({"sim.seed": args.seed})
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    policies = Path(args.policies) if args.policies else out / "experts"
+    policies = Path(args.policies) if args.policies else experts_dir(out, args.world)
     strategy_name = args.strategy or config["teach"]["strategy"]
     session = TeachingRecord()
 
@@ -217,7 +230,7 @@ def run(args: argparse.Namespace, config: Config) -> int:
     if session.expert_reports:
         console.print(table(session.expert_reports))
 
-    console.rule(f"teaching a novice with {strategy_name} on the paper-course (seed {config['sim']['seed']})")
+    console.rule(f"teaching a novice with {strategy_name} in the {args.world} (seed {config['sim']['seed']})")
     session.laps, strategy = teach(
         config,
         experts,
@@ -231,15 +244,22 @@ def run(args: argparse.Namespace, config: Config) -> int:
     save_policy_set(out / "policies", experts, strategy.novice, config)
     from sim.world import world_from_config
 
-    png = plot_laps(
-        world_from_config(config),
-        session.laps[-2:],
-        out / "trajectory.png",
-        title=f"{strategy_name}, seed {config['sim']['seed']}",
+    spec, title = world_from_config(config), f"{strategy_name}, seed {config['sim']['seed']}"
+    png = plot_laps(spec, session.laps[-2:], out / "trajectory.png", title=title)
+    offsets = plot_offsets(
+        spec,
+        {
+            f"lap {i // 2 + 1} {'teaching' if lap.teaching else 'alone'}": lap
+            for i, lap in enumerate(session.laps)
+        },
+        out / "offsets.png",
+        limit=OFF_COURSE,
+        title=f"{title}: offset from the centre line (dotted: off the course at {OFF_COURSE} m)",
     )
     session.files = {
         "policies": str(out / "policies"),
         "trajectory_png": str(png),
+        "offsets_png": str(offsets),
         "logs": ", ".join(str(p) for p in sorted(out.glob("lap*.mcap"))),
     }
     session.wall_time = time.monotonic() - started

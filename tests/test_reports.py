@@ -1,0 +1,153 @@
+"""The experiment's reports from small fake run records: the corridor's tables beside the paper's
+real-world figures, the person's effort, the sensitivity table with its computed orderings, and
+runs keyed by their user so that one user's runs are never taken for another's."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from lira_hw import config as config_mod
+from lira_hw.errors import ConfigError
+from tools import experiment, reports
+from tools.effort import effort_curve
+from tools.laps import Lap, TickRecord
+from tools.sensitivity import write_sensitivity
+
+
+def _lap(sources: list[str], teaching: bool = True, length: float = 24.0) -> Lap:
+    """A lap along a straight course, a tick every 0.2 s and 0.04 m, driven by ``sources``."""
+    ticks = [
+        TickRecord(0.2 * i, 0.04 * i, 0.0, 0.1, 0.04 * i, s, False, "human" if s == "human" else "")
+        for i, s in enumerate(sources)
+    ]
+    return Lap(teaching=teaching, ticks=ticks, finished=True, course_length=length, wall_time=1.0)
+
+
+def _run(strategy: str, seed: int, human: int, rms: float, handoffs: int, expert: int = 0) -> dict:
+    final = _lap(["novice"] * 10, teaching=False)
+    return {
+        "key": "k",
+        "strategy": strategy,
+        "seed": seed,
+        "success": True,
+        "labels_human": human,
+        "labels_expert": expert,
+        "labels_by_source": {"human": human, "expert:lidar": expert},
+        "rms_distance_m": rms,
+        "queries": 3,
+        "query_ticks": 6,
+        "teaching_laps": 1,
+        "handoffs": handoffs,
+        "human_seconds": human * 0.2,
+        "human_control_share": 0.25,
+        "interventions": {"asked": 3, "safety": 1, "stall": 0},
+        "corrected_ticks": {"asked": 6, "safety": 2, "stall": 0},
+        "unasked_over": {"novice": 1},
+        "teaching_collisions": 0,
+        "novice_points": human + expert,
+        "effort_curve": {
+            "distance_m": [0.0, 12.0, 24.0],
+            "human_labels": [0, human // 2, human],
+            "handoffs": [0, 1, handoffs],
+        },
+        "final_lap": reports.lap_to_json(final),
+        "heldout": [
+            {"seed": 1000, "success": True, "finished": True, "collisions": 0, "rms_distance_m": rms}
+            | {"wall_time_s": 1.0, "sim_time_s": 10.0, "driving_time_s": 0.8}
+        ],
+        "laps": [{"sim_time_s": 10.0, "wall_time_s": 1.0, "driving_time_s": 0.8, "finished": True}],
+        "wall_time_s": 60.0,
+    }
+
+
+EXPERTS = [
+    {"sensor": "lidar", "world": "forest", "total_labels": 400, "success": True},
+    {"sensor": "camera", "world": "corridor-empty", "total_labels": 300, "success": True},
+]
+
+
+def test_the_corridor_report_puts_the_papers_real_world_figures_beside_ours(tmp_path):
+    config = config_mod.defaults().with_overrides({"sim.world": "corridor"})
+    runs = [
+        _run("no-expert", 0, 500, 0.30, 40),
+        _run("lira", 0, 300, 0.25, 12, expert=80),
+        _run("lira", 1, 340, 0.27, 14, expert=60),
+    ]
+    files = reports.write_results(tmp_path, config, EXPERTS, runs, ["no-expert", "lira"])
+    assert files["results_md"] == tmp_path / "corridor.md" and not (tmp_path / "results.md").exists()
+    md = files["results_md"].read_text()
+    assert "| LidExpert | forest | 400 | 350 | 406 | yes |" in md  # Table I: sim and real-world columns
+    assert "| CamExpert | corridor-empty | 300 | 455 | 378 | yes |" in md
+    assert "| LIRA | 300.0 / 320.0 / 340.0 | 60.0 / 70.0 / 80.0 | 344 | 64 |" in md
+    assert "| No Expert | 500.0 / 500.0 / 500.0 | 0.0 / 0.0 / 0.0 | not run | not run |" in md
+    assert "mean 320 human and 70 expert labels (the paper's one real run: 344 and 64" in md
+    # the person's effort: hand-offs, seconds at the gamepad, share, queries, labels per hand-off
+    assert (
+        "| LIRA | 13 (12-14) | 64 (60-68) | 25% (25%-25%) | 3 (3-3) | 320 (300-340) | 24.6 (24.3-25.0) |"
+        in md
+    )
+    for name in ("corridor_human_labels.png", "corridor_effort.png", "corridor_offsets.png"):
+        assert f"]({name})" in md
+        assert (tmp_path / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert (tmp_path / "corridor.csv").read_text().splitlines()[0].count("handoffs") == 1
+
+
+def test_effort_curve_counts_human_labels_and_handoffs_along_the_distance_taught():
+    first = _lap(["novice"] * 5 + ["human"] * 3 + ["novice"] * 4 + ["human"] * 2 + ["novice"] * 6)
+    second = _lap(["human"] * 2 + ["novice"] * 10)
+    curve = effort_curve([first, second])
+    assert curve["human_labels"][-1] == 7 and curve["handoffs"][-1] == 3
+    assert curve["distance_m"][-1] == pytest.approx(0.04 * 19 + 0.04 * 11)  # the two laps' progress
+    assert curve["human_labels"] == sorted(curve["human_labels"])  # cumulative
+
+
+def test_sensitivity_orders_the_strategies_per_user_and_says_whether_the_order_holds(tmp_path):
+    by_user = {
+        "default user": [_run("no-expert", 0, 500, 0.30, 40), _run("lira", 0, 300, 0.25, 12)],
+        "teacher.course_limit=0.3": [_run("no-expert", 0, 400, 0.20, 30), _run("lira", 0, 450, 0.22, 20)],
+        "teacher.reaction=0.8": [_run("no-expert", 0, 600, 0.35, 50), _run("lira", 0, 320, 0.28, 15)],
+    }
+    md = write_sensitivity(tmp_path, "paper-course", by_user, ["no-expert", "lira"]).read_text()
+    lines = {
+        line.split(":")[0]: line for line in md.splitlines() if line.startswith("- ") and "labels" in line
+    }
+    assert "human labels LIRA 300 < No Expert 500 (LIRA least)" in lines["- default user"]
+    assert "RMS LIRA 0.250 < No Expert 0.300 (LIRA least)" in lines["- default user"]
+    strict = lines["- teacher.course_limit=0.3"]
+    assert "human labels No Expert 400 < LIRA 450 (LIRA not least: No Expert is)" in strict
+    assert strict.count("the default user's order holds: **no**") == 2
+    assert lines["- teacher.reaction=0.8"].count("the default user's order holds: **yes**") == 2
+    assert (
+        "| teacher.reaction=0.8 | LIRA | 1/1 | 320 (320-320) | 0 (0-0) | 15 (15-15) | 64 (64-64) | "
+        "0.280 (0.280-0.280) |" in md
+    )
+
+
+def test_each_user_is_named_by_its_settings_and_a_sweep_of_another_key_is_refused():
+    base = config_mod.defaults()
+    found = experiment.users(base, ["teacher.course_limit=0.3", "teacher.reaction=0.8"])
+    assert list(found) == ["default user", "teacher.course_limit=0.3", "teacher.reaction=0.8"]
+    assert found["teacher.reaction=0.8"]["teacher"]["reaction"] == 0.8
+    with pytest.raises(ConfigError, match="--sweep"):
+        experiment.users(base, ["sim.length=10"])
+    with pytest.raises(ConfigError, match=r"teacher\.reaction"):
+        experiment.users(base, ["teacher.reaction=-1"])
+    # the experts do not depend on the user, so every user is taught with the same experts
+    assert experiment.experts_key(base) == experiment.experts_key(found["teacher.reaction=0.8"])
+    assert experiment.experts_key(base) != experiment.experts_key(base.with_overrides({"teacher.hold": 2.0}))
+
+
+def test_the_runs_of_one_user_are_never_reused_for_another(tmp_path):
+    base = config_mod.defaults()
+    slow = base.with_overrides({"teacher.reaction": 0.8})
+    jobs = [
+        experiment.Job("lira", 0, {}, str(tmp_path), 3, (), False, experiment.settings_key(c, laps=3))
+        for c in (base, slow)
+    ]
+    assert jobs[0].key != jobs[1].key and jobs[0].path != jobs[1].path  # kept side by side
+    (jobs[0].run_dir / "policies").mkdir(parents=True)
+    jobs[0].path.write_text(json.dumps({"key": jobs[0].key, "heldout": []}))
+    assert experiment.kept_result(jobs[0]) is not None
+    assert experiment.kept_result(jobs[1]) is None  # the slow user's run is still to be made
