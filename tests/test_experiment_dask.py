@@ -38,7 +38,8 @@ def _argv(out: Path, *extra: str) -> list[str]:
 
 def _labels(out: Path) -> dict[str, dict[str, int]]:
     return {
-        p.stem: json.loads(p.read_text())["labels_by_source"] for p in (out / "runs").glob("*/*-seed*.json")
+        f"{p.parent.name}/{p.stem}": json.loads(p.read_text())["labels_by_source"]
+        for p in (out / "runs").glob("*/*-seed*.json")
     }
 
 
@@ -73,3 +74,19 @@ def test_a_scheduler_that_is_not_there_is_a_clear_error(tmp_path, capsys):
     argv = _argv(tmp_path / "out", "--scheduler", "tcp://127.0.0.1:9")
     assert cli.main(argv) == 2
     assert "no Dask scheduler at tcp://127.0.0.1:9" in capsys.readouterr().err
+
+
+def test_a_sweep_of_users_runs_over_a_dask_cluster_as_on_local_workers(tmp_path, policy_dir, capsys):
+    sweep = ("--seeds", "1", "--strategies", "lira", "--sweep", "teacher.reaction=0.8")
+    local, spread = (
+        _with_experts(tmp_path / "local", policy_dir),
+        _with_experts(tmp_path / "dask", policy_dir),
+    )
+    assert cli.main([*_argv(local, "--workers", "2"), *sweep]) == 0
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+        assert cli.main([*_argv(spread, "--scheduler", cluster.scheduler_address), *sweep]) == 0
+    assert "computing 2" in capsys.readouterr().out  # one run per user, neither taken for the other
+    assert len(_labels(local)) == 2 and _labels(spread) == _labels(local)
+    for out in (local, spread):
+        md = (out / "sensitivity.md").read_text()
+        assert "- default user: human labels LIRA" in md and "- teacher.reaction=0.8: human labels LIRA" in md
