@@ -90,3 +90,5 @@ def test_a_sweep_of_users_runs_over_a_dask_cluster_as_on_local_workers(tmp_path,
     for out in (local, spread):
         md = (out / "sensitivity.md").read_text()
         assert "- default user: human labels LIRA" in md and "- teacher.reaction=0.8: human labels LIRA" in md
+        assert (out / "users" / "teacher.reaction=0.8" / "results.md").exists()
+        assert not (out / "results.md").exists()  # a sweep leaves OUT's own report alone

@@ -110,6 +110,8 @@ def test_sensitivity_orders_the_strategies_per_user_and_says_whether_the_order_h
         "teacher.reaction=0.8": [_run("no-expert", 0, 600, 0.35, 50), _run("lira", 0, 320, 0.28, 15)],
     }
     md = write_sensitivity(tmp_path, "paper-course", by_user, ["no-expert", "lira"]).read_text()
+    assert "[teacher.reaction=0.8](users/teacher.reaction=0.8/results.md)" in md
+    assert "[default user](users/default-user/results.md)" in md
     lines = {
         line.split(":")[0]: line for line in md.splitlines() if line.startswith("- ") and "labels" in line
     }

@@ -361,7 +361,7 @@ def experts_ready(
 def run(args: argparse.Namespace, config: Config) -> int:
     """The whole experiment (resuming kept runs); 0 once its results are written, whatever they show."""
     from tools.expert_training import experts_dir
-    from tools.sensitivity import write_sensitivity
+    from tools.sensitivity import user_dir, write_sensitivity
 
     console = Console()
     started = time.monotonic()
@@ -411,11 +411,17 @@ def run(args: argparse.Namespace, config: Config) -> int:
                 f"teaching stage: {time.monotonic() - stage:.0f} s wall for {busy:.0f} s of runs on {where}"
             )
     by_user = {name: [results[(j.key, j.strategy, j.seed)] for j in js] for name, js in jobs.items()}
-    runs = next(iter(by_user.values()))
-    files = write_results(out, config, experts, runs, args.strategies)
-    print_tables(console, experts, by_strategy(runs, args.strategies))
-    if args.sweep:
-        files["sensitivity_md"] = write_sensitivity(out, args.world, by_user, args.strategies)
+    if args.sweep:  # each user's full report apart, so that no sweep overwrites OUT's own report
+        for name, runs in by_user.items():
+            user_out = out / "users" / user_dir(name)
+            user_out.mkdir(parents=True, exist_ok=True)
+            write_results(user_out, taught_by[name], experts, runs, args.strategies)
+            print_tables(console, experts, by_strategy(runs, args.strategies), title=name)
+        files = {"sensitivity_md": write_sensitivity(out, args.world, by_user, args.strategies)}
+    else:
+        runs = next(iter(by_user.values()))
+        files = write_results(out, config, experts, runs, args.strategies)
+        print_tables(console, experts, by_strategy(runs, args.strategies))
     wall = time.monotonic() - started
     console.print(f"computed {len(todo)} runs, reused {len(every) - len(todo)}; wall time {wall:.0f} s")
     for name, path in files.items():

@@ -608,10 +608,11 @@ def report_md(
 
 
 def print_tables(
-    console: Console, experts: Sequence[Mapping], groups: Mapping[str, Sequence[Mapping]]
+    console: Console, experts: Sequence[Mapping], groups: Mapping[str, Sequence[Mapping]], title: str = ""
 ) -> None:
-    """The three tables, the held-out one, the user's interventions and effort on the terminal."""
-    for title, header, rows in (
+    """The three tables, the held-out one, the user's interventions and effort on the terminal (each
+    title prefixed with ``title``, the user's name, when given)."""
+    for name, header, rows in (
         ("Table I: expert training labels", T1_HEADER, table1(experts)),
         ("Fig. 6: labels while teaching", F6_HEADER, fig6(groups)),
         ("Table II: RMS distance to the centre line", T2_HEADER, table2(groups)),
@@ -620,7 +621,7 @@ def print_tables(
         ("who drove when the user stepped in unasked", UO_HEADER, unasked_table(groups)),
         ("the person's effort", EFFORT_HEADER, effort_table(_named(groups))),
     ):
-        t = Table(*header, title=title)
+        t = Table(*header, title=f"{title}: {name}" if title else name)
         for row in rows:
             t.add_row(*row)
         console.print(t)

@@ -8,13 +8,14 @@ by human labels and by RMS, and whether each other user's order is the first use
 
 from __future__ import annotations
 
+import re
 import statistics
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 from tools.effort import spread
-from tools.reports import PAPER_NAMES, by_strategy, markdown_table
+from tools.reports import PAPER_NAMES, by_strategy, markdown_table, report_files
 
 SENS_HEADER = (
     "User",
@@ -93,6 +94,16 @@ def sensitivity_findings(users: Mapping[str, Mapping[str, Sequence[Mapping[str, 
     return lines
 
 
+def user_dir(name: str) -> str:
+    """A user's name as a folder name: "default-user", "teacher.reaction=0.8"."""
+    return re.sub(r"[^A-Za-z0-9._=-]+", "-", name)
+
+
+def report_name(world: str) -> str:
+    """The file name of a world's Markdown report."""
+    return report_files(Path(), world)["results_md"].name
+
+
 def _intro(world: str, strategies: Sequence[str], seeds: Sequence[int], length: float, users: int) -> str:
     """What was compared, and what the users' settings mean."""
     return (
@@ -123,7 +134,9 @@ def write_sensitivity(
                 "\n".join(sensitivity_findings(users)),
                 "## The users side by side",
                 "Per run, mean (min-max) over the seeds; hand-offs and seconds at the gamepad over the "
-                "teaching laps.",
+                "teaching laps. Each user's full report: "
+                + ", ".join(f"[{user}](users/{user_dir(user)}/{report_name(world)})" for user in users)
+                + ".",
                 markdown_table(SENS_HEADER, sensitivity_rows(users)),
                 "## Wall time",
                 "\n".join(f"- {user}: {m:.0f} min of runs." for user, m in minutes.items()),
