@@ -359,13 +359,16 @@ def _perturbed(desired: Twist, rng: np.random.Generator, config: Config) -> Twis
 
 def table(reports: list[ExpertReport]) -> str:
     """The paper's Table I: labels each expert took to drive its world alone."""
-    lines = ["expert   world    labels  rounds  last lap", "-------  -------  ------  ------  --------"]
+    lines = [
+        "expert   world           labels  rounds  last lap",
+        "-------  --------------  ------  ------  --------",
+    ]
     for r in reports:
         last = (
             f"{r.takeovers[-1]} takeovers, {r.collisions[-1]} collisions" if r.takeovers else "not evaluated"
         )
         status = "" if r.success else "  (did not drive alone yet)"
-        lines.append(f"{r.sensor:<7}  {r.world:<7}  {r.total_labels:>6}  {len(r.labels):>6}  {last}{status}")
+        lines.append(f"{r.sensor:<7}  {r.world:<14}  {r.total_labels:>6}  {len(r.labels):>6}  {last}{status}")
     return "\n".join(lines)
 
 
