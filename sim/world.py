@@ -83,6 +83,7 @@ WALL_SHADE = 0.6  # the corridor's walls: between the dark floor and the white l
 WALL_THICKNESS, WALL_HEIGHT = 0.1, 1.0  # [m]
 CORRIDOR_SLOTS = 3  # the corridor's bends lie between the slots of its three obstacles
 BEND_RADIUS = 1.5  # [m] at the centre line
+CORRIDOR_MIN = 20.0  # [m]: room for three obstacle slots with a bend between each two
 
 # The world each expert trains in, for each world a novice is taught in: on the paper-course the
 # LiDAR's forest and the camera's black line (Sect. IV-A); in the corridor the same open forest for
@@ -163,6 +164,8 @@ def make_world(
         centre = np.stack([np.arange(0.0, length + 1e-9, STEP), np.zeros(int(length / STEP + 1e-9) + 1)], 1)
         placed = _forest(rng, Polyline(centre), obstacles, obstacle_size)
     elif kind.corridor:
+        if length < CORRIDOR_MIN:
+            raise ConfigError("sim.length", f"a corridor needs at least {CORRIDOR_MIN:.0f} m, got {length}")
         centre = corridor_line(rng, length)
         placed = _on_line(rng, Polyline(centre), obstacles, obstacle_size, jitter=0.1)
         walls = corridor_walls(Polyline(centre), kind.corridor)

@@ -143,6 +143,8 @@ def test_corridor_layouts_repeat_for_a_seed_differ_by_seed_and_the_empty_one_has
     empty = make_world("corridor-empty", 7)
     assert empty.obstacles == () and empty.centre == a.centre and empty.walls == a.walls
     assert len(make_world("corridor", 0, length=30).obstacles) == 3  # three for any length
+    with pytest.raises(ConfigError, match=r"sim\.length"):
+        make_world("corridor", 0, length=12)
 
 
 def _in_any_wall(walls, x: float, y: float) -> bool:

@@ -263,7 +263,7 @@ def run(args: argparse.Namespace, config: Config) -> int:
         "logs": ", ".join(str(p) for p in sorted(out.glob("lap*.mcap"))),
     }
     session.wall_time = time.monotonic() - started
-    summary = session.summary(strategy_name)
+    summary = {"world": args.world, "seed": config["sim"]["seed"], **session.summary(strategy_name)}
     console.print(_table(summary))
     if args.json:
         Path(args.json).write_text(json.dumps(summary, indent=2) + "\n")
