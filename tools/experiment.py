@@ -42,6 +42,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 
 from lira_hw.config import Config, defaults, parse_override
 from lira_hw.errors import ConfigError, ExperimentError, LiraError
+from sim.gamepad import UserParams
 from sim.world import SENSOR_WORLDS, SENSORS
 from tools.reports import by_strategy, lap_to_json, print_tables, write_results
 
@@ -50,18 +51,9 @@ QUICK = {"sim.length": 25.0}
 SEEDS = 10
 QUICK_SEEDS = 2
 HELDOUT_BASE = 1000
-# The scripted user's own keys (sim.gamepad.UserParams): what --sweep varies; the experts' training
-# never reads them, so every user is taught with the same experts.
-USER_KEYS = (
-    "reaction",
-    "correction",
-    "horizon",
-    "collision_margin",
-    "course_limit",
-    "stall",
-    "agree_tol",
-    "release_tol",
-)
+# The scripted user's own keys (``[teacher]`` as ``sim.gamepad.UserParams`` reads it): what --sweep
+# varies; the experts' training never reads them, so every user is taught with the same experts.
+USER_KEYS = tuple(UserParams.__dataclass_fields__)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
