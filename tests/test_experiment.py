@@ -77,6 +77,11 @@ def test_experiment_writes_the_tables_and_resumes_without_recomputing(bus_config
         assert sum(r["unasked_over"].values()) == unasked
         assert f"| {reports.PAPER_NAMES[r['strategy']]} | {unasked} |" in md
     assert "Who stepped in, and why" in md and "Lockstep periods stepped without" in md
+    assert "## The person's effort" in md
+    for r in runs.values():  # the effort curve ends where the run's totals are
+        assert r["effort_curve"]["human_labels"][-1] == r["labels_human"]
+        assert r["effort_curve"]["handoffs"][-1] == r["handoffs"] > 0
+        assert 0 < r["human_control_share"] < 1 and r["human_seconds"] > 0
     for lap in (lap for r in runs.values() for lap in r["laps"]):  # driving is a part of the lap's wall time
         assert 0 < lap["driving_time_s"] <= lap["wall_time_s"]
     assert "per simulated second of driving" in md

@@ -71,7 +71,11 @@ def effort_curve(laps: Sequence[Any]) -> dict[str, list[float]]:
             human = t.source == "human"
             if taught >= curve["distance_m"][-1] + CURVE_STEP:
                 _append(curve, taught, labels, handoffs)
-    if taught > curve["distance_m"][-1] or labels > curve["human_labels"][-1]:
+    if (curve["distance_m"][-1], curve["human_labels"][-1], curve["handoffs"][-1]) != (
+        round(taught, 2),
+        labels,
+        handoffs,
+    ):
         _append(curve, taught, labels, handoffs)
     return curve
 
