@@ -10,7 +10,7 @@ import pytest
 from lira_hw import config as config_mod
 from lira_hw.errors import ConfigError
 from sim.polyline import Polyline
-from sim.world import QUICK_LENGTH, STEP, make_world, world_from_config
+from sim.world import QUICK_LENGTH, STEP, make_world, training_world, world_from_config
 
 
 @pytest.mark.parametrize("name", ["line", "forest", "paper-course"])
@@ -155,3 +155,14 @@ def _in_any_wall(walls, x: float, y: float) -> bool:
         if abs(fx) <= w.length / 2 and abs(fy) <= w.width / 2:
             return True
     return False
+
+
+def test_each_teaching_world_names_the_worlds_its_experts_train_in():
+    assert training_world("camera", "corridor") == "corridor-empty"  # the line, no obstacles
+    assert training_world("lidar", "corridor") == "forest"  # an open space with obstacles, no walls
+    assert (training_world("lidar", "paper-course"), training_world("camera", "paper-course")) == (
+        "forest",
+        "line",
+    )
+    assert training_world("camera", "line") == "line"  # a world by name is itself
+    assert not make_world("forest", 0).walls
