@@ -1,6 +1,7 @@
 """``lira-hw view`` seen by a Foxglove WebSocket client written from the protocol's spec (not the SDK):
-server info, every bus topic advertised with its ROS 2 schema, message frames of a live teaching
-session, the derived frames (tf, paths, decision JSON), a stalled viewer, and the refusals."""
+either name of the subprotocol, server info, every bus topic advertised with its ROS 2 schema, message
+frames of a live teaching session, the derived frames (tf, paths, decision JSON), latched channels for a
+late client, a stalled viewer, and the refusals."""
 
 from __future__ import annotations
 
@@ -15,6 +16,7 @@ import numpy as np
 import pytest
 from conftest import free_port, stop_all, wait_for
 from test_driver_node_process import bus_args, lira_hw
+from websockets.exceptions import InvalidStatus
 
 from lira_hw import bus, cli, msgs
 from lira_hw.errors import DriverNotAvailable, LiraError
@@ -57,6 +59,7 @@ def test_a_spec_client_sees_every_topic_and_the_frames_of_a_teaching_session(bus
                 "json",
                 "jsonschema",
             )
+            _assert_every_object_spells_out_its_properties(json.loads(decision_channel["schema"]))
 
             client.subscribe("/scan", "/decision", "/lira/decision")
             assert client.until(
@@ -73,10 +76,87 @@ def test_a_spec_client_sees_every_topic_and_the_frames_of_a_teaching_session(bus
     shown = [json.loads(f.payload) for f in client.received("/lira/decision")]
     deciding = [d for d in shown if d["variance"]]
     assert deciding, "no decision with policies came through"
+    schema = json.loads(client.channels["/lira/decision"]["schema"])  # advertised anew with the names
+    _assert_every_object_spells_out_its_properties(schema)
+    assert set(schema["properties"]["variance"]["properties"]) == set(deciding[-1]["variance"])
     for d in deciding:
         assert set(d["variance"]) == set(d["policy_linear"]) == set(d["confident"]) >= {"lidar", "camera"}
         assert d["source"] and d["theta"] == bus_config["learning"]["theta"]
         assert all(d["confident"][n] == (v < d["theta"]) for n, v in d["variance"].items())
+
+
+def _assert_every_object_spells_out_its_properties(schema: dict, path: str = "") -> None:
+    """What the apps' JSON schema parser needs (Foxglove Studio 1.x reads ``properties`` of each object)."""
+    if schema.get("type") == "object":
+        assert isinstance(schema.get("properties"), dict), f"{path or 'the schema'} has no properties"
+        for name, field in schema["properties"].items():
+            _assert_every_object_spells_out_its_properties(field, f"{path}.{name}")
+
+
+@pytest.mark.parametrize("offered", [("foxglove.websocket.v1",), ("foxglove.sdk.v1",)])
+def test_a_client_offering_either_name_of_the_protocol_connects(bus_config, offered) -> None:
+    """foxglove.websocket.v1 alone is what Foxglove Studio 1.x and Lichtblick offer; foxglove.sdk.v1 alone,
+    what a client of foxglove-sdk's own offers; the same v1 messages come under either."""
+    with (
+        bus.open_session(bus_config) as s,
+        View(s, port=0) as view,
+        FoxgloveClient(f"ws://127.0.0.1:{view.port}", subprotocols=offered) as client,
+    ):
+        assert client.subprotocol == offered[0]
+        assert client.until(lambda: client.server_info and "/scan" in client.channels)
+        client.subscribe("/scan")
+        scans = s.publisher("scan")
+        assert wait_for(lambda: view._channels["scan"].has_sinks())
+        scans.put(example_message("scan", 5.0, 0))
+        assert client.until(lambda: client.received("/scan"))
+    assert client.received("/scan")[0].log_time == 5_000_000_000
+
+
+def test_a_client_offering_neither_name_is_turned_away(bus_config) -> None:
+    with (
+        bus.open_session(bus_config) as s,
+        View(s, port=0) as view,
+        pytest.raises(InvalidStatus, match="400"),
+    ):
+        FoxgloveClient(f"ws://127.0.0.1:{view.port}", subprotocols=("chat",))
+
+
+def test_a_late_client_gets_the_latched_channels_when_it_subscribes(bus_config) -> None:
+    """The mounts were published before the view started and the course once, long before the client came
+    (as a driver does at its start): it still gets each publisher's mounts, the course, the path and the
+    robot, as foxglove_bridge delivers transient-local topics; and so does a second client after it."""
+    from lira_hw import frames
+
+    with bus.open_session(bus_config) as s, bus.open_session(bus_config) as driver:
+        mounts = driver.publisher("tf_static")  # latched: its publisher keeps it for late subscribers
+        mounts.put(frames.static_transforms(bus_config, 1.0))
+        bumper = s.publisher("tf_static")  # another node's own mount
+        bumper.put(msgs.tf_msg([msgs.transform_msg(1.0, "base_link", "bumper", (0.1, 0.0, 0.0), 0.0)]))
+        with View(s, port=0) as view:
+            pubs = {t: s.publisher(t) for t in ("course", "odom")}
+            assert wait_for(lambda: all(p.matched for p in pubs.values()))
+            pubs["course"].put(example_message("course", 0.0, 1))
+            for k in range(10):
+                pubs["odom"].put(_odom_at(2.0 + 0.1 * k, 0.1 * k, 0.0, 0.0))
+            assert wait_for(lambda: view.received["odom"] == 10 and view.received["tf_static"] == 2, 10), view.received
+            assert wait_for(lambda: view.received["course"] == 1)
+            for _ in range(2):  # a first late client, then a second
+                with FoxgloveClient(f"ws://127.0.0.1:{view.port}") as client:
+                    assert client.until(lambda: "/tf_static" in client.channels)
+                    client.subscribe("/tf_static", "/course", "/path", "/robot")
+
+                    def children():
+                        return {
+                            t.child_frame_id
+                            for f in client.received("/tf_static")
+                            for t in msgs.decode(f.payload, "tf2_msgs/msg/TFMessage").transforms
+                        }
+
+                    assert client.until(lambda: {"laser", "camera", "bumper"} <= children(), 10), children()
+                    assert client.until(lambda: client.received("/course") and client.received("/robot"), 10)
+                    assert client.until(lambda: _last_path_length(client, "/path") >= 10, 10)
+    course = msgs.decode(client.received("/course")[-1].payload, "visualization_msgs/msg/MarkerArray")
+    assert course.markers[0].header.frame_id == "map"
 
 
 def _odom_at(t: float, x: float, y: float, yaw: float):
@@ -238,13 +318,15 @@ def test_a_replayed_log_streams_like_the_live_bus(bus_config, tmp_path) -> None:
         with View(s, port=0) as view, FoxgloveClient(f"ws://127.0.0.1:{view.port}") as client:
             assert client.until(lambda: "/lira/decision" in client.channels)
             client.subscribe("/scan", "/lira/decision")
+            # a teach node's first decision names its policies: the channel comes anew with them
+            pubs["decision"].put(example_message("decision", 0.0, 0))
+            assert client.until(lambda: client.received("/lira/decision"), 30)  # the kept one, resubscribed
             assert wait_for(lambda: view._decision.has_sinks() and view._channels["scan"].has_sinks())
             Replayer(s, path, as_fast_as_possible=True).run()
-            assert client.until(lambda: len(client.received("/lira/decision")) == 5, 30)
+            assert client.until(lambda: len(client.received("/lira/decision")) == 6, 30)
             assert client.until(lambda: len(client.received("/scan")) == 5, 30)
+    replayed = client.received("/lira/decision")[1:]
     stamps = [round(0.2 * k * 1e9) for k in range(5)]
-    assert [f.log_time for f in client.received("/lira/decision")] == stamps  # the log's sim time
-    assert [json.loads(f.payload)["stamp"] for f in client.received("/lira/decision")] == pytest.approx(
-        [0.2 * k for k in range(5)]
-    )
+    assert [f.log_time for f in replayed] == stamps  # the log's sim time
+    assert [json.loads(f.payload)["stamp"] for f in replayed] == pytest.approx([0.2 * k for k in range(5)])
     assert client.times and max(client.times) == stamps[-1]  # the server's clock follows the log

@@ -1,9 +1,11 @@
 """A Foxglove WebSocket client written from the protocol's public spec (``foxglove.websocket.v1``),
 not from the SDK: what the tests and ``lira-hw bench view`` connect to ``lira-hw view`` with.
 
-The spec's subprotocol is ``foxglove.websocket.v1``; servers built on foxglove-sdk 0.30 accept only its
-successor name ``foxglove.sdk.v1`` (the same messages), so the client offers both, as the Foxglove
-app does, and keeps the one the server chose in ``subprotocol``.
+The spec's subprotocol is ``foxglove.websocket.v1``, the name Foxglove Studio 1.x and Lichtblick offer;
+foxglove-sdk's servers take its successor name ``foxglove.sdk.v1`` (the same messages). The client
+offers both by default, as the Foxglove app does, or the ones asked for (to stand in for one app), and
+keeps the one the server chose in ``subprotocol``. Like the apps, it subscribes again to a topic whose
+channel the server advertises anew.
 
 Text frames are JSON objects with an ``op``; binary frames start with a one-byte opcode: 0x01 message
 data (uint32 subscription id, uint64 log time in ns, payload), 0x02 time (uint64 ns), little-endian.
@@ -43,12 +45,12 @@ class Frame:
 class FoxgloveClient:
     """Connects, keeps the server info, the advertised channels, and the frames of its subscriptions."""
 
-    def __init__(self, url: str, timeout: float = 30.0) -> None:
+    def __init__(self, url: str, timeout: float = 30.0, subprotocols: tuple[str, ...] = SUBPROTOCOLS) -> None:
         deadline = time.monotonic() + timeout
         while True:
             try:
                 self.ws: ClientConnection = connect(
-                    url, subprotocols=list(SUBPROTOCOLS), open_timeout=5, legacy=True
+                    url, subprotocols=list(subprotocols), open_timeout=5, legacy=True
                 )
                 break
             except OSError:
@@ -62,6 +64,7 @@ class FoxgloveClient:
         self.times: list[int] = []
         self.statuses: list[dict[str, Any]] = []
         self._topics: dict[int, str] = {}  # subscription id -> topic
+        self._wanted: set[str] = set()  # topics subscribed to
         self._next_id = 1
 
     def receive(self, timeout: float) -> bool:
@@ -76,6 +79,9 @@ class FoxgloveClient:
                 self.server_info = msg
             elif msg["op"] == "advertise":
                 self.channels.update({c["topic"]: c for c in msg["channels"]})
+                again = {c["topic"] for c in msg["channels"]} & self._wanted
+                if again:  # advertised anew (a new schema): subscribe to the new channel
+                    self.subscribe(*sorted(again))
             elif msg["op"] == "unadvertise":
                 gone = set(msg["channelIds"])
                 self.channels = {t: c for t, c in self.channels.items() if c["id"] not in gone}
@@ -104,6 +110,7 @@ class FoxgloveClient:
         for topic in topics:
             sid, self._next_id = self._next_id, self._next_id + 1
             self._topics[sid] = topic
+            self._wanted.add(topic)
             subs.append({"id": sid, "channelId": self.channels[topic]["id"]})
         self.ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
 

@@ -1,7 +1,9 @@
 """``lira-hw view``: the bus live in Foxglove, served over the Foxglove WebSocket protocol (foxglove-sdk).
 
-Every bus topic goes out as it travels, ``cdr`` with the ``ros2msg`` schema the recorder writes, and a
-few channels are derived for the panels:
+The port takes both names of the protocol, ``foxglove.websocket.v1`` (Foxglove Studio 1.x, Lichtblick)
+and ``foxglove.sdk.v1`` (the Foxglove app), with the same v1 messages (``view_front``). Every bus topic
+goes out as it travels, ``cdr`` with the ``ros2msg`` schema the recorder writes, and a few channels are
+derived for the panels:
 
 - ``/tf`` (the bus's own channel, beside the sensors' mounts on ``/tf_static``): odom -> base_link from
   the odometry, and in sim map -> odom from the ground truth, so the 3D panel places scan, path, robot
@@ -9,13 +11,20 @@ few channels are derived for the panels:
 - ``/path`` (odom) and ``/ground_truth/path`` (map): the trajectory so far, as ``nav_msgs/Path``;
 - ``/robot``: the robot's body, a box in ``base_link``;
 - ``/lira/decision``: the decision as JSON keyed by policy name, for the plot, state and indicator
-  panels: who drives, each policy's action and normalised variance against theta, query, label.
+  panels: who drives, each policy's action and normalised variance against theta, query, label. Its
+  schema names every policy seen (a client's parser wants each property spelled out), so the channel
+  is advertised anew when a decision brings a new name.
+
+Latched channels reach every client when it subscribes, as foxglove_bridge does for transient-local
+topics: the last ``/tf_static`` of each publisher, the last ``/course`` and ``/lira/decision``, and the
+drawn ``/path``, ``/ground_truth/path`` and ``/robot``. A client already subscribed gets them again then
+(the Python SDK does not tell which sink a client is): the same transforms and markers, harmless.
 
 All channels are advertised from the start. The zenoh callbacks only append to a bounded buffer that
-forgets its oldest entries; one worker thread decodes (malformed messages are dropped and counted) and
-logs. The server keeps a short backlog per client and drops a slow client's oldest messages, so a
-viewer never holds the bus back. Log times are the messages' stamps (sim time in a simulation), and
-the server tells the clients that time.
+forgets its oldest entries; one worker thread decodes (malformed messages are dropped and counted),
+logs, and answers the subscriptions. The server keeps a short backlog per client and drops a slow
+client's oldest messages, so a viewer never holds the bus back. Log times are the messages' stamps (sim
+time in a simulation), and the server tells the clients that time.
 """
 
 from __future__ import annotations
@@ -42,6 +51,7 @@ LOG = logging.getLogger(__name__)
 
 ROBOT_SIZE = (0.20, 0.235, 0.15)  # [m] the ROSbot's body: length, width, height
 ROBOT_RGBA = (0.85, 0.2, 0.15, 0.8)
+Payload = bytes | dict[str, Any]  # CDR, or JSON for /lira/decision
 PATH_SPACING = 0.05  # [m] between two poses of a drawn trajectory
 PATH_POSES = 4000  # poses kept per trajectory (the oldest go first)
 PATH_PERIOD = 0.25  # [s] of wall time between two updates of the drawn trajectories
@@ -49,31 +59,44 @@ TIME_STEP = 50_000_000  # [ns] of message time between two time broadcasts
 BUFFER = 256  # messages waiting for the worker; beyond that the oldest are forgotten
 BACKLOG = 64  # messages the server buffers per client; beyond that a slow client loses the oldest
 
-DECISION_SCHEMA: dict[str, Any] = {
-    "type": "object",
-    "title": "lira.Decision",
-    "description": "One LIRA tick: who drives, every policy's action and normalised variance, theta.",
-    "properties": {
-        "stamp": {"type": "number", "description": "tick time [s]"},
-        "strategy": {"type": "string"},
-        "source": {"type": "string", "description": "who drives: human, novice, expert:<name>, average"},
-        "linear": {"type": "number"},
-        "angular": {"type": "number"},
-        "queried": {"type": "boolean", "description": "unsure: slowed down and asking the human"},
-        "labelled": {"type": "boolean"},
-        "label_source": {"type": "string"},
-        "label_linear": {"type": "number"},
-        "label_angular": {"type": "number"},
-        "theta": {"type": "number", "description": "a policy is confident when its variance is below"},
-        "variance": {"type": "object", "additionalProperties": {"type": "number"}},
-        "confident": {"type": "object", "additionalProperties": {"type": "boolean"}},
-        "policy_linear": {"type": "object", "additionalProperties": {"type": "number"}},
-        "policy_angular": {"type": "object", "additionalProperties": {"type": "number"}},
-        "long_term_expert": {"type": "string"},
-        "novice_size": {"type": "integer"},
-        "reason": {"type": "string"},
-    },
+KEPT = {name for name, spec in bus.TOPICS.items() if spec.latched} | {"course"}  # bus topics kept
+DRAWN = ("/path", "/ground_truth/path", "/robot")  # derived channels drawn anew for a new subscriber
+PER_POLICY = {
+    "variance": "number",
+    "confident": "boolean",
+    "policy_linear": "number",
+    "policy_angular": "number",
 }
+
+
+def decision_schema(policies: list[str]) -> dict[str, Any]:
+    """The JSON schema of ``decision_json`` with each of ``policies`` spelled out in the per-policy maps."""
+
+    def by_name(kind: str) -> dict[str, Any]:
+        return {"type": "object", "properties": {n: {"type": kind} for n in policies}}
+
+    return {
+        "type": "object",
+        "title": "lira.Decision",
+        "description": "One LIRA tick: who drives, every policy's action and normalised variance, theta.",
+        "properties": {
+            "stamp": {"type": "number", "description": "tick time [s]"},
+            "strategy": {"type": "string"},
+            "source": {"type": "string", "description": "who drives: human, novice, expert:<name>, average"},
+            "linear": {"type": "number"},
+            "angular": {"type": "number"},
+            "queried": {"type": "boolean", "description": "unsure: slowed down and asking the human"},
+            "labelled": {"type": "boolean"},
+            "label_source": {"type": "string"},
+            "label_linear": {"type": "number"},
+            "label_angular": {"type": "number"},
+            "theta": {"type": "number", "description": "a policy is confident when its variance is below"},
+            **{field: by_name(kind) for field, kind in PER_POLICY.items()},
+            "long_term_expert": {"type": "string"},
+            "novice_size": {"type": "integer"},
+            "reason": {"type": "string"},
+        },
+    }
 
 
 def import_foxglove() -> Any:
@@ -81,6 +104,7 @@ def import_foxglove() -> Any:
     try:
         import foxglove
         import foxglove.websocket
+        import websockets  # noqa: F401  (the port's server: view_front)
     except ImportError as exc:
         raise DriverNotAvailable(
             f"lira-hw view needs {exc.name}; install it with: pip install 'lira-hw[view]'"
@@ -216,6 +240,7 @@ class View:
         self.malformed: Counter[str] = Counter()
         self.dropped = 0
         self._buffer: collections.deque[tuple[str, bytes]] = collections.deque(maxlen=buffer)
+        self._asked: collections.deque[str] = collections.deque()  # topics a client just subscribed to
         self._ready = threading.Condition()
         self._stop = threading.Event()
         self._context = self._fg.Context()
@@ -226,7 +251,10 @@ class View:
         self._path = self._ros_channel("/path", "nav_msgs/msg/Path")
         self._truth_path = self._ros_channel("/ground_truth/path", "nav_msgs/msg/Path")
         self._robot = self._ros_channel("/robot", "visualization_msgs/msg/MarkerArray")
-        self._decision = self._fg.Channel("/lira/decision", schema=DECISION_SCHEMA, context=self._context)
+        self._policies: list[str] = []  # every policy name a decision brought, in order
+        self._decision = self._decision_channel()
+        # per kept topic, its channel and its last message (per publisher for /tf_static), with log time
+        self._kept: dict[str, tuple[Any, dict[tuple[str, ...], tuple[Payload, int]]]] = {}
         self._trails = {"odom": Trail("odom"), "ground_truth": Trail("map")}
         self._odoms: collections.deque[tuple[float, Any]] = collections.deque(maxlen=16)
         self._truths: collections.deque[tuple[float, Any]] = collections.deque(maxlen=16)
@@ -236,41 +264,64 @@ class View:
         self._moved = False  # a trajectory changed since
         self._subscribers: list[Any] = []
         self._thread: threading.Thread | None = None
+        self._front: Any = None
         self.server: Any = None
 
     def _ros_channel(self, topic: str, msgtype: str) -> Any:
         schema = self._fg.Schema(name=msgtype, encoding="ros2msg", data=msgs.msgdef(msgtype).encode())
         return self._fg.Channel(topic, schema=schema, message_encoding="cdr", context=self._context)
 
+    def _decision_channel(self) -> Any:
+        schema = decision_schema(self._policies)
+        return self._fg.Channel("/lira/decision", schema=schema, context=self._context)
+
     # -- lifecycle
 
     def start(self) -> Self:
-        """Start the server (all channels advertised), the worker, then listen to the bus."""
+        """Start the server (all channels advertised) and its port, the worker, then listen to the bus."""
+        from lira_hw.nodes.view_front import Front
+
+        self.server = self._fg.start_server(
+            name=f"lira-hw {self.session.robot}",
+            host="127.0.0.1",
+            port=0,
+            capabilities=[self._fg.websocket.Capability.Time],
+            server_listener=self._listener(),
+            context=self._context,
+            message_backlog_size=self.backlog,
+        )
+        self._front = Front(self.host, self.requested_port, int(self.server.port))
         try:
-            self.server = self._fg.start_server(
-                name=f"lira-hw {self.session.robot}",
-                host=self.host,
-                port=self.requested_port,
-                capabilities=[self._fg.websocket.Capability.Time],
-                context=self._context,
-                message_backlog_size=self.backlog,
-            )
-        except Exception as exc:  # the SDK raises a bare RuntimeError for a port in use
+            self._port = self._front.start()
+        except OSError as exc:
+            self.server.stop()
+            self.server = self._front = None
             raise LiraError(f"cannot serve Foxglove on {self.host}:{self.requested_port}: {exc}") from None
         self._thread = threading.Thread(target=self._work, name="view-worker", daemon=True)
         self._thread.start()
-        for name in bus.TOPICS:
-            key = self.session.key(name)
-            self._subscribers.append(self.session.zenoh.declare_subscriber(key, self._callback(name)))
+        for name in bus.TOPICS:  # latched ones with what their publishers kept, as for every node
+            self._subscribers.append(self.session.subscribe_raw(name, self._callback(name), direct=True))
         return self
+
+    def _listener(self) -> Any:
+        """The SDK's listener: a client's subscription goes to the worker, which answers latched ones."""
+        asked, ready = self._asked, self._ready
+
+        class Listener(self._fg.websocket.ServerListener):
+            def on_subscribe(self, client: Any, channel: Any) -> None:
+                asked.append(channel.topic)
+                with ready:
+                    ready.notify()
+
+        return Listener()
 
     @property
     def port(self) -> int:
-        """The port the server listens on (the one asked for, or the one chosen for port 0)."""
-        return int(self.server.port) if self.server is not None else self.requested_port
+        """The port the view listens on (the one asked for, or the one chosen for port 0)."""
+        return self._port if self._front is not None else self.requested_port
 
     def close(self) -> None:
-        """Stop listening, stop the worker and the server; idempotent."""
+        """Stop listening, stop the worker, the port and the server; idempotent."""
         for sub in self._subscribers:
             sub.undeclare()
         self._subscribers.clear()
@@ -280,6 +331,9 @@ class View:
         if self._thread is not None:
             self._thread.join()
             self._thread = None
+        if self._front is not None:
+            self._front.close()
+            self._front = None
         if self.server is not None:
             self.server.stop()
             self.server = None
@@ -308,11 +362,14 @@ class View:
 
     def _work(self) -> None:
         while not self._stop.is_set():
+            while self._asked:
+                self._answer(self._asked.popleft())
             try:
                 name, data = self._buffer.popleft()
             except IndexError:
                 with self._ready:
-                    self._ready.wait(PATH_PERIOD / 2)
+                    if not self._asked:
+                        self._ready.wait(PATH_PERIOD / 2)
                 if self._trails_due():  # the bus went quiet: draw where the robot ended
                     self._draw(self._now)
                 continue
@@ -320,6 +377,16 @@ class View:
                 self._handle(name, data)
             except Exception:
                 LOG.exception("the view failed on a %s message", name)
+
+    def _answer(self, topic: str) -> None:
+        """A client subscribed to ``topic``: send what is kept of it, or draw it anew, to the subscribers."""
+        if topic in DRAWN:
+            self._moved, self._drawn = True, 0.0  # drawn at the worker's next turn
+            return
+        channel, last = self._kept.get(topic, (None, {}))
+        for payload, log_time in last.values():
+            channel.log(payload, log_time=log_time)
+            self.forwarded[topic] += 1
 
     def _handle(self, name: str, data: bytes) -> None:
         try:
@@ -333,19 +400,27 @@ class View:
             self._now = max(self._now, round(stamp * 1e9))
         log_time = round(stamp * 1e9) if stamp is not None else self._now
         self._log(name, self._channels[name], data, log_time)
+        if name in KEPT:
+            self._keep(self._channels[name], _publisher_key(msg), data, log_time)
         if name == "odom":
             self._on_odom(msg, log_time)
         elif name == "ground_truth":
             self._on_truth(msg, log_time)
         elif name == "decision":
-            self._log("/lira/decision", self._decision, decision_json(msg), log_time)
+            self._on_decision(msg, log_time)
         if self._trails_due():
             self._draw(log_time)
         if self._now - self._told >= TIME_STEP:
             self._told = self._now
             self.server.broadcast_time(self._now)
 
-    def _log(self, name: str, channel: Any, payload: bytes | dict[str, Any], log_time: int) -> None:
+    def _keep(self, channel: Any, key: tuple[str, ...], payload: Payload, log_time: int) -> None:
+        """Keep ``payload`` as the last of ``channel`` from ``key``'s publisher, for new subscribers."""
+        _, last = self._kept.get(channel.topic(), (channel, {}))
+        last[key] = (payload, log_time)
+        self._kept[channel.topic()] = (channel, last)  # a channel advertised anew replaces the old
+
+    def _log(self, name: str, channel: Any, payload: Payload, log_time: int) -> None:
         if channel.has_sinks():
             channel.log(payload, log_time=log_time)
             self.forwarded[name] += 1
@@ -354,6 +429,16 @@ class View:
         if channel.has_sinks():
             channel.log(msgs.encode(msg), log_time=log_time)
             self.forwarded[channel.topic()] += 1
+
+    def _on_decision(self, msg: Any, log_time: int) -> None:
+        new = [str(n) for n in msg.policy_names if str(n) not in self._policies]
+        if new:  # the schema spells out every policy: advertise the channel anew with the new names
+            self._policies.extend(new)
+            self._decision.close()
+            self._decision = self._decision_channel()
+        shown = decision_json(msg)
+        self._keep(self._decision, (), shown, log_time)  # for the clients subscribing anew
+        self._log("/lira/decision", self._decision, shown, log_time)
 
     def _on_odom(self, msg: Any, log_time: int) -> None:
         o = msgs.msg_to_odometry(msg)
@@ -395,6 +480,13 @@ class View:
         if self._truth_path.has_sinks():
             self._log_msg(self._truth_path, self._trails["ground_truth"].msg(), log_time)
         self._log_msg(self._robot, robot_marker(log_time * 1e-9), log_time)
+
+
+def _publisher_key(msg: Any) -> tuple[str, ...]:
+    """Whose a kept message is: the child frames of a ``/tf_static`` message (each publisher sends its
+    own mounts), one key for any other topic (its last message stands)."""
+    transforms = getattr(msg, "transforms", None)
+    return tuple(sorted(t.child_frame_id for t in transforms)) if transforms is not None else ()
 
 
 # ---------------------------------------------------------------------------------------------
