@@ -1,0 +1,174 @@
+"""``lira-hw view`` in a real Foxglove app in a real browser: Foxglove Studio 1.48 (the last open-source
+one, which offers only ``foxglove.websocket.v1``, as Lichtblick does) in headless Chromium, with the
+project's layout, on a mock robot and on a replayed sim log. It checks what a person would look at:
+connected, ``/scan`` listed with a rate, no problem with any schema, the scan drawn in the 3D panel
+(which follows ``base_link``), the camera image shown; from the sim log also the course and the path.
+The screenshots stay in the test's tmp dir. Skipped, with the reason, where Chromium or npm is missing.
+"""
+
+from __future__ import annotations
+
+import re
+import subprocess
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+import studio_app
+from conftest import free_port, stop_all
+from PIL import Image, ImageStat
+from test_driver_node_process import bus_args, lira_hw
+
+CONNECT = 150.0  # [s] the app loads a 56 MB bundle: on a loaded 2-core machine that takes a while
+SHOWN = 60.0  # [s] for a panel to show what it should once connected
+SCAN_PIXELS = 300  # of the scan's points in the 3D panel (the mock's ~400 points draw thousands)
+SIM_SCAN_PIXELS = 30  # the simulated lidar sees only the obstacles: a few dozen points
+COURSE_PIXELS = 300  # of the course's line, and of the path, in the 3D panel
+LAP_TICKS = 100  # 20 s of simulated time: the robot comes within 2 m of the first obstacle
+QUIET = {"stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL}
+
+
+@pytest.fixture(scope="module")
+def studio(tmp_path_factory) -> Iterator[tuple[str, Any]]:
+    """The page's base URL and a browser context, for both tests (the second load is quicker)."""
+    work = tmp_path_factory.mktemp("studio")
+    modules = studio_app.bundle()
+    with studio_app.browser(work / "profile") as context, studio_app.serving(modules, work) as base:
+        yield base, context
+
+
+def _open(studio: tuple[str, Any], view_port: int) -> Any:
+    base, context = studio
+    page = context.new_page()
+    page.goto(studio_app.app_url(base, view_port), wait_until="commit")
+    return page
+
+
+def _until(check: Callable[[], Any], timeout: float, what: str) -> Any:
+    deadline = time.monotonic() + timeout
+    while not (result := check()):
+        assert time.monotonic() < deadline, f"the app did not show {what} within {timeout:.0f} s"
+        time.sleep(1.0)
+    return result
+
+
+def _connected(page: Any, robot: str) -> None:
+    """The data source names the server ("lira-hw <robot>") once the WebSocket is open."""
+    page.get_by_text(f"lira-hw {robot}").wait_for(timeout=CONNECT * 1000)
+
+
+def _rate(page: Any, topic: str) -> float | None:
+    """The rate the topic list shows for ``topic`` [Hz], None while it shows none."""
+    field = page.locator(f'[data-topic="{topic}"][data-topic-stat="frequency"]')
+    if field.count() == 0:
+        return None
+    match = re.match(r"([\d.]+) Hz", field.first.inner_text())
+    return float(match[1]) if match else None
+
+
+def _panel(page: Any, title: str) -> Any:
+    """The panel whose toolbar shows ``title``."""
+    return page.locator(".mosaic-window").filter(has=page.get_by_text(title, exact=True)).first
+
+
+def _shot(panel: Any, path: Path) -> Image.Image:
+    panel.screenshot(path=str(path))
+    return Image.open(path).convert("RGB")
+
+
+def _pixels(image: Image.Image, like: Callable[[int, int, int], bool]) -> int:
+    """How many pixels of the 3D view are ``like`` a colour: not its toolbar, nor the buttons on its right."""
+    width, height = image.size
+    body = image.crop((0, 40, width - 60, height))
+    return sum(1 for r, g, b in body.get_flattened_data() if like(r, g, b))
+
+
+def _scan(r: int, g: int, b: int) -> bool:
+    """The scan's points, in the layout's cyan (#00c8ff)."""
+    return r < 40 and g > 180 and b > 220
+
+
+def _course(r: int, g: int, b: int) -> bool:
+    """The course's painted centre line: black (obstacles a dark grey)."""
+    return max(r, g, b) < 60 and max(r, g, b) - min(r, g, b) < 12
+
+
+def _blue(r: int, g: int, b: int) -> bool:
+    """The odometry's path, in the layout's blue (#3ca0ff)."""
+    return 40 < r < 110 and 130 < g < 180 and b > 220
+
+
+def _no_schema_problem(page: Any) -> None:
+    page.get_by_text("Problems", exact=True).click()
+    text = page.inner_text("body")
+    page.get_by_text("Topics", exact=True).click()
+    assert "Failed to parse" not in text and "No problems found" in text, text[:2000]
+
+
+def test_a_mock_robot_in_foxglove_studio(studio, bus_config, tmp_path) -> None:
+    port = free_port()
+    args = bus_args(bus_config)
+    driver = lira_hw("up", "--backend", "mock", "--set", "gamepad.enabled=false", *args, **QUIET)
+    view = lira_hw("view", "--port", str(port), *args, **QUIET)
+    try:
+        page = _open(studio, port)
+        _connected(page, bus_config["robot"]["name"])
+        three_d = _panel(page, "3D")
+        _until(lambda: _pixels(_shot(three_d, tmp_path / "3d.png"), _scan) > SCAN_PIXELS, SHOWN, "the scan")
+        camera = _panel(page, "/image/compressed")
+        shown = lambda: ImageStat.Stat(_shot(camera, tmp_path / "camera.png")).stddev[0] > 10  # noqa: E731
+        _until(shown, SHOWN, "the camera's image")
+        rate = _until(lambda: _rate(page, "/scan"), SHOWN, "a rate for /scan")
+        _no_schema_problem(page)
+        page.screenshot(path=str(tmp_path / "studio.png"))
+    finally:
+        assert not stop_all(view, driver), "a process did not stop on SIGTERM"
+    assert 5.0 < rate < 20.0  # the mock lidar's 10 Hz
+
+
+@pytest.fixture(scope="module")
+def sim_log(tmp_path_factory, policy_dir) -> tuple[Any, Path]:
+    """A short simulated teaching lap (the scripted teacher, LIRA deciding), recorded: (config, log)."""
+    from lira_hw import config as config_mod
+    from lira_hw.learning.policy_set import load_policy_set
+    from lira_hw.learning.strategy import make_strategy
+    from tools.laps import run_lap
+
+    sets = [f"bus.port={free_port()}", "robot.name=studiosim", "sim.length=12", "sim.obstacles=2"]
+    config = config_mod.load(None, sets)  # obstacles close by, for the scan to hit
+    policies = load_policy_set(policy_dir, config)
+    strategy = make_strategy("lira", policies.experts, policies.novice, config)
+    path = tmp_path_factory.mktemp("logs") / "lap.mcap"
+    run_lap(config, strategy, teaching=True, record=path, max_ticks=LAP_TICKS)
+    return config, path
+
+
+def test_a_replayed_sim_lap_in_foxglove_studio(studio, sim_log, tmp_path) -> None:
+    """The app is open before the replay starts, as a person watching a log would have it."""
+    config, log = sim_log
+    port = free_port()
+    args = bus_args(config)
+    view = lira_hw("view", "--port", str(port), *args, **QUIET)
+    replay = None
+    try:
+        page = _open(studio, port)
+        _connected(page, config["robot"]["name"])
+        replay = lira_hw("replay", str(log), "--rate", "2", *args, **QUIET)
+        three_d = _panel(page, "3D")
+
+        def drawn() -> bool:
+            shot = _shot(three_d, tmp_path / "3d.png")
+            return (
+                _pixels(shot, _scan) > SIM_SCAN_PIXELS
+                and _pixels(shot, _course) > COURSE_PIXELS
+                and (_pixels(shot, _blue) > COURSE_PIXELS)
+            )
+
+        _until(drawn, SHOWN, "the scan, the course and the path")
+        _until(lambda: _rate(page, "/scan"), SHOWN, "a rate for /scan")
+        _no_schema_problem(page)
+        page.screenshot(path=str(tmp_path / "studio.png"))
+    finally:
+        assert not stop_all(replay, view), "a process did not stop on SIGTERM"
