@@ -138,7 +138,8 @@ def test_a_late_client_gets_the_latched_channels_when_it_subscribes(bus_config) 
             pubs["course"].put(example_message("course", 0.0, 1))
             for k in range(10):
                 pubs["odom"].put(_odom_at(2.0 + 0.1 * k, 0.1 * k, 0.0, 0.0))
-            assert wait_for(lambda: view.received["odom"] == 10 and view.received["tf_static"] == 2, 10), view.received
+            got = view.received
+            assert wait_for(lambda: got["odom"] == 10 and got["tf_static"] == 2, 10), got
             assert wait_for(lambda: view.received["course"] == 1)
             for _ in range(2):  # a first late client, then a second
                 with FoxgloveClient(f"ws://127.0.0.1:{view.port}") as client:

@@ -15,6 +15,7 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 import studio_app
 from conftest import free_port, stop_all
@@ -24,7 +25,7 @@ from test_driver_node_process import bus_args, lira_hw
 CONNECT = 150.0  # [s] the app loads a 56 MB bundle: on a loaded 2-core machine that takes a while
 SHOWN = 60.0  # [s] for a panel to show what it should once connected
 SCAN_PIXELS = 300  # of the scan's points in the 3D panel (the mock's ~400 points draw thousands)
-SIM_SCAN_PIXELS = 30  # the simulated lidar sees only the obstacles: a few dozen points
+SIM_SCAN_PIXELS = 25  # the simulated lidar sees only the obstacles: here ~10 points on the first one
 COURSE_PIXELS = 300  # of the course's line, and of the path, in the 3D panel
 LAP_TICKS = 100  # 20 s of simulated time: the robot comes within 2 m of the first obstacle
 QUIET = {"stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL}
@@ -78,26 +79,29 @@ def _shot(panel: Any, path: Path) -> Image.Image:
     return Image.open(path).convert("RGB")
 
 
-def _pixels(image: Image.Image, like: Callable[[int, int, int], bool]) -> int:
+Colour = Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]  # r, g, b -> which pixels
+
+
+def _pixels(image: Image.Image, like: Colour) -> int:
     """How many pixels of the 3D view are ``like`` a colour: not its toolbar, nor the buttons on its right."""
-    width, height = image.size
-    body = image.crop((0, 40, width - 60, height))
-    return sum(1 for r, g, b in body.get_flattened_data() if like(r, g, b))
+    rgb = np.asarray(image, dtype=np.int16)[40:, :-60]
+    return int(np.count_nonzero(like(rgb[..., 0], rgb[..., 1], rgb[..., 2])))
 
 
-def _scan(r: int, g: int, b: int) -> bool:
+def _scan(r: np.ndarray, g: np.ndarray, b: np.ndarray) -> np.ndarray:
     """The scan's points, in the layout's cyan (#00c8ff)."""
-    return r < 40 and g > 180 and b > 220
+    return (r < 40) & (g > 180) & (b > 220)
 
 
-def _course(r: int, g: int, b: int) -> bool:
+def _course(r: np.ndarray, g: np.ndarray, b: np.ndarray) -> np.ndarray:
     """The course's painted centre line: black (obstacles a dark grey)."""
-    return max(r, g, b) < 60 and max(r, g, b) - min(r, g, b) < 12
+    top, bottom = np.maximum(np.maximum(r, g), b), np.minimum(np.minimum(r, g), b)
+    return (top < 60) & (top - bottom < 12)
 
 
-def _blue(r: int, g: int, b: int) -> bool:
+def _blue(r: np.ndarray, g: np.ndarray, b: np.ndarray) -> np.ndarray:
     """The odometry's path, in the layout's blue (#3ca0ff)."""
-    return 40 < r < 110 and 130 < g < 180 and b > 220
+    return (r > 40) & (r < 110) & (g > 130) & (g < 180) & (b > 220)
 
 
 def _no_schema_problem(page: Any) -> None:
