@@ -35,9 +35,10 @@ QUIET = {"stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL}
 def studio(tmp_path_factory) -> Iterator[tuple[str, Any]]:
     """The page's base URL and a browser context, for both tests (the second load is quicker)."""
     work = tmp_path_factory.mktemp("studio")
-    modules = studio_app.bundle()
-    with studio_app.browser(work / "profile") as context, studio_app.serving(modules, work) as base:
-        yield base, context
+    with studio_app.browser(work / "profile") as context:  # the browser first: no fetch without one
+        modules = studio_app.bundle()
+        with studio_app.serving(modules, work) as base:
+            yield base, context
 
 
 def _open(studio: tuple[str, Any], view_port: int) -> Any:
