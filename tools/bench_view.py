@@ -27,8 +27,8 @@ from typing import Any
 import numpy as np
 
 from lira_hw import bus
+from lira_hw.bus import free_port
 from lira_hw.config import Config
-from tools.bench_bus import free_port
 
 WARM_UP = 20  # decisions before the first phase (torch and the caches warm up)
 SETTLE = 20  # decisions after a switch before a phase counts

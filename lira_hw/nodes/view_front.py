@@ -25,6 +25,7 @@ LOG = logging.getLogger(__name__)
 SDK_SUBPROTOCOL = "foxglove.sdk.v1"
 SUBPROTOCOLS = (SDK_SUBPROTOCOL, "foxglove.websocket.v1")  # the first one a client offers is chosen
 QUEUE = 16  # frames the relay holds per direction before it stops reading
+CLIENT_FRAME = 1 << 20  # [B] the largest frame a client may send: subscriptions and the like, all small
 
 
 class Front:
@@ -55,7 +56,7 @@ class Front:
             self.requested_port,
             subprotocols=list(SUBPROTOCOLS),  # type: ignore[arg-type]
             compression=None,
-            max_size=None,
+            max_size=CLIENT_FRAME,
             max_queue=QUEUE,
         )
 
@@ -79,7 +80,7 @@ class Front:
                 self._sdk,
                 subprotocols=[SDK_SUBPROTOCOL],  # type: ignore[list-item]
                 compression=None,
-                max_size=None,
+                max_size=None,  # what the server sends: images among it
                 max_queue=QUEUE,
                 ping_interval=None,  # loopback: the client's side keeps the pings
                 open_timeout=5,
