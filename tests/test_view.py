@@ -319,14 +319,15 @@ def test_a_replayed_log_streams_like_the_live_bus(bus_config, tmp_path) -> None:
         with View(s, port=0) as view, FoxgloveClient(f"ws://127.0.0.1:{view.port}") as client:
             assert client.until(lambda: "/lira/decision" in client.channels)
             client.subscribe("/scan", "/lira/decision")
-            # a teach node's first decision names its policies: the channel comes anew with them
+            # a teach node's first decision names its policies: the channel comes anew with them, and
+            # the client subscribes to it again
             pubs["decision"].put(example_message("decision", 0.0, 0))
-            assert client.until(lambda: client.received("/lira/decision"), 30)  # the kept one, resubscribed
-            assert wait_for(lambda: view._decision.has_sinks() and view._channels["scan"].has_sinks())
+            assert wait_for(lambda: view._policies)
+            assert client.until(lambda: view._decision.has_sinks() and view._channels["scan"].has_sinks())
             Replayer(s, path, as_fast_as_possible=True).run()
-            assert client.until(lambda: len(client.received("/lira/decision")) == 6, 30)
+            assert client.until(lambda: len(client.received("/lira/decision")) == 5, 30)
             assert client.until(lambda: len(client.received("/scan")) == 5, 30)
-    replayed = client.received("/lira/decision")[1:]
+    replayed = client.received("/lira/decision")
     stamps = [round(0.2 * k * 1e9) for k in range(5)]
     assert [f.log_time for f in replayed] == stamps  # the log's sim time
     assert [json.loads(f.payload)["stamp"] for f in replayed] == pytest.approx([0.2 * k for k in range(5)])

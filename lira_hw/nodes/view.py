@@ -13,11 +13,12 @@ derived for the panels:
 - ``/lira/decision``: the decision as JSON keyed by policy name, for the plot, state and indicator
   panels: who drives, each policy's action and normalised variance against theta, query, label. Its
   schema names every policy seen (a client's parser wants each property spelled out), so the channel
-  is advertised anew when a decision brings a new name.
+  is advertised anew when a decision brings a new name (the clients subscribe to it again; the
+  decision that brought the name comes before they have).
 
 Latched channels reach every client when it subscribes, as foxglove_bridge does for transient-local
-topics: the last ``/tf_static`` of each publisher, the last ``/course`` and ``/lira/decision``, and the
-drawn ``/path``, ``/ground_truth/path`` and ``/robot``. A client already subscribed gets them again then
+topics: the last ``/tf_static`` of each publisher, the last ``/course``, and the drawn ``/path``,
+``/ground_truth/path`` and ``/robot``. A client already subscribed gets them again then
 (the Python SDK does not tell which sink a client is): the same transforms and markers, harmless.
 
 All channels are advertised from the start. The zenoh callbacks only append to a bounded buffer that
@@ -254,7 +255,7 @@ class View:
         self._policies: list[str] = []  # every policy name a decision brought, in order
         self._decision = self._decision_channel()
         # per kept topic, its channel and its last message (per publisher for /tf_static), with log time
-        self._kept: dict[str, tuple[Any, dict[tuple[str, ...], tuple[Payload, int]]]] = {}
+        self._kept: dict[str, tuple[Any, dict[tuple[str, ...], tuple[bytes, int]]]] = {}
         self._trails = {"odom": Trail("odom"), "ground_truth": Trail("map")}
         self._odoms: collections.deque[tuple[float, Any]] = collections.deque(maxlen=16)
         self._truths: collections.deque[tuple[float, Any]] = collections.deque(maxlen=16)
@@ -414,11 +415,9 @@ class View:
             self._told = self._now
             self.server.broadcast_time(self._now)
 
-    def _keep(self, channel: Any, key: tuple[str, ...], payload: Payload, log_time: int) -> None:
+    def _keep(self, channel: Any, key: tuple[str, ...], payload: bytes, log_time: int) -> None:
         """Keep ``payload`` as the last of ``channel`` from ``key``'s publisher, for new subscribers."""
-        _, last = self._kept.get(channel.topic(), (channel, {}))
-        last[key] = (payload, log_time)
-        self._kept[channel.topic()] = (channel, last)  # a channel advertised anew replaces the old
+        self._kept.setdefault(channel.topic(), (channel, {}))[1][key] = (payload, log_time)
 
     def _log(self, name: str, channel: Any, payload: Payload, log_time: int) -> None:
         if channel.has_sinks():
@@ -436,9 +435,7 @@ class View:
             self._policies.extend(new)
             self._decision.close()
             self._decision = self._decision_channel()
-        shown = decision_json(msg)
-        self._keep(self._decision, (), shown, log_time)  # for the clients subscribing anew
-        self._log("/lira/decision", self._decision, shown, log_time)
+        self._log("/lira/decision", self._decision, decision_json(msg), log_time)
 
     def _on_odom(self, msg: Any, log_time: int) -> None:
         o = msgs.msg_to_odometry(msg)
