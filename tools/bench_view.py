@@ -164,7 +164,7 @@ def run(args: argparse.Namespace, config: Config) -> int:
             timed = _Timed(node)
             teach = threading.Thread(target=node.run, args=(stop,), name="teach", daemon=True)
             teach.start()
-            command = ["up", "-v", "--backend", "sim", "--lockstep", "--world", args.world]
+            command = ["up", "-v", "--backend", "sim", "--join", "--lockstep", "--world", args.world]
             command += [f"--set=sim.length={COURSE}"]
             log = Path(tmp) / "sim.log"
             sim = _cli(*command, *[f"--set={kv}" for kv in sets], stderr=log)
