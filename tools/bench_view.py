@@ -27,8 +27,8 @@ from typing import Any
 import numpy as np
 
 from lira_hw import bus
+from lira_hw.bus import free_port
 from lira_hw.config import Config
-from tools.bench_bus import free_port
 
 WARM_UP = 20  # decisions before the first phase (torch and the caches warm up)
 SETTLE = 20  # decisions after a switch before a phase counts
@@ -164,7 +164,7 @@ def run(args: argparse.Namespace, config: Config) -> int:
             timed = _Timed(node)
             teach = threading.Thread(target=node.run, args=(stop,), name="teach", daemon=True)
             teach.start()
-            command = ["up", "-v", "--backend", "sim", "--lockstep", "--world", args.world]
+            command = ["up", "-v", "--backend", "sim", "--join", "--lockstep", "--world", args.world]
             command += [f"--set=sim.length={COURSE}"]
             log = Path(tmp) / "sim.log"
             sim = _cli(*command, *[f"--set={kv}" for kv in sets], stderr=log)
