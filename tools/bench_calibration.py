@@ -32,13 +32,14 @@ from rich.table import Table
 
 from lira_hw.config import Config
 from lira_hw.errors import LiraError
-from tools.expert_training import SENSOR_WORLDS
+from sim.world import SENSOR_WORLDS
 
 QUICK = {"sim.length": 25.0}
 HELDOUT_BASE = 1000
 EXPERIMENT_SEEDS = 10  # lira-hw experiment teaches its novices on the paper-course seeds below this
 LAYOUTS, QUICK_LAYOUTS = 3, 2
 PAPER = "paper-course"
+TRAINED_IN = SENSOR_WORLDS[PAPER]  # each expert's own training world, as the paper-course's are trained
 TEACHING = "teaching.json"  # the teaching summary kept beside a set this bench taught
 
 
@@ -161,7 +162,7 @@ def judged(
                     spec,
                     config,
                     progress=lambda done, total, t=lap: bar.update(t, completed=round(done)),
-                    demonstrator=label if SENSOR_WORLDS.get(label) == world else None,
+                    demonstrator=label if TRAINED_IN.get(label) == world else None,
                     pushes=Pushes(seed) if pushed else None,
                 )
                 bar.remove_task(lap)
@@ -196,12 +197,12 @@ def run(args: argparse.Namespace, config: Config) -> int:
     out.mkdir(parents=True, exist_ok=True)
     experts, novice, teaching, stages = prepared_policies(args, config, out, console)
     by_name = {e.name: e for e in experts}
-    missing = [s for s in SENSOR_WORLDS if s not in by_name]
+    missing = [s for s in TRAINED_IN if s not in by_name]
     if missing:
         raise LiraError(f"the policy set has no {' or '.join(missing)} expert")
-    own = [(name, by_name[name], world) for name, world in SENSOR_WORLDS.items()]
+    own = [(name, by_name[name], world) for name, world in TRAINED_IN.items()]
     own.append(("novice", novice, PAPER))
-    paper = [(name, by_name[name], PAPER, False) for name in SENSOR_WORLDS]
+    paper = [(name, by_name[name], PAPER, False) for name in TRAINED_IN]
     runs = [*((*r, False) for r in own), *paper, *((*r, True) for r in own)]  # pushed in its own world too
     console.rule(f"judging on held-out layouts {', '.join(map(str, seeds))}")
     judge_started = time.monotonic()
@@ -224,7 +225,7 @@ def run(args: argparse.Namespace, config: Config) -> int:
             "pushed": measured[(*novice_key, True)],
         }
     }
-    for name, world in SENSOR_WORLDS.items():
+    for name, world in TRAINED_IN.items():
         demonstrated = {
             pushed: _headline(figures(judged_by_demonstrator(ticks[(name, world, pushed)]), theta))
             for pushed in (False, True)
