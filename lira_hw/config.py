@@ -167,7 +167,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "theta": Key(0.2, "a policy is confident where its normalised variance is below this", unit_interval),
         "max_points": Key(2000, "cap on the novice's data size", positive),
         "novice_lengthscale_cap": Key(
-            1.0, "cap on the novice's lengthscales, in units of each latent's spread (0: none)", non_negative
+            3.0, "cap on the novice's lengthscales, in units of each latent's spread (0: none)", non_negative
         ),
         "slowdown": Key(0.3, "command scale while the robot asks the human", unit_interval),
         "agree_tol": Key(

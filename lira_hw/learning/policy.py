@@ -155,9 +155,10 @@ def make_novice(experts: Sequence[GPPolicy], config: Mapping[str, Any]) -> GPPol
     makes a latent the expert's action does not depend on nearly flat, which is right for the
     expert's prediction but wrong for the novice's confidence: the novice must notice a new
     situation in any latent (an obstacle the camera expert never saw, a bend after a straight), or
-    it is confident where it has never been. Chosen by ``lira-hw bench calibration`` on held-out
-    layouts: at a cap of 3 spreads the taught novice was confident at 99-100 % of its wrong ticks
-    (AUROC of s for "wrong" 0.29-0.77); at 1 spread, 20 % (AUROC 0.90). The signal and noise
+    it is confident where it has never been. How far that works is measured by ``lira-hw bench
+    calibration`` (docs/results/calibration.md): a cap of 1 spread made the novice's confidence tell
+    where it was wrong on held-out layouts (AUROC 0.90, against 0.52 at 3), but left it too unsure to
+    learn the 120 m course within the teaching-lap limit, so the default stays at 3. The signal and noise
     variances are the experts' means (in units of the limits).
     """
     if not experts:
