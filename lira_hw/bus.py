@@ -51,6 +51,7 @@ class Topic:
     express: bool = False
     command: bool = False  # carries its sender's time base; a hardware driver obeys only wall-clock ones
     latched: bool = False  # a late subscriber still gets the last message (ROS 2's transient local)
+    accepts: tuple[str, ...] = ()  # ROS 2 mode: more types a subscriber may take (Nav2's TwistStamped)
 
 
 _COMMAND = {"priority": zenoh.Priority.REAL_TIME, "block": True, "express": True, "command": True}
@@ -68,7 +69,7 @@ TOPICS: dict[str, Topic] = {
     "range/rl": Topic("sensor_msgs/msg/Range"),
     "range/rr": Topic("sensor_msgs/msg/Range"),
     "imu": Topic("sensor_msgs/msg/Imu"),
-    "cmd_vel": Topic("geometry_msgs/msg/Twist", **_COMMAND),
+    "cmd_vel": Topic("geometry_msgs/msg/Twist", accepts=("geometry_msgs/msg/TwistStamped",), **_COMMAND),
     "leds": Topic("std_msgs/msg/Bool", **_COMMAND),
     "clock": Topic("rosgraph_msgs/msg/Clock", **_RECORD),
     "decision": Topic("lira_msgs/msg/Decision", **_RECORD),
@@ -97,29 +98,55 @@ class BusError(LiraError, ConnectionError):
     """The session could not join the bus, or the bus already has the node being started."""
 
 
-def zenoh_config(config: Config, *, listen_rendezvous: bool) -> zenoh.Config:
-    """The zenoh config of a session from ``[bus]``: loopback rendezvous plus configured endpoints.
+@dataclass(frozen=True)
+class Place:
+    """Where a session sits on the bus: its zenoh mode and the endpoints it listens on and dials."""
 
-    Only the process holding the rendezvous listens on ``bus.listen``; every process connects to
-    ``bus.connect`` itself, and gives up after ``CONNECT_TIMEOUT_MS`` rather than retrying in silence.
+    mode: str
+    listen: tuple[str, ...]
+    connect: tuple[str, ...]
+
+
+def places(config: Config, *, owner: bool = False) -> list[Place]:
+    """The places a session tries in turn: the first one zenoh opens is taken.
+
+    On the machine of the bus the first process holds the loopback rendezvous ``bus.port`` as a zenoh
+    router, later ones join it as peers and gossip meets the rest; the ``owner`` (the driver node)
+    always listens on ``bus.listen`` as a router, joining the rendezvous when another holds it, so the
+    robot's network endpoint lives and dies with the driver node, not with whoever started first.
+    A process with ``bus.connect`` that does not own the bus (a laptop) is a zenoh client of those
+    endpoints: the robot's router carries its traffic, to the robot and to the laptop's other
+    processes, so any number of them run at once and rejoin by themselves when the robot comes back.
     """
     bus = config["bus"]
     rendezvous = f"tcp/127.0.0.1:{bus['port']}"
-    listen = [rendezvous, *bus["listen"]] if listen_rendezvous else ["tcp/127.0.0.1:0"]
-    connect = [*([] if listen_rendezvous else [rendezvous]), *bus["connect"]]
-    # ROS 2 mode: whoever holds the rendezvous port is the router that rmw_zenoh nodes connect to.
-    mode = "router" if bus["ros2"] and listen_rendezvous else bus["mode"]
+    connect, listen = tuple(bus["connect"]), tuple(bus["listen"]) if owner else ()
+    if connect and not owner:
+        return [Place("client", (), connect)]
+    return [
+        Place("router", (rendezvous, *listen), connect),
+        Place("router" if owner else bus["mode"], ("tcp/127.0.0.1:0", *listen), (rendezvous, *connect)),
+    ]
+
+
+def zenoh_config(config: Config, place: Place) -> zenoh.Config:
+    """The zenoh config of a session at ``place``, the rest from ``[bus]``.
+
+    A connect endpoint that does not answer within ``CONNECT_TIMEOUT_MS`` at start ends the process
+    rather than retrying in silence; one lost later is dialled again by zenoh until it answers.
+    """
+    bus = config["bus"]
     zc = zenoh.Config()
     try:
-        zc.insert_json5("mode", json.dumps(mode))
-        zc.insert_json5("listen/endpoints", json.dumps(listen))
-        zc.insert_json5("connect/endpoints", json.dumps(connect))
+        zc.insert_json5("mode", json.dumps(place.mode))
+        zc.insert_json5("listen/endpoints", json.dumps(list(place.listen)))
+        zc.insert_json5("connect/endpoints", json.dumps(list(place.connect)))
         zc.insert_json5("connect/timeout_ms", str(CONNECT_TIMEOUT_MS))
         zc.insert_json5("connect/exit_on_failure", "true")
         zc.insert_json5("scouting/multicast/enabled", json.dumps(bool(bus["multicast_scouting"])))
         zc.insert_json5("scouting/gossip/enabled", "true")
         zc.insert_json5("transport/shared_memory/enabled", json.dumps(bool(bus["shared_memory"])))
-        tls.insert(zc, bus, listen)
+        tls.insert(zc, bus, list(place.listen))
     except zenoh.ZError as exc:
         raise ConfigError("bus", f"zenoh refused the config: {exc}") from None
     return zc
@@ -289,9 +316,13 @@ class LiraCodec:
         """The topic name of a key of this robot."""
         return str(key)[len(self.prefix) + 1 :]
 
-    def reject(self, sample: zenoh.Sample) -> str | None:
+    def reject(self, sample: zenoh.Sample, also: bool = False) -> str | None:
         """Nothing is checked beyond the payload."""
         return None
+
+    def msgtype(self, key: str, name: str) -> str:
+        """A topic carries its own type only."""
+        return TOPICS[name].msgtype
 
     def source(self, sample: zenoh.Sample) -> str:
         """The sending publisher's id (hex), or "" for a sample without one."""
@@ -307,7 +338,7 @@ class LiraCodec:
         ident = os.urandom(16)
         return lambda: ident
 
-    def subscriber(self, name: str) -> None:
+    def subscriber(self, name: str, also: bool = False) -> None:
         """Nothing to declare."""
 
     def close(self) -> None:
@@ -322,7 +353,7 @@ class Session:
     graph (``bus.ros2``): ``ros2 node list`` shows it.
     """
 
-    def __init__(self, config: Config, node: str = "lira_hw") -> None:
+    def __init__(self, config: Config, node: str = "lira_hw", *, owner: bool = False) -> None:
         self.config = config
         self.robot = config["robot"]["name"]
         self.prefix = f"lira/{self.robot}"
@@ -335,10 +366,16 @@ class Session:
         self._tokens: list[Any] = []
         self._subscribers: list[Any] = []
         tls.check(config["bus"], self.robot)
-        self._z = self._open()
+        self._z = self._open(owner)
         try:
             self.codec: LiraCodec | ros2.Ros2Codec = (
-                ros2.Ros2Codec(self._z, config["bus"], node, {n: t.msgtype for n, t in TOPICS.items()})
+                ros2.Ros2Codec(
+                    self._z,
+                    config["bus"],
+                    node,
+                    {n: t.msgtype for n, t in TOPICS.items()},
+                    {n: t.accepts for n, t in TOPICS.items() if t.accepts},
+                )
                 if config["bus"]["ros2"]
                 else LiraCodec(self.robot)
             )
@@ -346,14 +383,17 @@ class Session:
             self._z.close()
             raise
 
-    def _open(self) -> zenoh.Session:
-        try:
-            return zenoh.open(zenoh_config(self.config, listen_rendezvous=True))
-        except zenoh.ZError as exc:
-            if "in use" not in str(exc):  # not the rendezvous port taken: a listener or a connection failed
-                raise self._refused(exc) from None
+    def _open(self, owner: bool) -> zenoh.Session:
+        rendezvous = f"127.0.0.1:{self.config['bus']['port']}"
+        *first, last = places(self.config, owner=owner)
+        for place in first:
+            try:
+                return zenoh.open(zenoh_config(self.config, place))
+            except zenoh.ZError as exc:
+                if not (rendezvous in str(exc) and "in use" in str(exc)):  # not the rendezvous held
+                    raise self._refused(exc) from None
         try:  # another process holds the rendezvous port: join it
-            return zenoh.open(zenoh_config(self.config, listen_rendezvous=False))
+            return zenoh.open(zenoh_config(self.config, last))
         except zenoh.ZError as exc:
             raise self._refused(exc) from None
 
@@ -393,21 +433,23 @@ class Session:
         *,
         wall_clock_only: bool = False,
         with_source: bool = False,
+        also: bool = False,
     ) -> None:
         """Call ``callback(msg)`` for each well-formed message of ``name``; malformed ones are counted.
 
         With ``wall_clock_only`` a command not marked as sent on the wall clock (by a simulated process,
         or by something that does not say) is dropped, counted in ``refused`` and logged once; in ROS 2
         mode a ROS 2 node's command (no mark) counts as wall clock. ``with_source``: ``callback(msg,
-        source)`` with the sending publisher's id (see ``source_name``).
+        source)`` with the sending publisher's id (see ``source_name``). ``also``: messages of the types
+        the topic also accepts (``Topic.accepts``, ROS 2 mode) come too, as they are.
         The callback runs on a zenoh thread: keep it tiny (store, set an event) or it slows the session.
         """
-        spec = topic(name)
+        topic(name)
         codec = self.codec
         ros = isinstance(codec, ros2.Ros2Codec)
 
         def on_sample(sample: zenoh.Sample) -> None:
-            if not self._accept(name, sample):
+            if not self._accept(name, sample, also):
                 return
             if wall_clock_only and not _on_wall_clock(sample, ros):
                 with self._lock:
@@ -421,7 +463,7 @@ class Session:
                     )
                 return
             try:
-                msg = msgs.decode(sample.payload.to_bytes(), spec.msgtype)
+                msg = msgs.decode(sample.payload.to_bytes(), codec.msgtype(sample.key_expr, name))
             except ProtocolError as exc:
                 with self._lock:
                     self.malformed[name] += 1
@@ -438,11 +480,11 @@ class Session:
             except Exception:
                 LOG.exception("subscriber of %s failed", name)
 
-        self._declare_subscriber(name, on_sample)
+        self._declare_subscriber(name, on_sample, also=also)
 
-    def _accept(self, name: str, sample: zenoh.Sample) -> bool:
+    def _accept(self, name: str, sample: zenoh.Sample, also: bool = False) -> bool:
         """False (counted, the first of each kind logged) when the codec refuses the sample."""
-        why = self.codec.reject(sample)
+        why = self.codec.reject(sample, also)
         if why is None:
             return True
         with self._lock:
@@ -454,7 +496,7 @@ class Session:
         return False
 
     def _declare_subscriber(
-        self, name: str, callback: Callable[[zenoh.Sample], None], direct: bool = False
+        self, name: str, callback: Callable[[zenoh.Sample], None], direct: bool = False, also: bool = False
     ) -> Any:
         key_expr = self.codec.key_expr(name)
         handler = zenoh.handlers.Callback(callback, indirect=not direct)
@@ -470,7 +512,7 @@ class Session:
         else:
             sub = self._z.declare_subscriber(key_expr, handler)
         if name in TOPICS:
-            self.codec.subscriber(name)
+            self.codec.subscriber(name, also)
         self._subscribers.append(sub)
         return sub
 
@@ -587,9 +629,12 @@ class Session:
         self.close()
 
 
-def open_session(config: Config, node: str = "lira_hw") -> Session:
-    """Open a session as ``[bus]`` says, as ROS 2 node ``node`` in ROS 2 mode; use it with ``with``."""
-    return Session(config, node)
+def open_session(config: Config, node: str = "lira_hw", *, owner: bool = False) -> Session:
+    """Open a session as ``[bus]`` says, as ROS 2 node ``node`` in ROS 2 mode; use it with ``with``.
+
+    ``owner``: this process (the driver node) holds the robot's network endpoint ``bus.listen``.
+    """
+    return Session(config, node, owner=owner)
 
 
 def _on_wall_clock(sample: zenoh.Sample, ros: bool) -> bool:

@@ -142,7 +142,7 @@ def test_topics_says_the_bus_is_keyed_and_who_is_connected(pki, bus_config) -> N
     robot = config_mod.load(
         None, keyed(bus_config["bus"]["port"], name, ours, "rosbot", listen=f"tls/127.0.0.1:{port}")[1::2]
     )
-    with bus.open_session(robot) as session:
+    with bus.open_session(robot, owner=True) as session:  # the driver node's: it holds bus.listen
         session.presence("lidar")
         out = run(
             "topics", "--json", "--duration", "1",

@@ -98,7 +98,7 @@ class DriverNode:
         self.commands = CommandSources(config["base"]["cmd_timeout"], session.source_name)
         if "base" in self.kinds:  # a real (or stand-in) base obeys no process on simulated time
             wall = backend != "sim"
-            session.subscribe("cmd_vel", self._on_cmd_vel, wall_clock_only=wall, with_source=True)
+            session.subscribe("cmd_vel", self._on_cmd_vel, wall_clock_only=wall, with_source=True, also=True)
             session.subscribe("leds", self._on_leds, wall_clock_only=wall)
         self._threads = [
             threading.Thread(target=self._supervise, args=(kind,), name=f"driver-{kind}", daemon=True)
@@ -377,7 +377,7 @@ def run(args: argparse.Namespace, config: Config) -> int:
     if runner is not None:  # a backend that is its own node (the simulator publishes the clock too)
         config = config.with_overrides(sim_overrides(args))
         with contextlib.ExitStack() as stack:  # that node opens its own session: claim from another
-            session = stack.enter_context(bus.open_session(config, "lira_up"))
+            session = stack.enter_context(bus.open_session(config, "lira_up", owner=True))
             session.claim("driver")
             if args.record is not None:
                 _start_recorder(stack, session, args.record)
@@ -385,7 +385,7 @@ def run(args: argparse.Namespace, config: Config) -> int:
     from lira_hw.nodes.liveness import Liveness
 
     with contextlib.ExitStack() as stack:
-        session = stack.enter_context(bus.open_session(config, "lira_driver"))
+        session = stack.enter_context(bus.open_session(config, "lira_driver", owner=True))
         session.claim("driver")
         if args.record is not None:
             _start_recorder(stack, session, args.record)
