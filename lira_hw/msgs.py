@@ -290,7 +290,10 @@ def twist_to_msg(twist: Twist) -> Any:
 
 
 def msg_to_twist(msg: Any) -> Twist:
-    """A ``Twist`` of a ``geometry_msgs/Twist``; non-finite values become a stop."""
+    """A ``Twist`` of a ``geometry_msgs/Twist`` or ``TwistStamped`` (Nav2's on Jazzy; the stamp is not
+    used: the driver's watchdog times commands by arrival); non-finite values become a stop."""
+    if msg.__msgtype__ == "geometry_msgs/msg/TwistStamped":
+        msg = msg.twist
     linear, angular = float(msg.linear.x), float(msg.angular.z)
     if not (math.isfinite(linear) and math.isfinite(angular)):
         return Twist()

@@ -116,7 +116,12 @@ class Ros2Codec:
     """Keys, attachments and graph tokens of rmw_zenoh for one lira-hw session (one ROS 2 node)."""
 
     def __init__(
-        self, z: zenoh.Session, bus: Mapping[str, Any], node: str, topics: Mapping[str, str]
+        self,
+        z: zenoh.Session,
+        bus: Mapping[str, Any],
+        node: str,
+        topics: Mapping[str, str],
+        accepts: Mapping[str, tuple[str, ...]] | None = None,
     ) -> None:
         self._z = z
         self._xxh3 = _xxh3_128()
@@ -128,6 +133,11 @@ class Ros2Codec:
             name: (dds_type(msgtype), NO_HASH if hashless else msgs.type_hash(msgtype))
             for name, msgtype in topics.items()
         }
+        self._also = {  # name -> {(dds type, hash): type} a subscriber may take besides the topic's own
+            name: {(dds_type(t), NO_HASH if hashless else msgs.type_hash(t)): t for t in types}
+            for name, types in (accepts or {}).items()
+        }
+        self._msgtypes = dict(topics)
         ns = "" if self.namespace == "/" else self.namespace[1:]
         self.prefix = f"{self.domain}/{ns}" if ns else str(self.domain)
         self._ids = itertools.count()
@@ -163,22 +173,32 @@ class Ros2Codec:
 
     # -- samples
 
-    def reject(self, sample: zenoh.Sample) -> str | None:
-        """Why a sample must be dropped (another type or hash, no or a bad attachment), or None."""
-        raw = sample.attachment
-        return self.check(str(sample.key_expr), None if raw is None else raw.to_bytes())
+    def reject(self, sample: zenoh.Sample, also: bool = False) -> str | None:
+        """Why a sample must be dropped (another type or hash, no or a bad attachment), or None.
 
-    def check(self, key: str, attachment: bytes | None) -> str | None:
+        ``also``: a type the topic also accepts (``accepts``) passes too.
+        """
+        raw = sample.attachment
+        return self.check(str(sample.key_expr), None if raw is None else raw.to_bytes(), also)
+
+    def check(self, key: str, attachment: bytes | None, also: bool = False) -> str | None:
         """``reject`` on a sample's key and attachment bytes."""
         parts = key[len(self.prefix) + 1 :].rsplit("/", 2)
         expected = self._types.get(parts[0]) if len(parts) == 3 else None
         if expected is None:
             return "not a lira-hw topic"
+        if also and (parts[1], parts[2]) in self._also.get(parts[0], {}):
+            return attachment_problem(attachment)
         if parts[1] != expected[0]:
             return f"type {ros_type(parts[1])}"
         if parts[2] != expected[1]:
             return f"type hash {parts[2]}"
         return attachment_problem(attachment)
+
+    def msgtype(self, key: str, name: str) -> str:
+        """The message type of a sample of topic ``name`` on data ``key`` that passed ``reject``."""
+        dds, hash_ = str(key).rsplit("/", 2)[1:]
+        return self._also.get(name, {}).get((dds, hash_), self._msgtypes[name])
 
     def source(self, sample: zenoh.Sample) -> str:
         """The publisher GID (hex) of a sample that passed ``reject``."""
@@ -198,16 +218,18 @@ class Ros2Codec:
         sequence = itertools.count(1)
         return lambda: attachment(next(sequence), gid)
 
-    def subscriber(self, name: str) -> None:
-        """Declare the subscription token of ``name``."""
+    def subscriber(self, name: str, also: bool = False) -> None:
+        """Declare the subscription token of ``name`` (and of each type it also accepts, with ``also``)."""
         self._endpoint(name, "MS")
+        for dds, hash_ in self._also.get(name, {}) if also else ():
+            self._endpoint(name, "MS", (dds, hash_))
 
     def _token_base(self, eid: int, kind: str) -> str:
         zid = str(self._z.info.zid())
         return f"{ADMIN}/{self.domain}/{zid}/{self._nid}/{eid}/{kind}/%/{mangle(self.namespace)}/{self.node}"
 
-    def _endpoint(self, name: str, kind: str) -> str:
-        dds, hash_ = self._types[name]
+    def _endpoint(self, name: str, kind: str, typed: tuple[str, str] | None = None) -> str:
+        dds, hash_ = typed or self._types[name]
         token = f"{self._token_base(next(self._ids), kind)}/{mangle(self._topic_fqn(name))}/{dds}/{hash_}/"
         token += QOS.get(name, DEFAULT).token()
         self._tokens.append(self._declare(token))

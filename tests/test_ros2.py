@@ -131,7 +131,11 @@ def test_ros2_node_lists_lira_hw_nodes_and_topics_with_types(ros2_config, driver
             seen["graph"] = graph = peer.graph()
             topics = graph.topics()
             nodes = {"/lira_driver", "/lira_teach", "/lira_sim"}
-            return all(topics.get(t) == {ty} for t, ty in want.items()) and nodes <= graph.nodes
+            stamped = {"geometry_msgs/msg/Twist", "geometry_msgs/msg/TwistStamped"}  # the driver takes both
+            return (
+                all(topics.get(t) == ({ty} if t != "/cmd_vel" else stamped) for t, ty in want.items())
+                and nodes <= graph.nodes
+            )
 
         assert wait_for(listed, timeout=30.0), peer.graph().topics()
         graph = seen["graph"]
@@ -140,7 +144,9 @@ def test_ros2_node_lists_lira_hw_nodes_and_topics_with_types(ros2_config, driver
         assert qos["/lira_driver", "MS", "/cmd_vel"] == RELIABLE_10  # commands: reliable
         assert qos["/lira_teach", "MP", "/cmd_vel"] == RELIABLE_10
         assert qos["/lira_driver", "MP", "/tf_static"] == LATCHED_1
-        hashes = {e.topic: e.type_hash for e in graph.endpoints}
+        hashes = {
+            e.topic: e.type_hash for e in graph.endpoints if e.msgtype != "geometry_msgs/msg/TwistStamped"
+        }
         assert hashes["/scan"] == HASHES["sensor_msgs/msg/LaserScan"]
         assert hashes["/cmd_vel"] == HASHES["geometry_msgs/msg/Twist"]
 
@@ -166,10 +172,20 @@ def test_ros2_node_receives_scan_and_tf(ros2_config, driver, peer) -> None:
     assert mounts["laser"].transform.translation.z == pytest.approx(ros2_config["lidar"]["mount_xyz"][2])
 
 
-def _drive(pub, linear: float, angular: float, stop: threading.Event) -> threading.Thread:
+def stamped(linear: float, angular: float) -> object:
+    """A ``geometry_msgs/TwistStamped`` stamped now, as Nav2 on Jazzy sends it."""
+    now = time.time_ns()
+    header = ROS.types["std_msgs/msg/Header"](
+        stamp=ROS.types["builtin_interfaces/msg/Time"](sec=now // 10**9, nanosec=now % 10**9),
+        frame_id="base_link",
+    )
+    return ROS.types["geometry_msgs/msg/TwistStamped"](header=header, twist=twist(linear, angular))
+
+
+def _drive(pub, linear: float, angular: float, stop: threading.Event, make=twist) -> threading.Thread:
     def loop() -> None:
         while not stop.is_set():
-            pub.put(twist(linear, angular))
+            pub.put(make(linear, angular))
             stop.wait(0.05)
 
     thread = threading.Thread(target=loop, daemon=True)
@@ -213,6 +229,32 @@ def test_ros2_cmd_vel_drives_the_base_and_a_second_source_is_refused(ros2_config
         stop.set()
 
 
+def test_nav2s_twist_stamped_drives_clipped_with_the_watchdog_and_one_source(
+    ros2_config, driver, peer
+) -> None:
+    odom = peer.subscribe("/odom", "nav_msgs/msg/Odometry")
+    nav2 = peer.publisher("/cmd_vel", "geometry_msgs/msg/TwistStamped")
+    limit = driver.config["base"]["max_linear"]
+    stop = threading.Event()
+    thread = _drive(nav2, 1.0, 0.5, stop, make=stamped)
+    try:
+        assert wait_for(lambda: _odom_follows(odom, limit, 0.5), timeout=10.0)  # clipped as a Twist is
+        subscribed = {(e.node, e.msgtype) for e in peer.graph().endpoints if e.kind == "MS"}
+        assert ("/lira_driver", "geometry_msgs/msg/TwistStamped") in subscribed  # ros2 topic info shows it
+        with RosPeer(ros2_config["bus"]["port"], "teleop2") as other:  # a second ROS 2 source: refused
+            teleop = other.publisher("/cmd_vel", "geometry_msgs/msg/Twist")
+            for _ in range(5):
+                teleop.put(twist(-0.1, 0.0))
+                time.sleep(0.05)
+            assert wait_for(lambda: sum(driver.commands.refused.values()) >= 5)
+        assert _odom_follows(odom, limit, 0.5)
+        assert driver.commands.name(driver.commands.holder) == "/teleop"
+    finally:
+        stop.set()
+        thread.join()
+    assert wait_for(lambda: _odom_follows(odom, 0.0, 0.0, tol=1e-9), timeout=5.0)  # the watchdog
+
+
 def test_ros2_cmd_vel_is_clipped_and_the_watchdog_stops_it(driver, peer) -> None:
     odom = peer.subscribe("/odom", "nav_msgs/msg/Odometry")
     cmd = peer.publisher("/cmd_vel", "geometry_msgs/msg/Twist")
@@ -230,22 +272,20 @@ def test_samples_without_attachment_or_of_another_hash_are_dropped_and_counted(d
     session = driver.session
     key = peer.key("/cmd_vel", "geometry_msgs/msg/Twist")
     wrong_hash = key.rsplit("/", 1)[0] + "/RIHS01_" + "0" * 64
-    stamped = "0/cmd_vel/geometry_msgs::msg::dds_::TwistStamped_/" + ROS.hash_rihs01(
-        "geometry_msgs/msg/TwistStamped"
-    )
+    accel = "0/cmd_vel/geometry_msgs::msg::dds_::Accel_/" + ROS.hash_rihs01("geometry_msgs/msg/Accel")
     good = bytes(ROS.serialize_cdr(twist(0.1, 0.0), "geometry_msgs/msg/Twist"))
     attachment = bytes(8) + bytes(8) + b"\x10" + bytes(16)
     assert wait_for(lambda: "/lira_driver" in peer.graph().nodes)
     for _ in range(3):
         peer.z.put(key, good)  # no attachment
         peer.z.put(wrong_hash, good, attachment=attachment)
-        peer.z.put(stamped, good, attachment=attachment)
+        peer.z.put(accel, good, attachment=attachment)
         peer.z.put(key, b"\x00\x01\x00\x00\x01", attachment=attachment)  # bad CDR
         peer.z.put(key, good, attachment=b"\x01\x02")  # a broken attachment
     expected = {
         ("cmd_vel", "no attachment"): 3,
         ("cmd_vel", "type hash RIHS01_" + "0" * 64): 3,
-        ("cmd_vel", "type geometry_msgs/msg/TwistStamped"): 3,
+        ("cmd_vel", "type geometry_msgs/msg/Accel"): 3,
         ("cmd_vel", "bad CDR"): 3,
         ("cmd_vel", "bad attachment"): 3,
     }
