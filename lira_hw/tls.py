@@ -7,7 +7,7 @@ a ``teacher`` may do anything, an ``observer`` only read, anyone else nothing; p
 machine keep the loopback rendezvous. The roles come from the certificates the CA signed that lie
 beside ``bus.tls_ca``. A listen endpoint open to the network without TLS is refused unless
 ``bus.insecure``. Zenoh does not say why a TLS connection failed, so ``why_refused`` asks the endpoint
-itself with Python's ``ssl``.
+itself with Python's ``ssl``, and zenoh's own log (``lira_hw.handshake``) when the link works.
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ from typing import Any
 
 from cryptography import x509
 
-from lira_hw import keys
+from lira_hw import handshake, keys
 from lira_hw.errors import ConfigError
 
 LOG = logging.getLogger(__name__)
@@ -96,6 +96,20 @@ def check(bus: Mapping[str, Any], robot: str) -> None:
                 LOG.warning("bus.insecure: %s", exposed)
 
 
+def may_command(bus: Mapping[str, Any]) -> None:
+    """``ConfigError`` when this machine dials the robot with an observer's certificate: the robot would
+    drop its commands without a word (zenoh's access control gives the sender no feedback)."""
+    if not (bus["connect"] and bus["tls_cert"]):
+        return
+    who = keys.identity(keys.read_certificate(bus["tls_cert"]))
+    if who.role == "observer":
+        raise ConfigError(
+            "bus.tls_cert",
+            f"{who.name!r} is an observer's certificate: the robot reads its commands as nothing and drops "
+            "them; command with a teacher's certificate (lira-hw keys issue ... --role teacher)",
+        )
+
+
 def insert(zc: Any, bus: Mapping[str, Any], listen: list[str]) -> None:
     """Add mutual TLS (and, when listening on TLS, the access control by role) to zenoh config ``zc``."""
     if not keyed(bus):
@@ -162,11 +176,12 @@ def why_refused(endpoint: str, bus: Mapping[str, Any]) -> str:
                 f"{host}:{port} is a keyed (TLS) endpoint: connect to tls/{host}:{port} with "
                 "bus.tls_ca, bus.tls_cert and bus.tls_key (lira-hw keys)"
             )
-        return f"{host}:{port} accepted the connection but no zenoh session came of it"
-    return _tls_reason(host, port, bus)
+        return f"{host}:{port} accepts connections, but {handshake.why(bus, endpoint)}"
+    return _tls_reason(host, port, bus) or f"TLS with {host}:{port} works, but {handshake.why(bus, endpoint)}"
 
 
-def _tls_reason(host: str, port: int, bus: Mapping[str, Any]) -> str:
+def _tls_reason(host: str, port: int, bus: Mapping[str, Any]) -> str | None:
+    """Why TLS with the endpoint fails, or None when it works."""
     context = ssl.create_default_context(cafile=bus["tls_ca"])
     context.minimum_version = ssl.TLSVersion.TLSv1_3
     if bus["tls_cert"]:
@@ -204,7 +219,7 @@ def _tls_reason(host: str, port: int, bus: Mapping[str, Any]) -> str:
         pass  # the handshake went through and the robot waits for zenoh: TLS is not the problem
     except OSError as exc:
         return f"{host}:{port} closed the connection during TLS ({exc})"
-    return f"TLS with {host}:{port} works, but the zenoh session was refused (another zenoh version?)"
+    return None
 
 
 def _peer_certificate(host: str, port: int) -> bytes | None:

@@ -87,6 +87,25 @@ def bus_config(tmp_path) -> config_mod.Config:
 
 
 @pytest.fixture(scope="session")
+def pki(tmp_path_factory):
+    """A CA with a robot (dialled as 127.0.0.1), a teacher and an observer; a second CA with a teacher."""
+    root = tmp_path_factory.mktemp("pki")
+    ours, rogue = root / "ours", root / "rogue"
+    from lira_hw.cli import main
+
+    for argv in (
+        ["keys", "init", "--dir", str(ours)],
+        ["keys", "issue", "--dir", str(ours), "rosbot", "--role", "robot", "--host", "127.0.0.1"],
+        ["keys", "issue", "--dir", str(ours), "alice", "--role", "teacher"],
+        ["keys", "issue", "--dir", str(ours), "bob", "--role", "observer"],
+        ["keys", "init", "--dir", str(rogue)],
+        ["keys", "issue", "--dir", str(rogue), "alice", "--role", "teacher"],
+    ):
+        assert main(argv) == 0
+    return root
+
+
+@pytest.fixture(scope="session")
 def policy_dir(tmp_path_factory):
     """A small policy set (LiDAR and camera experts cloned from synthetic demonstrations, empty novice).
 

@@ -9,9 +9,10 @@ import logging
 import signal
 import subprocess
 import sys
+import time
 
 import pytest
-from conftest import free_port, wait_for
+from conftest import commanding, free_port, wait_for
 from cryptography import x509
 from test_driver_node_process import ROOT, lira_hw
 
@@ -19,23 +20,6 @@ from lira_hw import bus, keys, tls
 from lira_hw import config as config_mod
 from lira_hw.cli import main
 from lira_hw.errors import ConfigError
-
-
-@pytest.fixture(scope="module")
-def pki(tmp_path_factory):
-    """A CA with a robot (dialled as 127.0.0.1), a teacher and an observer; a second CA with a teacher."""
-    root = tmp_path_factory.mktemp("pki")
-    ours, rogue = root / "ours", root / "rogue"
-    for argv in (
-        ["keys", "init", "--dir", str(ours)],
-        ["keys", "issue", "--dir", str(ours), "rosbot", "--role", "robot", "--host", "127.0.0.1"],
-        ["keys", "issue", "--dir", str(ours), "alice", "--role", "teacher"],
-        ["keys", "issue", "--dir", str(ours), "bob", "--role", "observer"],
-        ["keys", "init", "--dir", str(rogue)],
-        ["keys", "issue", "--dir", str(rogue), "alice", "--role", "teacher"],
-    ):
-        assert main(argv) == 0
-    return root
 
 
 def test_certificates_state_name_role_and_the_robots_hosts(pki, capsys) -> None:
@@ -96,11 +80,13 @@ def test_only_teachers_drive_observers_read_strangers_are_refused(pki, bus_confi
             assert wait_for(lambda: len(odoms) > 5, 30)
             scan = run(*laptop("echo", "scan", "--json", "--count", "1", "--timeout", "30", who="bob"))
             assert scan.returncode == 0 and len(json.loads(scan.stdout)["ranges"]) == 360
-            seen = len(odoms)
             observer = run(*laptop("pub", "cmd_vel", "--linear", "0.1", "--duration", "3", who="bob"))
-            assert observer.returncode == 0, observer.stderr
+            assert observer.returncode == 2 and "'bob' is an observer's certificate" in observer.stderr
+            seen = len(odoms)
+            with commanding(watch, 0.1, 0.0):  # the observer's commands sent anyway: the robot drops them
+                time.sleep(3.0)
             during = odoms[seen:]
-            assert len(during) > 20 and set(during) == {0.0}  # the observer's commands were dropped
+            assert len(during) > 20 and set(during) == {0.0}
             teacher = lira_hw(*laptop("pub", "cmd_vel", "--linear", "0.1", "--duration", "30"))
             try:
                 assert wait_for(lambda: odoms[-1] == pytest.approx(0.1), 30)  # the teacher drives

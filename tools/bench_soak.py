@@ -56,6 +56,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--novice-points", type=int, default=300, help="cap on the novice's data (learning.max_points)"
     )
     parser.add_argument("--keep", metavar="DIR", help="keep the log and the taught set here")
+    parser.add_argument(
+        "--backend",
+        choices=("sim", "hw"),
+        default="sim",
+        help="sim: the simulator's laps; hw: the hardware driver node on the wire-level emulators",
+    )
+    from tools import bench_soak_hw
+
+    bench_soak_hw.add_arguments(parser)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -135,17 +144,23 @@ def run(args: argparse.Namespace, config: Config) -> int:
         policies = (
             Path(args.policies) if args.policies else _synthetic_policies(Path(tmp) / "experts", console)
         )
-        result = soak(config, args, policies, out, console)
+        if args.backend == "hw":
+            from tools import bench_soak_hw
+
+            result = bench_soak_hw.soak(config, args, policies, out, console)
+            ok = bench_soak_hw.ok(result)
+        else:
+            result = soak(config, args, policies, out, console)
+            ok = (
+                result["rss_growth_mb"] <= 5
+                and result["fd_growth"] == 0
+                and result["thread_growth"] == 0
+                and result["lost_decisions"] == 0
+            )
     if args.json:
         print(json.dumps(result, indent=2))
     else:
         _table(result, console)
-    ok = (
-        result["rss_growth_mb"] <= 5
-        and result["fd_growth"] == 0
-        and result["thread_growth"] == 0
-        and result["lost_decisions"] == 0
-    )
     return 0 if ok else 1
 
 
@@ -389,7 +404,7 @@ def _kill_all(procs: dict[str, subprocess.Popen[str]]) -> None:
 def _table(result: dict[str, Any], console: Any) -> None:
     from rich.table import Table
 
-    table = Table(title=f"soak: {result['minutes']} min, {result['laps']} laps, {result['ticks']} ticks")
+    table = Table(title=f"soak: {result['minutes']} min")
     table.add_column("figure")
     table.add_column("value", justify="right")
     for key, value in result.items():

@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 import time
 
-from lira_hw import bus, msgs
+from lira_hw import bus, msgs, tls
 from lira_hw.config import Config
 from lira_hw.errors import LiraError
 from lira_hw.interfaces import Twist
@@ -45,6 +45,7 @@ def run(args: argparse.Namespace, config: Config) -> int:
         if args.topic == "cmd_vel"
         else msgs.bool_msg(args.on)
     )
+    tls.may_command(config["bus"])
     with bus.open_session(config, "lira_pub") as session:
         publisher = session.publisher(args.topic)
         if not wait_for_subscriber(publisher, MATCH_WAIT):

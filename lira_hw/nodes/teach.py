@@ -18,7 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from lira_hw import bus, msgs
+from lira_hw import bus, msgs, tls
 from lira_hw.config import Config
 from lira_hw.config import choices as config_choices
 from lira_hw.errors import LiraError
@@ -189,6 +189,7 @@ def run(args: argparse.Namespace, config: Config) -> int:
     from lira_hw.learning.strategy import make_strategy
     from lira_hw.nodes.autosave import Autosaver, resume
 
+    tls.may_command(config["bus"])
     policies = Path(args.policies or config["teach"]["policies"])
     if args.save:
         policy_set, origin = resume(policies, args.save, config)
