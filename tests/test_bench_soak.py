@@ -41,3 +41,22 @@ def test_a_leak_shows_both_from_the_first_lap_and_after_the_warm_up():
     assert result["rss_growth_mb_after_warmup"] == pytest.approx(0.5 * (19 - 4))
     assert result["growth_by_process_after_warmup"]["driver"]["rss_mb"] == pytest.approx(7.5)
     assert result["thread_growth"] == 0 and result["fd_growth"] == 0
+
+
+def test_the_hw_soak_passes_on_no_growth_after_warm_up_and_fails_on_a_long_coast():
+    from lira_hw import config as config_mod
+    from tools import bench_soak_hw
+
+    watch = bench_soak_hw.Watch(coasts=[0.0, 0.52, 0.1])
+    for i in range(12):  # a rejoin every 5 minutes of an hour, the recorder warming up in the first 15
+        watch.at_s.append(300.0 * i + 30.0)
+        rss = {"driver": 100.0, "recorder": 80.0 + 2.0 * min(i, 3)}
+        watch.at_rejoin.append({name: Sample(rss[name], 30, 12) for name in bench_soak_hw.PROCESSES})
+    args = argparse.Namespace(minutes=60.0)
+    config = config_mod.defaults()
+    result = bench_soak_hw._result(args, config, watch, CHECKED, 3600.0, (1.0, 1.0, 1.0), 50)
+    assert result["rss_growth_mb"] == 6.0 and result["rss_growth_mb_after_warmup"] == 0.0
+    assert result["longest_coast_s"] == 0.52 and result["coast_limit_s"] == 0.6
+    assert bench_soak_hw.ok(result)
+    watch.coasts.append(0.9)  # the base kept going after the teach node left: the watchdog failed
+    assert not bench_soak_hw.ok(bench_soak_hw._result(args, config, watch, CHECKED, 3600.0, (1.0,) * 3, 50))

@@ -4,11 +4,15 @@ reason and a non-zero exit."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import signal
+import socket
+import ssl
 import subprocess
 import sys
+import threading
 import time
 
 import pytest
@@ -16,7 +20,7 @@ from conftest import commanding, free_port, wait_for
 from cryptography import x509
 from test_driver_node_process import ROOT, lira_hw
 
-from lira_hw import bus, keys, tls
+from lira_hw import bus, handshake, keys, tls
 from lira_hw import config as config_mod
 from lira_hw.cli import main
 from lira_hw.errors import ConfigError
@@ -183,3 +187,43 @@ def run(*argv: str) -> subprocess.CompletedProcess:
 def _connects(argv: list[str]) -> bool:
     """True once a keyed ``lira-hw topics`` with these options joins the robot."""
     return run("topics", "--duration", "0.1", *argv).returncode == 0
+
+
+# What zenoh logged (at debug) when a second dial to a robot it was already linked to was refused,
+# and what it logs for a robot of another protocol version (zenoh's accept path: close INVALID).
+MAX_LINKS = (
+    "DEBUG zenoh_transport::unicast::establishment::open: Received a close message (reason MAX_LINKS) in "
+    "response to an OpenSyn on: TransportLinkUnicast { link: Link { src: tls/127.0.0.1:58846 }"
+)
+VERSION = "Received a close message (reason INVALID) in response to an InitSyn on: TransportLinkUnicast {"
+
+
+def test_a_refusal_after_tls_says_what_zenoh_said() -> None:
+    assert "already has a link from this process" in handshake.explain(MAX_LINKS)
+    version = handshake.explain(VERSION)
+    assert "another zenoh protocol version" in version and "eclipse-zenoh 1." in version
+    assert "version" not in handshake.explain(MAX_LINKS) and "version" not in handshake.explain("")
+    assert "bus.listen" in handshake.explain("")  # nothing answered the handshake
+
+
+def test_a_tls_endpoint_that_is_not_zenoh_is_named_so(pki, bus_config) -> None:
+    ours = pki / "ours"
+    context = ssl.create_default_context(ssl.Purpose.CLIENT_AUTH, cafile=str(ours / "ca.crt"))
+    context.load_cert_chain(ours / "rosbot.crt", ours / "rosbot.key")
+    context.verify_mode = ssl.CERT_REQUIRED
+    with socket.create_server(("127.0.0.1", 0)) as server:
+        port = server.getsockname()[1]
+
+        def serve() -> None:  # a TLS server with the robot's certificate that answers junk, until closed
+            with contextlib.suppress(OSError):
+                while True:
+                    raw, _ = server.accept()
+                    with contextlib.suppress(OSError), context.wrap_socket(raw, server_side=True) as c:
+                        c.recv(64)
+                        c.sendall(b"\x02\x00\xff\xff")
+
+        threading.Thread(target=serve, daemon=True).start()
+        out = run("echo", "scan", *keyed(free_port(), "x", ours, "alice", connect=f"tls/127.0.0.1:{port}"))
+    assert out.returncode == 2, out.stderr
+    assert f"TLS with 127.0.0.1:{port} works, but what answered is not zenoh" in out.stderr
+    assert "version" not in out.stderr
