@@ -3,13 +3,10 @@
 The robot is ``lira-hw up --backend mock`` (the driver node of a real robot: the base's own watchdog on
 the wall clock, odometry at 20 Hz), the person is the test holding the deadman and pushing the stick.
 The robot's processes share one config, as on a robot: the rendezvous port and an explicit endpoint
-(``bus.listen``) that the process holding the rendezvous listens on. As on a robot, that is the driver
-node, started first; the test's session joins it and watches from the robot's side. The laptop's
-teach node connects to the endpoint (``bus.connect``, with a rendezvous port of its own) through a TCP
-link the test cuts and restores. (On one machine gossip also links the laptop to the test's session
-directly, on loopback, as no real laptop could; the teach node's commands still reach the driver node
-only through the link, which is what the test cuts.) Stop times are the base's odometry stamps (wall
-clock) against the moment of the cut.
+(``bus.listen``) that the driver node listens on, started first here; the test's session joins it and
+watches from the robot's side. The laptop's teach node is a zenoh client of the endpoint
+(``bus.connect``) through a TCP link the test cuts and restores, so everything it sends and gets goes
+through the link. Stop times are the base's odometry stamps (wall clock) against the moment of the cut.
 """
 
 from __future__ import annotations

@@ -295,30 +295,20 @@ def _result(
             f"only {len(watch.laps)} laps in {args.minutes} min, {len(watch.laps) - warm} after the "
             f"warm-up ({warmup:.0f} s): run longer or shorten --length"
         )
-    first, last = watch.at_lap_end[0], watch.at_lap_end[-1]
-    growth = {name: _growth(first[name], last[name]) for name in PROCESSES}
-    warmed = {name: _growth(watch.at_lap_end[warm][name], last[name]) for name in PROCESSES}
     return {
         "minutes": args.minutes,
         "laps": len(watch.laps),
         "ticks": checked["ticks"],
-        "rss_growth_mb": round(max(g["rss_mb"] for g in growth.values()), 2),
-        "fd_growth": max(g["fds"] for g in growth.values()),
-        "thread_growth": max(g["threads"] for g in growth.values()),
         "lost_decisions": checked["lost_decisions"],
+        **growth_figures(watch.at_lap_end, warm, PROCESSES),
         "warmup_laps": warm,
         "warmup_s": round(watch.laps[warm]["at_s"], 1),
-        "rss_growth_mb_after_warmup": round(max(g["rss_mb"] for g in warmed.values()), 2),
-        "fd_growth_after_warmup": max(g["fds"] for g in warmed.values()),
-        "thread_growth_after_warmup": max(g["threads"] for g in warmed.values()),
-        "growth_by_process_after_warmup": warmed,
         "ticks_per_second": round(checked["ticks"] / wall, 1),
         "course_m": args.length,
         "laps_finished": sum(lap["done"] for lap in watch.laps),
         "sim_step_timeouts": sum(lap["timeouts"] for lap in watch.laps),
         "novice_points_after_first_lap": watch.laps[0]["novice_points"],
         "novice_points_at_end": watch.laps[-1]["novice_points"],
-        "growth_by_process": growth,
         "rss_mb_by_lap": _series(watch, "rss_mb"),
         "threads_by_lap": _series(watch, "threads"),
         "fds_by_lap": _series(watch, "fds"),
@@ -326,6 +316,31 @@ def _result(
         "pause_between_laps_s": PAUSE,
         "peak_rss_mb": {name: round(v, 1) for name, v in watch.peak_rss_mb.items()},
         **{k: v for k, v in checked.items() if k not in ("ticks", "lost_decisions")},
+        **machine_figures(wall, load_start, cpu_percent),
+    }
+
+
+def growth_figures(samples: list[dict[str, Sample]], warm: int, names: tuple[str, ...]) -> dict[str, Any]:
+    """Each process's growth from the first sample and from sample ``warm`` (after the warm-up) to the
+    last; the largest of each figure over the processes."""
+    last = samples[-1]
+    growth = {name: _growth(samples[0][name], last[name]) for name in names}
+    warmed = {name: _growth(samples[warm][name], last[name]) for name in names}
+    return {
+        "rss_growth_mb": round(max(g["rss_mb"] for g in growth.values()), 2),
+        "fd_growth": max(g["fds"] for g in growth.values()),
+        "thread_growth": max(g["threads"] for g in growth.values()),
+        "rss_growth_mb_after_warmup": round(max(g["rss_mb"] for g in warmed.values()), 2),
+        "fd_growth_after_warmup": max(g["fds"] for g in warmed.values()),
+        "thread_growth_after_warmup": max(g["threads"] for g in warmed.values()),
+        "growth_by_process": growth,
+        "growth_by_process_after_warmup": warmed,
+    }
+
+
+def machine_figures(wall: float, load_start: tuple[float, ...], cpu_percent: float) -> dict[str, Any]:
+    """The run's wall time and how busy the machine was."""
+    return {
         "wall_s": round(wall, 1),
         "load_average_start": [round(v, 2) for v in load_start],
         "load_average_end": [round(v, 2) for v in os.getloadavg()],

@@ -33,12 +33,13 @@ from lira_hw import config as config_mod
 from lira_hw.config import Config
 from lira_hw.errors import LiraError
 from lira_hw.logs import Log
-from tools.bench_soak import WARMUP, Sample, _growth, _kill_all, _sample, _stop
+from tools.bench_soak import WARMUP, Sample, _kill_all, _sample, _stop, growth_figures, machine_figures
 
 PROCESSES = ("driver", "recorder")  # the long-lived ones; the teach node is restarted on purpose
 FIRMWARE_PERIOD = 0.1  # [s] the driver repeats a standing command this often, and the firmware obeys it
 MOTION_POLL = 0.01  # [s] how often the emulated base's velocity is read
 QUIET = 11.0  # [s] zenoh's transient threads of a session's coming or going end after 10 s idle
+SPLIT_MB = 500  # a recorder running for days splits its log: a file's MCAP index stays in memory
 JOIN_TIMEOUT = 240.0  # [s] a loaded machine imports the teach node's TensorFlow slowly
 
 
@@ -132,7 +133,8 @@ def soak(config: Config, args: argparse.Namespace, policies: Path, out: Path, co
         robot_args = robot + [a for k, v in devices.items() for a in ("--set", f"{k}={v}")]
         stack.callback(_kill_all, procs)
         procs["driver"] = _spawn("driver", ["up", "--backend", "hw"], robot_args, out)
-        procs["recorder"] = _spawn("recorder", ["record", "-o", str(log_path)], robot[:4], out)
+        record = ["record", "-o", str(log_path), "--split-size", str(SPLIT_MB)]
+        procs["recorder"] = _spawn("recorder", record, robot[:4], out)
         hub = stack.enter_context(bus.open_session(config_mod.load(None, robot[1:4:2])))
         hub.subscribe("decision", lambda m: watch.decisions.add(round(msgs.seconds(m.stamp), 6)))
         _await(hub, lambda: {"base", "lidar", "camera"} <= hub.alive(0.5), procs, "the driver's devices")
@@ -174,7 +176,8 @@ def soak(config: Config, args: argparse.Namespace, policies: Path, out: Path, co
         for name in PROCESSES:
             _stop(procs[name])
     wall = time.monotonic() - started
-    return _result(args, config, watch, _check_log(log_path, watch), wall, load_start, psutil.cpu_percent())
+    logs = sorted(out.glob(f"{log_path.stem}_*.mcap"), key=lambda p: int(p.stem.rsplit("_", 1)[1]))
+    return _result(args, config, watch, _check_log(logs, watch), wall, load_start, psutil.cpu_percent())
 
 
 def _keyed(
@@ -221,18 +224,26 @@ def _leave(proc: subprocess.Popen[str], leave: int, watch: Watch, room: Any) -> 
     watch.coasts.append(round(max(0.0, watch.last_moving - left), 3))
 
 
-def _check_log(path: Path, watch: Watch) -> dict[str, Any]:
-    """Decisions the hub saw that the log lacks; whether the log is whole."""
-    log = Log(path)
-    logged = {round(msgs.seconds(msg.stamp), 6) for _, msg in log.messages(["decision"])}
-    summary = log.summary()
+def _check_log(paths: list[Path], watch: Watch) -> dict[str, Any]:
+    """Decisions the hub saw that the log (split in ``paths``) lacks; whether every file is whole."""
+    logged: set[float] = set()
+    messages = size = malformed = 0
+    complete = True
+    for path in paths:
+        log = Log(path)
+        logged |= {round(msgs.seconds(msg.stamp), 6) for _, msg in log.messages(["decision"])}
+        summary = log.summary()
+        messages, size = messages + summary.messages, size + summary.size
+        complete = complete and not summary.truncated
+        malformed += sum(log.malformed.values())
     return {
         "decisions": len(watch.decisions),
         "lost_decisions": len(watch.decisions - logged),
-        "log_messages": summary.messages,
-        "log_mb": round(summary.size / 1e6, 1),
-        "log_complete": not summary.truncated,
-        "log_malformed": sum(log.malformed.values()),
+        "log_files": len(paths),
+        "log_messages": messages,
+        "log_mb": round(size / 1e6, 1),
+        "log_complete": complete,
+        "log_malformed": malformed,
     }
 
 
@@ -252,18 +263,13 @@ def _result(
             f"only {len(watch.at_rejoin)} rejoins in {args.minutes} min, {len(watch.at_rejoin) - warm} after "
             f"the warm-up ({warmup:.0f} s): run longer or lower --leave-every"
         )
-    first, last = watch.at_rejoin[0], watch.at_rejoin[-1]
-    growth = {name: _growth(first[name], last[name]) for name in PROCESSES}
-    warmed = {name: _growth(watch.at_rejoin[warm][name], last[name]) for name in PROCESSES}
     limit = config["base"]["cmd_timeout"] + FIRMWARE_PERIOD
     return {
         "backend": "hw",
         "minutes": args.minutes,
         "rejoins": len(watch.at_rejoin) - 1,
-        "rss_growth_mb": round(max(g["rss_mb"] for g in growth.values()), 2),
-        "fd_growth": max(g["fds"] for g in growth.values()),
-        "thread_growth": max(g["threads"] for g in growth.values()),
         "lost_decisions": checked["lost_decisions"],
+        **growth_figures(watch.at_rejoin, warm, PROCESSES),
         "longest_coast_s": max(watch.coasts, default=0.0),
         "coast_limit_s": round(limit, 3),
         "coasts_s": watch.coasts,
@@ -271,21 +277,12 @@ def _result(
         "firmware_events": watch.resets,
         "warmup_rejoins": warm,
         "warmup_s": round(watch.at_s[warm], 1),
-        "rss_growth_mb_after_warmup": round(max(g["rss_mb"] for g in warmed.values()), 2),
-        "fd_growth_after_warmup": max(g["fds"] for g in warmed.values()),
-        "thread_growth_after_warmup": max(g["threads"] for g in warmed.values()),
-        "growth_by_process": growth,
-        "growth_by_process_after_warmup": warmed,
         "rss_mb_by_rejoin": {n: [round(s[n].rss_mb, 1) for s in watch.at_rejoin] for n in PROCESSES},
         "threads_by_rejoin": {n: [s[n].threads for s in watch.at_rejoin] for n in PROCESSES},
         "fds_by_rejoin": {n: [s[n].fds for s in watch.at_rejoin] for n in PROCESSES},
         "peak_rss_mb": {name: round(v, 1) for name, v in watch.peak_rss_mb.items()},
         **{k: v for k, v in checked.items() if k != "lost_decisions"},
-        "wall_s": round(wall, 1),
-        "load_average_start": [round(v, 2) for v in load_start],
-        "load_average_end": [round(v, 2) for v in os.getloadavg()],
-        "machine_cpu_percent": cpu_percent,
-        "cpus": os.cpu_count(),
+        **machine_figures(wall, load_start, cpu_percent),
     }
 
 
