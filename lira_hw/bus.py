@@ -110,9 +110,9 @@ class Place:
 def places(config: Config, *, owner: bool = False) -> list[Place]:
     """The places a session tries in turn: the first one zenoh opens is taken.
 
-    On the machine of the bus the first process holds the loopback rendezvous ``bus.port`` as a zenoh
-    router, later ones join it as peers and gossip meets the rest; the ``owner`` (the driver node)
-    always listens on ``bus.listen`` as a router, joining the rendezvous when another holds it, so the
+    On the machine of the bus the first process holds the loopback rendezvous ``bus.port``, later ones
+    join it and gossip meets the rest; the ``owner`` (the driver node) is a zenoh router that always
+    listens on ``bus.listen``, joining the rendezvous when another holds it, so the
     robot's network endpoint lives and dies with the driver node, not with whoever started first.
     A process with ``bus.connect`` that does not own the bus (a laptop) is a zenoh client of those
     endpoints: the robot's router carries its traffic, to the robot and to the laptop's other
@@ -123,9 +123,12 @@ def places(config: Config, *, owner: bool = False) -> list[Place]:
     connect, listen = tuple(bus["connect"]), tuple(bus["listen"]) if owner else ()
     if connect and not owner:
         return [Place("client", (), connect)]
+    # ROS 2 mode: whoever holds the rendezvous is the router that rmw_zenoh nodes connect to.
+    mode = "router" if owner else bus["mode"]
+    held = "router" if bus["ros2"] else mode
     return [
-        Place("router", (rendezvous, *listen), connect),
-        Place("router" if owner else bus["mode"], ("tcp/127.0.0.1:0", *listen), (rendezvous, *connect)),
+        Place(held, (rendezvous, *listen), connect),
+        Place(mode, ("tcp/127.0.0.1:0", *listen), (rendezvous, *connect)),
     ]
 
 
@@ -145,6 +148,12 @@ def zenoh_config(config: Config, place: Place) -> zenoh.Config:
         zc.insert_json5("connect/exit_on_failure", "true")
         zc.insert_json5("scouting/multicast/enabled", json.dumps(bool(bus["multicast_scouting"])))
         zc.insert_json5("scouting/gossip/enabled", "true")
+        # A router (the driver node) links to the peers gossip names, as a peer does: a peer that
+        # joined the rendezvous before it would not hear of it otherwise.
+        zc.insert_json5(
+            "scouting/gossip/autoconnect",
+            json.dumps({"router": ["router", "peer"], "peer": ["router", "peer"]}),
+        )
         zc.insert_json5("transport/shared_memory/enabled", json.dumps(bool(bus["shared_memory"])))
         tls.insert(zc, bus, list(place.listen))
     except zenoh.ZError as exc:
