@@ -148,6 +148,7 @@ def zenoh_config(config: Config, place: Place) -> zenoh.Config:
         zc.insert_json5("connect/exit_on_failure", "true")
         zc.insert_json5("scouting/multicast/enabled", json.dumps(bool(bus["multicast_scouting"])))
         zc.insert_json5("scouting/gossip/enabled", "true")
+        zc.insert_json5("scouting/gossip/multihop", "true")
         # A router (the driver node) links to the peers gossip names, as a peer does: a peer that
         # joined the rendezvous before it would not hear of it otherwise.
         zc.insert_json5(

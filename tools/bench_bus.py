@@ -227,8 +227,8 @@ def bench_latency(config: Config, duration: float, pki: Path | None = None) -> d
         stdout=subprocess.PIPE,
         text=True,
     )
-    try:
-        with bus.open_session(config) as session:
+    try:  # keyed: this process listens on the robot's endpoint, as the driver node does
+        with bus.open_session(config, owner=pki is not None) as session:
             publishers = {topic: session.publisher(topic) for topic in LATENCY_TOPICS}
             if peer.stdout.readline().strip() != "ready":
                 raise RuntimeError("the echo peer did not start")
