@@ -4,38 +4,26 @@ reason and a non-zero exit."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import signal
+import socket
+import ssl
 import subprocess
 import sys
+import threading
+import time
 
 import pytest
-from conftest import free_port, wait_for
+from conftest import commanding, free_port, wait_for
 from cryptography import x509
 from test_driver_node_process import ROOT, lira_hw
 
-from lira_hw import bus, keys, tls
+from lira_hw import bus, handshake, keys, tls
 from lira_hw import config as config_mod
 from lira_hw.cli import main
 from lira_hw.errors import ConfigError
-
-
-@pytest.fixture(scope="module")
-def pki(tmp_path_factory):
-    """A CA with a robot (dialled as 127.0.0.1), a teacher and an observer; a second CA with a teacher."""
-    root = tmp_path_factory.mktemp("pki")
-    ours, rogue = root / "ours", root / "rogue"
-    for argv in (
-        ["keys", "init", "--dir", str(ours)],
-        ["keys", "issue", "--dir", str(ours), "rosbot", "--role", "robot", "--host", "127.0.0.1"],
-        ["keys", "issue", "--dir", str(ours), "alice", "--role", "teacher"],
-        ["keys", "issue", "--dir", str(ours), "bob", "--role", "observer"],
-        ["keys", "init", "--dir", str(rogue)],
-        ["keys", "issue", "--dir", str(rogue), "alice", "--role", "teacher"],
-    ):
-        assert main(argv) == 0
-    return root
 
 
 def test_certificates_state_name_role_and_the_robots_hosts(pki, capsys) -> None:
@@ -96,11 +84,13 @@ def test_only_teachers_drive_observers_read_strangers_are_refused(pki, bus_confi
             assert wait_for(lambda: len(odoms) > 5, 30)
             scan = run(*laptop("echo", "scan", "--json", "--count", "1", "--timeout", "30", who="bob"))
             assert scan.returncode == 0 and len(json.loads(scan.stdout)["ranges"]) == 360
-            seen = len(odoms)
             observer = run(*laptop("pub", "cmd_vel", "--linear", "0.1", "--duration", "3", who="bob"))
-            assert observer.returncode == 0, observer.stderr
+            assert observer.returncode == 2 and "'bob' is an observer's certificate" in observer.stderr
+            seen = len(odoms)
+            with commanding(watch, 0.1, 0.0):  # the observer's commands sent anyway: the robot drops them
+                time.sleep(3.0)
             during = odoms[seen:]
-            assert len(during) > 20 and set(during) == {0.0}  # the observer's commands were dropped
+            assert len(during) > 20 and set(during) == {0.0}
             teacher = lira_hw(*laptop("pub", "cmd_vel", "--linear", "0.1", "--duration", "30"))
             try:
                 assert wait_for(lambda: odoms[-1] == pytest.approx(0.1), 30)  # the teacher drives
@@ -142,7 +132,7 @@ def test_topics_says_the_bus_is_keyed_and_who_is_connected(pki, bus_config) -> N
     robot = config_mod.load(
         None, keyed(bus_config["bus"]["port"], name, ours, "rosbot", listen=f"tls/127.0.0.1:{port}")[1::2]
     )
-    with bus.open_session(robot) as session:
+    with bus.open_session(robot, owner=True) as session:  # the driver node's: it holds bus.listen
         session.presence("lidar")
         out = run(
             "topics", "--json", "--duration", "1",
@@ -197,3 +187,43 @@ def run(*argv: str) -> subprocess.CompletedProcess:
 def _connects(argv: list[str]) -> bool:
     """True once a keyed ``lira-hw topics`` with these options joins the robot."""
     return run("topics", "--duration", "0.1", *argv).returncode == 0
+
+
+# What zenoh logged (at debug) when a second dial to a robot it was already linked to was refused,
+# and what it logs for a robot of another protocol version (zenoh's accept path: close INVALID).
+MAX_LINKS = (
+    "DEBUG zenoh_transport::unicast::establishment::open: Received a close message (reason MAX_LINKS) in "
+    "response to an OpenSyn on: TransportLinkUnicast { link: Link { src: tls/127.0.0.1:58846 }"
+)
+VERSION = "Received a close message (reason INVALID) in response to an InitSyn on: TransportLinkUnicast {"
+
+
+def test_a_refusal_after_tls_says_what_zenoh_said() -> None:
+    assert "already has a link from this process" in handshake.explain(MAX_LINKS)
+    version = handshake.explain(VERSION)
+    assert "another zenoh protocol version" in version and "eclipse-zenoh 1." in version
+    assert "version" not in handshake.explain(MAX_LINKS) and "version" not in handshake.explain("")
+    assert "bus.listen" in handshake.explain("")  # nothing answered the handshake
+
+
+def test_a_tls_endpoint_that_is_not_zenoh_is_named_so(pki, bus_config) -> None:
+    ours = pki / "ours"
+    context = ssl.create_default_context(ssl.Purpose.CLIENT_AUTH, cafile=str(ours / "ca.crt"))
+    context.load_cert_chain(ours / "rosbot.crt", ours / "rosbot.key")
+    context.verify_mode = ssl.CERT_REQUIRED
+    with socket.create_server(("127.0.0.1", 0)) as server:
+        port = server.getsockname()[1]
+
+        def serve() -> None:  # a TLS server with the robot's certificate that answers junk, until closed
+            with contextlib.suppress(OSError):
+                while True:
+                    raw, _ = server.accept()
+                    with contextlib.suppress(OSError), context.wrap_socket(raw, server_side=True) as c:
+                        c.recv(64)
+                        c.sendall(b"\x02\x00\xff\xff")
+
+        threading.Thread(target=serve, daemon=True).start()
+        out = run("echo", "scan", *keyed(free_port(), "x", ours, "alice", connect=f"tls/127.0.0.1:{port}"))
+    assert out.returncode == 2, out.stderr
+    assert f"TLS with 127.0.0.1:{port} works, but what answered is not zenoh" in out.stderr
+    assert "version" not in out.stderr
