@@ -153,3 +153,17 @@ def test_the_runs_of_one_user_are_never_reused_for_another(tmp_path):
     jobs[0].path.write_text(json.dumps({"key": jobs[0].key, "heldout": []}))
     assert experiment.kept_result(jobs[0]) is not None
     assert experiment.kept_result(jobs[1]) is None  # the slow user's run is still to be made
+
+
+def test_the_report_says_whether_the_user_got_stuck():
+    stuck = _run("lira", 0, 100, 0.3, 5) | {
+        "longest_held_without_progress_s": 7.4,
+        "ticks_held_without_progress": 105,
+        "resets": 1,
+    }
+    free = _run("lira", 1, 100, 0.3, 5) | {
+        "longest_held_without_progress_s": 1.6,
+        "ticks_held_without_progress": 3,
+    }
+    (row,) = reports.stuck_table({"lira": [stuck, free]})
+    assert row == ["LIRA", "7.4", "108", "1"]

@@ -392,6 +392,28 @@ def interventions_table(groups: Mapping[str, Sequence[Mapping[str, Any]]]) -> li
     return rows
 
 
+STUCK_HEADER = (
+    "Strategy",
+    "longest hold without progress [s] (max over runs)",
+    "ticks held without progress",
+    "resets (lifted back onto the course)",
+)
+
+
+def stuck_table(groups: Mapping[str, Sequence[Mapping[str, Any]]]) -> list[list[str]]:
+    """Rows: whether the scripted user got stuck (held the gamepad without the robot getting further),
+    per strategy over its runs' teaching laps: a check on the instrument, not on the strategy."""
+    return [
+        [
+            PAPER_NAMES.get(s, s),
+            f"{max((run.get('longest_held_without_progress_s', 0.0) for run in runs), default=0.0):.1f}",
+            str(sum(run.get("ticks_held_without_progress", 0) for run in runs)),
+            str(sum(run.get("resets", 0) for run in runs)),
+        ]
+        for s, runs in groups.items()
+    ]
+
+
 DRIVERS = ("novice", "expert", "average", "other")
 UO_HEADER = ("Strategy", "stepped in unasked", *(f"over {d}" for d in DRIVERS))
 
@@ -592,6 +614,11 @@ def report_md(
                 "last decision before it did): a confident novice, an expert LIRA chose, the experts' "
                 "average, or other (the robot creeping while it asked, or no decision yet).",
                 markdown_table(UO_HEADER, unasked_table(groups)),
+                "Did the user ever get stuck? The longest time it held the gamepad without the robot "
+                "getting 5 cm further along the course, the ticks it held a second or more without "
+                "progress, and the times it lifted the robot back onto its path after "
+                "`teacher.reset_after` s (a reset teaches nothing and fails the lap).",
+                markdown_table(STUCK_HEADER, stuck_table(groups)),
                 f"## Offsets from the centre line (seed {seeds[0] if seeds else '-'})",
                 "Each strategy's final lap alone: the offset against the distance along the course, "
                 "obstacles as bands where they stand"
@@ -621,6 +648,7 @@ def print_tables(
         ("held-out courses", HO_HEADER, heldout_table(groups)),
         ("the user stepped in", IV_HEADER, interventions_table(groups)),
         ("who drove when the user stepped in unasked", UO_HEADER, unasked_table(groups)),
+        ("held without progress", STUCK_HEADER, stuck_table(groups)),
         ("the person's effort", EFFORT_HEADER, effort_table(_named(groups))),
     ):
         t = Table(*header, title=f"{title}: {name}" if title else name)
