@@ -24,12 +24,12 @@ from lira_hw import bus, msgs
 from lira_hw.config import Config
 from lira_hw.learning.strategy import Strategy
 from lira_hw.nodes.teach import TeachNode, Tick
+from sim.gamepad import PROGRESS_STEP  # progress as the scripted user counts it
 
 STALL = 20.0  # [s] of sim time without progress after which a lap alone has failed
 # [m] from the centre line beyond which the robot has left the course: passing an obstacle takes
 # about 0.5 m (half the obstacle, half the robot and the teacher's clearance).
 OFF_COURSE = 0.75
-PROGRESS_STEP = 0.05  # [m] along the course that counts as progress (as the scripted user counts it)
 # [s] held without progress: a tick at which the person has held the gamepad this long since the
 # robot last got PROGRESS_STEP further along the course (a turn on the spot of 90 degrees takes 1 s)
 NO_PROGRESS = 1.0
