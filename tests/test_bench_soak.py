@@ -60,3 +60,25 @@ def test_the_hw_soak_passes_on_no_growth_after_warm_up_and_fails_on_a_long_coast
     assert bench_soak_hw.ok(result)
     watch.coasts.append(0.9)  # the base kept going after the teach node left: the watchdog failed
     assert not bench_soak_hw.ok(bench_soak_hw._result(args, config, watch, CHECKED, 3600.0, (1.0,) * 3, 50))
+
+
+def test_the_hw_soak_tells_a_sawtooth_from_a_leak_by_its_trend():
+    from lira_hw import config as config_mod
+    from tools import bench_soak_hw
+
+    def soak(recorder_rss) -> dict:
+        watch = bench_soak_hw.Watch(coasts=[0.1])
+        for i in range(20):  # a rejoin every 3 minutes of an hour
+            watch.at_s.append(180.0 * i + 30.0)
+            rss = {"driver": 100.0, "recorder": recorder_rss(i)}
+            watch.at_rejoin.append({name: Sample(rss[name], 30, 12) for name in bench_soak_hw.PROCESSES})
+        args = argparse.Namespace(minutes=60.0)
+        return bench_soak_hw._result(args, config_mod.defaults(), watch, CHECKED, 3600.0, (1.0,) * 3, 50)
+
+    # each split log file's index filling and freed: 80 -> 89 MB and back, the last sample at a peak
+    sawtooth = soak(lambda i: 80.0 + 3.0 * (i % 4))
+    assert sawtooth["rss_growth_mb_after_warmup"] > 5 and sawtooth["rss_trend_mb_after_warmup"] <= 1.5
+    assert bench_soak_hw.ok(sawtooth)
+    leak = soak(lambda i: 80.0 + 3.0 * (i % 4) + 0.6 * i)  # the sawtooth on a rising floor
+    assert leak["rss_trend_by_process"]["recorder"] > 5
+    assert not bench_soak_hw.ok(leak)

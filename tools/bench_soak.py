@@ -23,6 +23,7 @@ import contextlib
 import json
 import os
 import signal
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -326,6 +327,7 @@ def growth_figures(samples: list[dict[str, Sample]], warm: int, names: tuple[str
     last = samples[-1]
     growth = {name: _growth(samples[0][name], last[name]) for name in names}
     warmed = {name: _growth(samples[warm][name], last[name]) for name in names}
+    trends = {name: _trend([s[name].rss_mb for s in samples[warm:]]) for name in names}
     return {
         "rss_growth_mb": round(max(g["rss_mb"] for g in growth.values()), 2),
         "fd_growth": max(g["fds"] for g in growth.values()),
@@ -335,7 +337,18 @@ def growth_figures(samples: list[dict[str, Sample]], warm: int, names: tuple[str
         "thread_growth_after_warmup": max(g["threads"] for g in warmed.values()),
         "growth_by_process": growth,
         "growth_by_process_after_warmup": warmed,
+        "rss_trend_mb_after_warmup": round(max(trends.values()), 2),
+        "rss_trend_by_process": {name: round(v, 2) for name, v in trends.items()},
     }
+
+
+def _trend(rss_mb: list[float]) -> float:
+    """The rise of the least-squares line through ``rss_mb`` from its first sample to its last: a leak
+    rises, a sawtooth (a buffer that fills and is freed, as each split log file's MCAP index) moves the
+    last sample but not the line."""
+    if len(rss_mb) < 2:
+        return 0.0
+    return statistics.linear_regression(range(len(rss_mb)), rss_mb).slope * (len(rss_mb) - 1)
 
 
 def machine_figures(wall: float, load_start: tuple[float, ...], cpu_percent: float) -> dict[str, Any]:
