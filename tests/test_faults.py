@@ -142,7 +142,8 @@ def report(what: str, **figures) -> None:
 
 def test_sigkilled_recorder_leaves_a_log_that_reads_back_up_to_its_last_chunk(lap):
     rig, watcher, _ = lap
-    time.sleep(3.0)  # a few chunks' worth (record.chunk_time is 1 s)
+    # a few chunks' worth (record.chunk_time is 1 s): waited for, since a loaded machine starts slowly
+    assert wait_for(lambda: rig.log.exists() and len(_decisions_per_chunk(rig.log)) >= 3, START)
     killed = rig.kill("recorder")
     with watcher.lock:
         seen = [d.stamp for d in watcher.decisions if d.arrived < killed]
