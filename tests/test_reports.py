@@ -4,6 +4,7 @@ runs keyed by their user so that one user's runs are never taken for another's."
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import pytest
@@ -167,3 +168,21 @@ def test_the_report_says_whether_the_user_got_stuck():
     }
     (row,) = reports.stuck_table({"lira": [stuck, free]})
     assert row == ["LIRA", "7.4", "108", "1"]
+
+
+def test_where_the_novice_was_unsure_is_kept_with_a_run_and_old_runs_still_load(tmp_path):
+    from lira_hw import msgs
+    from tools import laps
+
+    unsure = msgs.decision_msg(1.0, policy_names=["novice", "lidar"], policy_variance=[0.35, 0.01], theta=0.2)
+    sure = msgs.decision_msg(1.2, policy_names=["novice", "lidar"], policy_variance=[0.05, 0.5], theta=0.2)
+    assert laps._novice_unsure(unsure) is True and laps._novice_unsure(sure) is False
+    assert laps._novice_unsure(msgs.decision_msg(1.4)) is None and laps._novice_unsure(None) is None
+
+    lap = _lap(["novice"] * 4, teaching=False)
+    lap.ticks = [dataclasses.replace(t, novice_unsure=i == 2) for i, t in enumerate(lap.ticks)]
+    kept = json.loads(json.dumps(reports.lap_to_json(lap)))
+    assert [t.novice_unsure for t in reports.lap_from_json(kept).ticks] == [False, False, True, False]
+    # a run kept before the field existed loads, with "not recorded"
+    kept["fields"], kept["ticks"] = kept["fields"][:-1], [row[:-1] for row in kept["ticks"]]
+    assert [t.novice_unsure for t in reports.lap_from_json(kept).ticks] == [None] * 4

@@ -47,6 +47,7 @@ class TickRecord:
     source: str
     queried: bool
     label_source: str
+    novice_unsure: bool | None = None  # the novice's s at or above theta (None: not in the decision)
 
 
 @dataclass
@@ -282,6 +283,7 @@ def _keeper(
                 source=d.source if d else "none",
                 queried=bool(d and d.queried),
                 label_source=(d.label_source if d and d.labelled else ""),
+                novice_unsure=_novice_unsure(d),
             )
         )
         if progress is not None:
@@ -302,3 +304,10 @@ def _recorder(session: bus.Session, path: Path | None) -> Any:
 
     path.parent.mkdir(parents=True, exist_ok=True)
     return Recorder(session, path).start()
+
+
+def _novice_unsure(decision: Any) -> bool | None:
+    """Whether the novice was unsure in ``decision`` (its s at or above theta); None without one."""
+    if decision is None or "novice" not in decision.policy_names:
+        return None
+    return bool(decision.policy_variance[list(decision.policy_names).index("novice")] >= decision.theta)

@@ -115,7 +115,8 @@ def plot_offsets(
     spec: Any, laps: Mapping[str, Any], path: Path, *, limit: float | None = None, title: str = ""
 ) -> Path:
     """One panel per named lap: the signed distance to the centre line against the distance along the
-    course, each tick coloured by who drove, every obstacle a band where it stands (to scale), and a
+    course, each tick coloured by who drove, a black tick along the bottom wherever the novice was
+    unsure (its s at or above theta), every obstacle a band where it stands (to scale), and a
     corridor's walls as grey bands at their offset."""
     from sim.planner import line_footprint
 
@@ -144,8 +145,21 @@ def plot_offsets(
         s = np.array([t.progress for t in lap.ticks])
         d = np.array([t.distance for t in lap.ticks])
         _by_source(ax, s, d, [t.source for t in lap.ticks], size=3)
+        low = -1.2 if spec.walls else -1.0
+        unsure = np.array([bool(t.novice_unsure) for t in lap.ticks], dtype=bool)
+        if unsure.any():
+            ax.scatter(
+                s[unsure],
+                np.full(unsure.sum(), low + 0.08),
+                marker="|",
+                s=30,
+                color="black",
+                linewidths=0.8,
+                zorder=3,
+                label="novice unsure",
+            )
         ax.set_ylabel("offset [m]")
-        ax.set_ylim(-1.2 if spec.walls else -1.0, 1.2 if spec.walls else 1.0)
+        ax.set_ylim(low, -low)
         ax.set_title(_lap_title(name, lap), fontsize=10)
         ax.legend(loc="upper right", fontsize=7, markerscale=3, ncol=6)
     axes[-1, 0].set_xlabel("distance along the course [m]")

@@ -8,6 +8,7 @@ the corridor (Sect. IV-B), each with the paper's figures beside ours where the p
 from __future__ import annotations
 
 import csv
+import dataclasses
 import statistics
 from collections import Counter
 from collections.abc import Iterable, Mapping, Sequence
@@ -34,7 +35,9 @@ EXPERT_NAMES = {"lidar": "LidExpert", "camera": "CamExpert"}
 
 def lap_to_json(lap: Any) -> dict[str, Any]:
     """A lap with its ticks, compactly, so the trajectory plot can be drawn from a kept run."""
-    fields = ("stamp", "x", "y", "distance", "progress", "source", "queried", "label_source")
+    from tools.laps import TickRecord
+
+    fields = [f.name for f in dataclasses.fields(TickRecord)]
     return {
         "teaching": lap.teaching,
         "collisions": lap.collisions,
@@ -42,7 +45,7 @@ def lap_to_json(lap: Any) -> dict[str, Any]:
         "course_length": lap.course_length,
         "wall_time": lap.wall_time,
         "resets": lap.resets,
-        "fields": list(fields),
+        "fields": fields,
         "ticks": [[getattr(t, f) for f in fields] for t in lap.ticks],
     }
 
