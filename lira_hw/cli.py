@@ -29,7 +29,7 @@ from lira_hw.errors import LiraError  # noqa: E402
 
 # name -> (module, one-line help). Modules are imported only for the command that runs.
 COMMANDS: dict[str, tuple[str, str]] = {
-    "up": ("lira_hw.nodes.driver", "run the driver node: devices of a backend (hw, sim, mock) onto the bus"),
+    "up": ("lira_hw.commands.up", "run the driver node: devices of a backend (hw, sim, mock) onto the bus"),
     "teach": ("lira_hw.nodes.teach", "run LIRA: decide and command the base at 5 Hz, ask the human"),
     "expert": ("tools.expert_training", "train one expert by demonstration in the simulator (Table I)"),
     "sim": ("tools.sim_teaching", "the simulated teaching session: experts, novice, log, summary and plot"),

@@ -13,7 +13,7 @@ from mcap.reader import make_reader
 from test_driver_node_process import bus_args, lira_hw
 
 from lira_hw import cli, msgs
-from lira_hw.nodes.driver import sim_overrides
+from lira_hw.commands.up import sim_overrides
 
 
 def parse(*argv: str):

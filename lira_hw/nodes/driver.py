@@ -1,4 +1,4 @@
-"""``lira-hw up``: the driver node, the devices of one backend onto the bus and ``cmd_vel`` to the base.
+"""The driver node (``lira-hw up``): the devices of one backend onto the bus and ``cmd_vel`` to the base.
 
 One thread per enabled device reads it and publishes at its rate (lidar -> ``scan``; camera ->
 ``image/compressed`` and the small ``image`` policy view; gamepad -> ``joy``; base -> ``odom``,
@@ -9,26 +9,21 @@ place that reopens a device: one that fails or says it is lost (``DeviceLost``) 
 logged and reopened with exponential backoff while the others go on. A device holds its presence token
 only while it is UP (a base still negotiating with its firmware is CONNECTING), and nothing is
 published for a device that is not. On exit the base gets a zero twist and every device and the
-session are closed. A backend that registers a node (``--backend sim``: the simulator, which also
-publishes the clock) runs that node instead.
+session are closed. Its command line is ``lira_hw.commands.up``.
 """
 
 from __future__ import annotations
 
-import argparse
-import contextlib
 import dataclasses
 import importlib
 import logging
-import sys
 import threading
 import time
 from collections.abc import Callable, Iterator
 from typing import Any
 
 from lira_hw import bus, frames, msgs
-from lira_hw.backends import device_class, node_runner, open_device
-from lira_hw.backends import names as backend_names
+from lira_hw.backends import device_class, open_device
 from lira_hw.config import Config
 from lira_hw.errors import DeviceClosed, DeviceError, DeviceLost, DriverNotAvailable
 from lira_hw.gamepad_profile import get_profile
@@ -333,117 +328,3 @@ def _require_opencv() -> None:
         raise DriverNotAvailable(
             "the camera's JPEG stream needs OpenCV; install it with: pip install 'lira-hw[hw]'"
         ) from None
-
-
-# ---------------------------------------------------------------------------------------------
-# Command line
-
-
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """``up --backend NAME`` with the simulator's flags and ``--record``."""
-    parser.add_argument("--backend", choices=backend_names(), default="hw", help="device backend")
-    parser.add_argument("--world", help="sim: world name (sim.world)")
-    parser.add_argument("--seed", type=int, help="sim: world seed (sim.seed)")
-    step = parser.add_mutually_exclusive_group()
-    step.add_argument("--lockstep", dest="lockstep", action="store_true", default=None, help="sim: lockstep")
-    step.add_argument("--realtime", dest="lockstep", action="store_false", help="sim: follow the wall clock")
-    parser.add_argument("--gui", action="store_true", default=None, help="sim: show the PyBullet window")
-    parser.add_argument(
-        "--gamepad", choices=("teacher", "hw"), default="teacher", help="sim: scripted teacher or a real pad"
-    )
-    parser.add_argument(
-        "--record",
-        nargs="?",
-        const="",
-        metavar="FILE",
-        help="also record every topic to MCAP (default file: record.dir/<robot>_<time>.mcap)",
-    )
-
-
-def sim_overrides(args: argparse.Namespace) -> dict[str, Any]:
-    """The ``sim.*`` config keys the simulator flags given on the command line set."""
-    flags = {
-        "sim.world": args.world,
-        "sim.seed": args.seed,
-        "sim.lockstep": args.lockstep,
-        "sim.gui": args.gui,
-    }
-    return {key: value for key, value in flags.items() if value is not None}
-
-
-def run(args: argparse.Namespace, config: Config) -> int:
-    """Run the driver node until Ctrl-C or SIGTERM."""
-    runner = node_runner(args.backend)
-    if runner is not None:  # a backend that is its own node (the simulator publishes the clock too)
-        config = config.with_overrides(sim_overrides(args))
-        with contextlib.ExitStack() as stack:  # that node opens its own session: claim from another
-            session = stack.enter_context(bus.open_session(config, "lira_up", owner=True))
-            session.claim("driver")
-            if args.record is not None:
-                _start_recorder(stack, session, args.record)
-            return int(runner(config, gamepad=args.gamepad) or 0)
-    from lira_hw.nodes.liveness import Liveness
-
-    with contextlib.ExitStack() as stack:
-        session = stack.enter_context(bus.open_session(config, "lira_driver", owner=True))
-        session.claim("driver")
-        if args.record is not None:
-            _start_recorder(stack, session, args.record)
-        node = stack.enter_context(DriverNode(config, args.backend, session))
-        stack.enter_context(Liveness(node))  # READY and watchdog pings when systemd runs the node
-        try:
-            _show_status(node)
-        finally:
-            node.stop()
-    return 0
-
-
-def _start_recorder(stack: contextlib.ExitStack, session: bus.Session, path: str) -> None:
-    """Record every topic of ``session`` to ``path`` (the default file when empty) until ``stack`` closes."""
-    from lira_hw.nodes.recorder import Recorder
-
-    recorder = Recorder(session, path or None)
-    stack.callback(lambda: print(f"recorded {', '.join(str(p) for p in recorder.files)}", file=sys.stderr))
-    stack.enter_context(recorder)  # closed before the line above prints
-
-
-def _show_status(node: DriverNode) -> None:
-    """Live table of topic rates and device states on a terminal, a log line every 10 s otherwise."""
-    if not sys.stdout.isatty():
-        while True:
-            time.sleep(10.0)
-            print(
-                f"driver ({node.backend}): {node.published.summary()}; {node.commands.summary()}", flush=True
-            )
-    from rich.live import Live
-
-    with Live(_status_table(node), refresh_per_second=2, transient=True) as live:
-        while True:
-            time.sleep(0.5)
-            live.update(_status_table(node))
-
-
-def _status_table(node: DriverNode) -> Any:
-    from rich.table import Table
-
-    table = Table(
-        title=f"lira-hw up --backend {node.backend}  (robot {node.session.robot})",
-        caption=f"cmd_vel {node.commands.summary()}",
-    )
-    for column in ("device", "state", "opens", "failures", "topic", "rate [Hz]", "messages"):
-        table.add_column(column, justify="right" if column in ("opens", "failures", "rate [Hz]") else "left")
-    for kind, status in node.status.items():
-        topics = [t for t in TOPICS_OF[kind] if node.published.counts[t]] or ["-"]
-        state = status.state + (f" ({status.last_error})" if status.state == "down" else "")
-        for i, topic in enumerate(topics):
-            first = i == 0
-            table.add_row(
-                kind if first else "",
-                state if first else "",
-                str(status.opens) if first else "",
-                str(status.failures) if first else "",
-                topic,
-                f"{node.published.rate(topic):.1f}" if topic != "-" else "",
-                str(node.published.counts[topic]) if topic != "-" else "",
-            )
-    return table
