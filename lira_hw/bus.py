@@ -36,7 +36,7 @@ import zenoh.ext
 
 from lira_hw import msgs, ros2, tls
 from lira_hw.config import Config, defaults
-from lira_hw.errors import ConfigError, LiraError, ProtocolError
+from lira_hw.errors import BusError, ConfigError, LiraError, ProtocolError
 
 LOG = logging.getLogger(__name__)
 
@@ -92,10 +92,6 @@ CLOCK_WALL = b"lira:clock=wall"  # ends the attachment of a command sent on the 
 CLOCK_SIM = b"lira:clock=sim"  # ... and of one sent by a process on simulated time
 CONNECT_TIMEOUT_MS = 3000  # a connect endpoint that does not answer by then ends the process
 CLAIM_SETTLE = 1.0  # [s] a starting node watches for another of its kind before it goes on
-
-
-class BusError(LiraError, ConnectionError):
-    """The session could not join the bus, or the bus already has the node being started."""
 
 
 @dataclass(frozen=True)

@@ -61,5 +61,17 @@ class RelearnError(LiraError, ValueError):
     """A log holds nothing to relearn from, or the logs and expert sets do not make a policy set."""
 
 
+class BusError(LiraError, ConnectionError):
+    """The session could not join the bus, or the bus already has the node being started."""
+
+
+class CertificateError(LiraError, ValueError):
+    """A certificate could not be made or read; the message says which file and why."""
+
+
+class DiskFull(LiraError):
+    """The disk (or the file-size limit) has no room for more: the file was finished before it."""
+
+
 class ExperimentError(LiraError, RuntimeError):
     """A run of the experiment failed; the message names the run and the cause (picklable, one arg)."""

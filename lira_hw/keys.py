@@ -24,17 +24,13 @@ from cryptography.hazmat.primitives.asymmetric import ec
 from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
 from lira_hw.config import Config
-from lira_hw.errors import LiraError
+from lira_hw.errors import CertificateError
 
 ROLES = ("robot", "teacher", "observer")
 CA = "ca"  # DIR/ca.crt, DIR/ca.key
 NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*")
 CA_DAYS = 3650
 CERT_DAYS = 825
-
-
-class CertificateError(LiraError, ValueError):
-    """A certificate could not be made or read; the message says which file and why."""
 
 
 @dataclass(frozen=True)

@@ -16,7 +16,7 @@ from mcap.reader import make_reader
 from mcap_ros2.reader import read_ros2_messages
 
 from lira_hw import bus, cli, msgs
-from lira_hw.nodes.disk_room import DiskFull
+from lira_hw.errors import DiskFull
 from lira_hw.nodes.recorder import Recorder
 from tools.bench_record import example_message
 

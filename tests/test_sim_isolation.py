@@ -17,6 +17,7 @@ from test_driver_node_process import lira_hw
 
 from lira_hw import bus, msgs
 from lira_hw.cli import main
+from lira_hw.errors import BusError
 from lira_hw.interfaces import Twist
 from lira_hw.nodes.driver import DriverNode
 from lira_hw.nodes.teach import TeachNode
@@ -155,7 +156,7 @@ def test_of_two_claims_at_once_exactly_one_wins(bus_config) -> None:
         try:
             session.claim("driver")
             outcomes.append("won")
-        except bus.BusError:
+        except BusError:
             outcomes.append("refused")
 
     try:

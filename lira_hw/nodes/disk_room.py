@@ -11,13 +11,7 @@ import os
 import resource
 from pathlib import Path
 
-from lira_hw.errors import LiraError
-
 MARGIN = 64 * 1024  # filesystem blocks and the odd record the bounds below leave out [bytes]
-
-
-class DiskFull(LiraError):
-    """The disk (or the file-size limit) has no room for more: the file was finished before it."""
 
 
 def room(path: Path, size: int) -> int:
