@@ -2,7 +2,9 @@
 
 ``world`` (seeded worlds as data) and ``polyline`` (centre-line geometry) need only numpy;
 ``physics`` is the PyBullet world, ``devices`` the ``sim`` backend's base, LiDAR and camera,
-``teacher`` the scripted teacher (a planner and a ``Gamepad``), ``node`` the sim on the bus.
-``emulators`` speak the real devices' wire protocols over a pty; ``world_source`` feeds them from
-the PyBullet world, so the real drivers can run against the simulated robot.
+``planner`` the path a careful driver takes, ``foresight`` where a command leads, ``gamepad`` the
+scripted user (a ``Gamepad`` that knows the ground truth), ``drive`` that user alone at the wheel,
+``course`` the course as markers for a viewer, ``node`` the sim on the bus. ``emulators`` speak the
+real devices' wire protocols over a pty; ``world_source`` feeds them from the PyBullet world, so the
+real drivers can run against the simulated robot.
 """
