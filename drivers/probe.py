@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 import serial
 
 from drivers.rosbot import rosserial, xrce_framing
+from drivers.rosbot.detect import BAUDS, MICROROS, ROSSERIAL
 from drivers.rosbot.messages import deserialize, serialize
 from drivers.rosbot.rosserial import ID_LOG, ID_TIME, REQUEST_TOPICS, TX_STOP
 from drivers.rosbot.xrce import Agent
@@ -38,8 +39,8 @@ from drivers.rplidar.protocol import (
 from lira_hw.config import Config
 
 LIDAR_BAUDS = (115200, 256000)
-ROSSERIAL_BAUDS = (525000, 500000, 460800)
-MICROROS_BAUD = 576000
+ROSSERIAL_BAUDS = (BAUDS[ROSSERIAL], 500000, 460800)  # the firmware's own first, then older builds'
+MICROROS_BAUD = BAUDS[MICROROS]
 MICROROS_SESSION_TIME = 10.0  # [s] once it pings: time for its session (a reset and a retry included)
 
 
@@ -128,7 +129,7 @@ def probe_rosserial(port: str, baud: int, timeout: float) -> Finding | None:
     if not parser.frames:
         return None
     rosbot = "cmd_vel" in topics and "pose" in topics
-    f = Finding(port, "rosbot" if rosbot else "rosserial")
+    f = Finding(port, "rosbot" if rosbot else ROSSERIAL)
     f.summary = ("ROSbot ROS 1 firmware (rosserial)" if rosbot else "a rosserial device") + f" at {baud} baud"
     pubs = ", ".join(f"{n} [{i}]" for n, (i, _, d) in sorted(topics.items()) if d == "in")
     subs = ", ".join(f"{n} [{i}]" for n, (i, _, d) in sorted(topics.items()) if d == "out")
@@ -161,7 +162,7 @@ def probe_microros(port: str, timeout: float, baud: int = MICROROS_BAUD) -> Find
     if not parser.frames:
         return None
     node = agent.node_name
-    f = Finding(port, "micro-ros", f"ROSbot ROS 2 firmware (micro-ROS) at {baud} baud")
+    f = Finding(port, MICROROS, f"ROSbot ROS 2 firmware (micro-ROS) at {baud} baud")
     if node is None:
         f.hint = "micro-ROS frames but no session yet: the board may be resetting; probe again"
         return f
@@ -310,7 +311,7 @@ def run(args: argparse.Namespace, config: Config) -> int:
             Finding("gamepad", "none", "no gamepad", hint="plug in the receiver (F710: switch at D)")
         )
     console = Console(soft_wrap=True, highlight=False)
-    good = {"rosbot", "micro-ros", "rplidar", "rosserial", "camera", "gamepad"}
+    good = {"rosbot", MICROROS, "rplidar", ROSSERIAL, "camera", "gamepad"}
     for f in findings + others:
         mark = "[green]ok[/]" if f.kind in good else "[yellow]--[/]"
         console.print(f"{mark} [bold]{escape(f.port)}[/]  {escape(f.summary)}")
@@ -320,5 +321,5 @@ def run(args: argparse.Namespace, config: Config) -> int:
             console.print(f"     [cyan]-> {escape(f.hint)}[/]")
     kinds = {f.kind for f in findings}
     if args.ports:
-        return 0 if all(f.kind in ("rosbot", "micro-ros", "rplidar", "rosserial") for f in findings) else 1
-    return 0 if "rplidar" in kinds and kinds & {"rosbot", "micro-ros"} else 1
+        return 0 if all(f.kind in ("rosbot", MICROROS, "rplidar", ROSSERIAL) for f in findings) else 1
+    return 0 if "rplidar" in kinds and kinds & {"rosbot", MICROROS} else 1

@@ -12,6 +12,7 @@ import time
 
 import numpy as np
 
+from drivers.rosbot.detect import MICROROS
 from lira_hw import bus, msgs
 from lira_hw.config import Config
 from lira_hw.interfaces import Twist
@@ -19,7 +20,7 @@ from lira_hw.interfaces import Twist
 
 def _frames(fw, firmware: str) -> list[tuple[float, float]]:
     """(time read, linear speed it carries) of every motion frame the emulator got."""
-    if firmware == "micro-ros":
+    if firmware == MICROROS:
         from drivers.rosbot.kinematics import WHEEL_RADIUS
 
         return [(t, w[0] * WHEEL_RADIUS) for t, w in fw.wheel_frames]
@@ -32,7 +33,7 @@ def measure(config: Config, firmware: str, commands: int, period: float = 0.05) 
     from sim.emulators.microros_firmware import MicroRosFirmware
     from sim.emulators.rosbot_firmware import RosbotFirmware
 
-    emulator = MicroRosFirmware if firmware == "micro-ros" else RosbotFirmware
+    emulator = MicroRosFirmware if firmware == MICROROS else RosbotFirmware
     latencies, missed = [], 0
     with emulator() as fw:
         config = config.with_overrides({"base.port": fw.port, "base.firmware": firmware})

@@ -299,6 +299,7 @@ def run(args: argparse.Namespace, config: Config) -> int:
     else:
         node = {}
 
+    from drivers.rosbot.detect import FIRMWARES
     from sim.emulators.rplidar_device import standard_scan_bytes
     from sim.emulators.sources import SyntheticRoom
 
@@ -311,7 +312,7 @@ def run(args: argparse.Namespace, config: Config) -> int:
         ours = pty_ours(blob, args.seconds)
         progress.update(task, advance=1, description="rplidar 0.9.2 through a pty")
         pypi = pty_pypi(blob, args.seconds)
-        for firmware in ("micro-ros", "rosserial"):
+        for firmware in reversed(FIRMWARES):
             progress.update(task, advance=1, description=f"cmd_vel to the {firmware} wheel frame")
             result.update(base_latency_figures(config, firmware, args.commands))
         progress.update(task, advance=1)
@@ -352,7 +353,7 @@ def run(args: argparse.Namespace, config: Config) -> int:
     )
     for column in ("firmware", "p50 [ms]", "p99 [ms]", "lost"):
         base.add_column(column, justify="left" if column == "firmware" else "right")
-    for firmware in ("micro-ros", "rosserial"):
+    for firmware in reversed(FIRMWARES):
         key = "base_" + firmware.replace("-", "")
         base.add_row(
             firmware,

@@ -69,7 +69,7 @@ class RosbotBase(LatestReadings, Base):
     def __init__(
         self,
         port: str = "/dev/ttyROSBOT",
-        baudrate: int = 525000,
+        baudrate: int = BAUDS[ROSSERIAL],
         *,
         sync_timeout: float = 5.0,
         negotiate_retry: float = 1.0,

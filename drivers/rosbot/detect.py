@@ -16,7 +16,8 @@ from drivers.rosbot import rosserial, xrce_framing
 
 ROSSERIAL = "rosserial"
 MICROROS = "micro-ros"
-BAUDS = {ROSSERIAL: 525000, MICROROS: 576000}
+FIRMWARES = (ROSSERIAL, MICROROS)  # the firmware kinds a ROSbot's CORE2 may run
+BAUDS = {ROSSERIAL: 525000, MICROROS: 576000}  # each firmware's own baud rate
 
 
 class Classifier:

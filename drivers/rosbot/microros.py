@@ -21,6 +21,7 @@ import threading
 import time
 from typing import Any
 
+from drivers.rosbot.detect import BAUDS, MICROROS
 from drivers.rosbot.kinematics import WHEELS, SkidSteer, WheelOdometry
 from drivers.rosbot.messages import CDR
 from drivers.rosbot.readings import LatestReadings
@@ -32,7 +33,7 @@ from lira_hw.interfaces import Base, Imu, Odometry, Range, Twist
 
 log = logging.getLogger(__name__)
 
-BAUDRATE = 576000
+BAUDRATE = BAUDS[MICROROS]
 MOTORS_CMD = "_motors_cmd"
 BUTTONS = {"button/left": 1, "button/right": 2}
 AGENT_ADDRESS = 0  # framing address of the agent

@@ -15,6 +15,7 @@ import tempfile
 import threading
 from pathlib import Path
 
+from drivers.rosbot.detect import FIRMWARES, MICROROS, ROSSERIAL
 from lira_hw.bus import free_port
 from sim.emulators.microros_firmware import MicroRosFirmware
 from sim.emulators.rosbot_firmware import RosbotFirmware
@@ -30,8 +31,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--garbage", type=float, default=0.0, help="chance of junk in each lidar write")
     parser.add_argument(
         "--firmware",
-        choices=("rosserial", "micro-ros"),
-        default="rosserial",
+        choices=FIRMWARES,
+        default=ROSSERIAL,
         help="the base's firmware: ROS 1 (rosserial) or ROS 2 (micro-ROS, as ROSbot 2R / 2 PRO ship)",
     )
     args = parser.parse_args(argv)
@@ -40,7 +41,7 @@ def main(argv: list[str] | None = None) -> int:
     base_link, lidar_link = args.dir / "ttyROSBOT", args.dir / "ttyRPLIDAR"
     done = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: done.set())
-    firmware = MicroRosFirmware if args.firmware == "micro-ros" else RosbotFirmware
+    firmware = MicroRosFirmware if args.firmware == MICROROS else RosbotFirmware
     with (
         firmware(room, link=base_link),
         RPLidarEmulator(room, model=args.lidar_model, garbage=args.garbage, link=lidar_link),
