@@ -1,4 +1,5 @@
-"""Real hardware behind the ``hw`` backend: ``rosbot`` (rosserial base), ``rplidar``, ``camera``, ``gamepad``.
+"""Real hardware behind the ``hw`` backend: ``rosbot`` (the base, either firmware), ``rplidar``, ``camera``,
+``gamepad``.
 
 ``serial_link`` is the shared self-reopening serial port; ``probe`` is ``lira-hw probe``; ``deploy/``
 holds the systemd unit and udev rules (see docs/robot-install.md).

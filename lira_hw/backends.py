@@ -7,7 +7,9 @@ instead of the driver node (the simulator, which also owns the clock). This pack
 and ``sim`` in its pyproject.toml; a third-party backend installs as a package with its own entries.
 The core knows only its ``mock`` backend. The onboard driver node imports only what the chosen
 backend needs, so it never pulls in TensorFlow or PyBullet, and a missing optional dependency becomes
-one ``DriverNotAvailable`` naming the extra. Every device class offers ``from_config(config, **kwargs)``.
+one ``DriverNotAvailable`` naming the extra. A device entry names a class, which offers
+``from_config(config, **kwargs)``, or a function ``(config, **kwargs) -> Device`` that chooses one
+(the ROSbot base: the driver of the firmware that answers).
 """
 
 from __future__ import annotations
@@ -71,8 +73,8 @@ def _load(backend: str, kind: str) -> Any:
     return getattr(module, attr)
 
 
-def device_class(backend: str, kind: str) -> type[Device]:
-    """The class that implements ``kind`` for ``backend``, imported now."""
+def device_class(backend: str, kind: str) -> type[Device] | Callable[..., Device]:
+    """The class (or opening function) that implements ``kind`` for ``backend``, imported now."""
     return _load(backend, kind)
 
 
@@ -83,6 +85,8 @@ def node_runner(backend: str) -> Callable[..., int] | None:
 
 def open_device(backend: str, kind: str, config: Config, **kwargs: Any) -> Device:
     """Open the ``kind`` device of ``backend`` as the config says."""
-    cls = device_class(backend, kind)
-    from_config = getattr(cls, "from_config", None)
-    return from_config(config, **kwargs) if from_config else cls(**kwargs)
+    target = device_class(backend, kind)
+    if not isinstance(target, type):  # a function that opens the right class
+        return target(config, **kwargs)
+    from_config = getattr(target, "from_config", None)
+    return from_config(config, **kwargs) if from_config else target(**kwargs)

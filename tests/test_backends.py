@@ -18,7 +18,7 @@ ROOT = Path(__file__).resolve().parents[1]
 def test_hw_and_sim_come_from_the_entry_point_group() -> None:
     names = {ep.name for ep in importlib.metadata.entry_points(group=backends.ENTRY_POINT_GROUP)}
     assert {"hw.base", "hw.lidar", "hw.camera", "hw.gamepad", "sim.base", "sim.node"} <= names
-    assert backends.BACKENDS["hw"]["base"] == "drivers.rosbot:RosbotBase"
+    assert backends.BACKENDS["hw"]["base"] == "drivers.rosbot:open_base"
     assert backends.names() == ("hw", "mock", "sim")
     assert backends.EXTRAS == {"hw": "lira-hw[hw]", "sim": "lira-hw[sim]"}
 

@@ -9,7 +9,7 @@ from conftest import wait_for
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from drivers.rosbot import MicroRosBase, RosbotBase
+from drivers.rosbot import MicroRosBase, RosserialBase, open_base
 from drivers.rosbot.detect import detect_firmware
 from drivers.rosbot.kinematics import WHEEL_RADIUS
 from drivers.rosbot.xrce_framing import encode_frame
@@ -214,15 +214,15 @@ def test_an_unplug_is_reported_at_once_and_a_new_base_on_the_replugged_port_is_s
 def test_config_picks_the_firmware_and_its_baud_rate(firmware):
     config = defaults().with_overrides({"base.port": firmware.port})
     assert detect_firmware(firmware.port) == "micro-ros"
-    with RosbotBase.from_config(config) as base:
+    with open_base(config) as base:
         assert isinstance(base, MicroRosBase) and base.link.baudrate == 576000
         assert base.wait_connected(10.0)
     with RosbotFirmware() as ros1:
         assert detect_firmware(ros1.port) == "rosserial"
-        with RosbotBase.from_config(config.with_overrides({"base.port": ros1.port})) as base:
-            assert type(base) is RosbotBase and base.link.baudrate == 525000 and base.wait_connected(3.0)
+        with open_base(config.with_overrides({"base.port": ros1.port})) as base:
+            assert type(base) is RosserialBase and base.link.baudrate == 525000 and base.wait_connected(3.0)
     forced = config.with_overrides({"base.firmware": "micro-ros", "base.baudrate": 921600})
-    with RosbotBase.from_config(forced) as base:
+    with open_base(forced) as base:
         assert isinstance(base, MicroRosBase) and base.link.baudrate == 921600
 
 

@@ -12,7 +12,7 @@ from conftest import wait_for
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from drivers.rosbot import RosbotBase
+from drivers.rosbot import RosserialBase
 from drivers.rosbot.messages import deserialize, serialize
 from drivers.rosbot.rosserial import REQUEST_TOPICS, TX_STOP, FrameParser, encode_frame
 from lira_hw.errors import DeviceError, DeviceLost
@@ -34,7 +34,7 @@ def firmware():
 
 @pytest.fixture
 def base(firmware):
-    with RosbotBase(firmware.port, 525000, sync_timeout=1.0, negotiate_retry=0.3) as b:
+    with RosserialBase(firmware.port, 525000, sync_timeout=1.0, negotiate_retry=0.3) as b:
         assert b.wait_connected(3.0)
         yield b
 
@@ -158,7 +158,7 @@ def test_config_service_leds_and_joint_states(firmware, base):
 def test_link_stays_up_past_the_firmware_time_sync_limit():
     with (
         RosbotFirmware(rates=FAST, sync_limit=1.0, sync_period=0.1) as fw,
-        RosbotBase(fw.port, sync_timeout=0.8, negotiate_retry=0.3) as base,
+        RosserialBase(fw.port, sync_timeout=0.8, negotiate_retry=0.3) as base,
     ):
         assert base.wait_connected(3.0)
         time.sleep(3.0)  # three times the firmware's limit (a limit a loaded machine's replies keep)
@@ -191,7 +191,7 @@ def test_never_sends_on_an_id_that_was_not_announced():
     master, slave = os.openpty()
     tty.setraw(slave)
     try:
-        with RosbotBase(os.ttyname(slave), negotiate_retry=0.1) as base:
+        with RosserialBase(os.ttyname(slave), negotiate_retry=0.1) as base:
             assert not base.wait_connected(0.3)
             base.drive(0.1, 0.0)
             assert base.stats["dropped_commands"] == 1
@@ -211,7 +211,7 @@ truncated = st.integers(1, 55).map(lambda n: CMD_VEL_FRAME[:n])
 @settings(max_examples=8, deadline=None)
 @given(st.lists(st.one_of(st.binary(min_size=1, max_size=200), truncated), min_size=1, max_size=5))
 def test_garbage_and_truncated_frames_never_break_the_link(chunks):
-    with RosbotFirmware(rates=FAST) as fw, RosbotBase(fw.port, negotiate_retry=0.3) as base:
+    with RosbotFirmware(rates=FAST) as fw, RosserialBase(fw.port, negotiate_retry=0.3) as base:
         assert base.wait_connected(3.0)
         for chunk in chunks:
             fw.inject(chunk)
@@ -224,7 +224,7 @@ def test_garbage_and_truncated_frames_never_break_the_link(chunks):
 def test_an_unplug_is_reported_at_once_and_a_new_base_on_the_replugged_port_works(tmp_path):
     link = tmp_path / "ttyROSBOT"
     with RosbotFirmware(rates=FAST, link=link) as fw:
-        with RosbotBase(str(link), negotiate_retry=0.3) as base:
+        with RosserialBase(str(link), negotiate_retry=0.3) as base:
             assert base.wait_connected(3.0) and base.state is DeviceState.UP
             fw.unplug()
             assert wait_for(lambda: base.state is DeviceState.DOWN)  # at once: the pty read fails
@@ -234,16 +234,16 @@ def test_an_unplug_is_reported_at_once_and_a_new_base_on_the_replugged_port_work
                 base.drive(0.1, 0.0)  # nothing is silently dropped: the caller learns the base is gone
         assert base.state is DeviceState.CLOSED  # closing a lost base is fine
         with pytest.raises(DeviceError, match="is the CORE2 connected"):
-            RosbotBase(str(link))  # still unplugged
+            RosserialBase(str(link))  # still unplugged
         fw.replug()
-        with RosbotBase(str(link), negotiate_retry=0.3) as again:
+        with RosserialBase(str(link), negotiate_retry=0.3) as again:
             assert again.wait_connected(3.0)
             stamp = again.odometry().stamp
             assert wait_for(lambda: again.odometry().stamp > stamp)
 
 
 def test_close_sends_zero_then_tx_stop(firmware):
-    with RosbotBase(firmware.port) as base:
+    with RosserialBase(firmware.port) as base:
         assert base.wait_connected(3.0)
         base.drive(0.2, 0.0)
     assert wait_for(lambda: firmware.frames_in[-1] == TX_STOP)

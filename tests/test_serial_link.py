@@ -6,7 +6,7 @@ import os
 
 import pytest
 
-from drivers.rosbot import RosbotBase
+from drivers.rosbot import RosserialBase
 from drivers.rosbot.rosserial import REQUEST_TOPICS
 from drivers.serial_link import SerialLink
 from lira_hw.errors import DeviceError, DeviceLost
@@ -44,7 +44,7 @@ def test_a_port_that_is_not_there_is_a_device_error_naming_it() -> None:
 
 def test_a_spy_url_dumps_the_rosserial_handshake(tmp_path) -> None:
     dump = tmp_path / "traffic.txt"
-    with RosbotFirmware() as fw, RosbotBase(f"spy://{fw.port}?file={dump}") as base:
+    with RosbotFirmware() as fw, RosserialBase(f"spy://{fw.port}?file={dump}") as base:
         assert base.wait_connected(3.0)
         base.drive(0.1, 0.0)
     lines = dump.read_text().splitlines()
