@@ -30,7 +30,7 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from lira_hw.config import Config
+from lira_hw.config import Config, choices
 from lira_hw.errors import LiraError
 from sim.world import SENSOR_WORLDS
 
@@ -63,7 +63,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", metavar="DIR", default="runs/calibration", help="where policies, PNG go")
     parser.add_argument("--laps", type=int, default=8, help="teaching laps at most (default 8)")
     parser.add_argument(
-        "--strategy", choices=("lira", "no-expert", "averaging"), help="teaching strategy (teach.strategy)"
+        "--strategy", choices=choices("teach.strategy"), help="teaching strategy (teach.strategy)"
     )
 
 

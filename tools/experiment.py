@@ -40,13 +40,14 @@ from typing import Any
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-from lira_hw.config import Config, defaults, parse_override
+from lira_hw.config import Config, choices, defaults, parse_override
 from lira_hw.errors import ConfigError, ExperimentError, LiraError
 from sim.gamepad import UserParams
 from sim.world import SENSOR_WORLDS, SENSORS
 from tools.reports import by_strategy, lap_to_json, print_tables, write_results
 
-STRATEGIES = ("no-expert", "averaging", "lira")
+# The strategies in the order the reports show them: the baselines, then LIRA.
+STRATEGIES = tuple(sorted(choices("teach.strategy"), key=lambda s: s == "lira"))
 QUICK = {"sim.length": 25.0}
 SEEDS = 10
 QUICK_SEEDS = 2

@@ -26,7 +26,7 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from lira_hw.config import Config
+from lira_hw.config import Config, choices
 from lira_hw.errors import PolicyError
 from sim.world import SENSOR_WORLDS, SENSORS
 
@@ -45,9 +45,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="DIR",
         help="experts to load, or where to keep trained ones (default: OUT/experts)",
     )
-    parser.add_argument(
-        "--strategy", choices=("lira", "no-expert", "averaging"), help="default: teach.strategy"
-    )
+    parser.add_argument("--strategy", choices=choices("teach.strategy"), help="default: teach.strategy")
     parser.add_argument(
         "--world",
         choices=tuple(SENSOR_WORLDS),

@@ -298,6 +298,9 @@ class NoviceAlone(Strategy):
         return _Choice(novice.action, "novice", "evaluation: the novice alone")
 
 
+# By name: the names ``teach.strategy`` takes (its choices in lira_hw/config.py, which the command
+# lines offer) and each class's own ``name``, which its decisions carry; tests/test_config.py holds
+# the two equal.
 STRATEGIES: dict[str, type[Strategy]] = {cls.name: cls for cls in (Lira, NoExpert, Averaging)}
 
 
