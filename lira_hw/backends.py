@@ -3,7 +3,8 @@
 Backends are found through the entry-point group ``lira_hw.backends`` (as python-can's
 ``can.interface`` and gpiozero's ``gpiozero_pin_factories``): an entry ``<backend>.<kind> =
 "module:Class"`` offers a device, ``<backend>.node = "module:function"`` a node that runs the backend
-instead of the driver node (the simulator, which also owns the clock). This package registers ``hw``
+instead of the driver node (the simulator, which also owns the clock), ``<backend>.flags =
+"module:FLAGS"`` its own options of ``lira-hw up`` (``Flags``). This package registers ``hw``
 and ``sim`` in its pyproject.toml; a third-party backend installs as a package with its own entries.
 The core knows only its ``mock`` backend. The onboard driver node imports only what the chosen
 backend needs, so it never pulls in TensorFlow or PyBullet, and a missing optional dependency becomes
@@ -14,8 +15,10 @@ one ``DriverNotAvailable`` naming the extra. A device entry names a class, which
 
 from __future__ import annotations
 
+import argparse
 import importlib
 from collections.abc import Callable
+from dataclasses import dataclass
 from importlib.metadata import entry_points
 from typing import Any
 
@@ -25,6 +28,18 @@ from lira_hw.interfaces import Device
 
 ENTRY_POINT_GROUP = "lira_hw.backends"
 NODE = "node"  # the entry of a backend that runs as its own node
+FLAGS = "flags"  # the entry of a backend's own options of ``lira-hw up``: a ``Flags``
+
+
+@dataclass(frozen=True)
+class Flags:
+    """A backend's own options of ``lira-hw up`` (``<backend>.flags = "module:FLAGS"``): added to the
+    command line, turned into config keys (``overrides``) and keyword options of the backend's node."""
+
+    add_arguments: Callable[[argparse.ArgumentParser], None]
+    overrides: Callable[[argparse.Namespace], dict[str, Any]]
+    node_options: Callable[[argparse.Namespace], dict[str, Any]] = lambda args: {}
+    simulated: bool = False  # runs on simulated time: a bus of its own unless --join
 
 
 def _registered() -> tuple[dict[str, dict[str, str]], dict[str, str]]:
@@ -81,6 +96,11 @@ def device_class(backend: str, kind: str) -> type[Device] | Callable[..., Device
 def node_runner(backend: str) -> Callable[..., int] | None:
     """The function that runs ``backend`` as its own node instead of the driver node, or None."""
     return _load(backend, NODE) if NODE in BACKENDS.get(backend, {}) else None
+
+
+def flags() -> dict[str, Flags]:
+    """Every backend's own ``lira-hw up`` options by backend name, imported now (small modules)."""
+    return {name: _load(name, FLAGS) for name, entries in sorted(BACKENDS.items()) if FLAGS in entries}
 
 
 def open_device(backend: str, kind: str, config: Config, **kwargs: Any) -> Device:

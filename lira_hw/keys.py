@@ -23,6 +23,7 @@ from cryptography.hazmat.primitives import hashes, serialization
 from cryptography.hazmat.primitives.asymmetric import ec
 from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
+from lira_hw.command_line import add_common
 from lira_hw.config import Config
 from lira_hw.errors import CertificateError
 
@@ -221,6 +222,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="NAME_OR_IP",
         help="robot: a name or address laptops dial (repeatable)",
     )
+    for p in (init, iss):
+        add_common(p, "nested_")  # --config and --set after the action too
 
 
 def run(args: argparse.Namespace, config: Config) -> int:

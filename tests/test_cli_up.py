@@ -13,11 +13,11 @@ from mcap.reader import make_reader
 from test_driver_node_process import bus_args, lira_hw
 
 from lira_hw import cli, msgs
-from lira_hw.commands.up import sim_overrides
+from sim.flags import overrides as sim_overrides
 
 
 def parse(*argv: str):
-    return cli.build_parser(list(argv)).parse_args(list(argv))
+    return cli.build_parser().parse_args(list(argv))
 
 
 def test_sim_flags_map_onto_config_keys(bus_config) -> None:

@@ -1,5 +1,7 @@
-"""``lira-hw experiment``: the paper's experiments in simulation (Sect. IV-A and IV-B, Tables I and
-II, Fig. 6), and how much their findings depend on the user (``--sweep``).
+"""``lira-hw experiment``: reproduce the paper's experiments in simulation.
+
+Sect. IV-A and IV-B, Tables I and II, Fig. 6, and how much their findings depend on the user
+(``--sweep``).
 
 1. The two experts are trained by demonstration in their own worlds for ``--world`` once (the
    paper-course: LiDAR in the forest, camera on the line; the corridor: LiDAR in the forest, camera in
@@ -55,6 +57,11 @@ HELDOUT_BASE = 1000
 # The scripted user's own keys (``[teacher]`` as ``sim.gamepad.UserParams`` reads it): what --sweep
 # varies; the experts' training never reads them, so every user is taught with the same experts.
 USER_KEYS = tuple(UserParams.__dataclass_fields__)
+
+
+def simulates(args: argparse.Namespace) -> bool:
+    """Always: it runs on simulated time, on a bus of its own."""
+    return True
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

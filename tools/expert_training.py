@@ -1,4 +1,6 @@
-"""Train a single-sensor expert by demonstration, in-process on the simulated world (paper Sec. IV-A).
+"""``lira-hw expert``: train one expert by demonstration in the simulator (Table I).
+
+A single-sensor expert, trained in-process on the simulated world (paper Sec. IV-A).
 
 Round 0: the demonstrator drives ``teacher.demo_length`` metres and every tick is a label
 (behavioural cloning), with small seeded perturbations of the executed command so the
@@ -406,6 +408,11 @@ def train_and_store(
     experts.sort(key=lambda e: e.name)
     save_policy_set(policies, experts, make_novice(experts, config), config)
     return report
+
+
+def simulates(args: argparse.Namespace) -> bool:
+    """Always: it runs on simulated time, on a bus of its own."""
+    return True
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

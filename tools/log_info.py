@@ -1,4 +1,6 @@
-"""``lira-hw log SUBCOMMAND``: MCAP logs. ``info FILE...``: span, topics, compression, labels;
+"""``lira-hw log SUBCOMMAND``: inspect an MCAP log.
+
+``info FILE...``: span, topics, compression, labels;
 ``recover FILE``: rewrite a log that a killed recorder left without a footer into a complete one, so
 that indexed readers (rosbags, ``ros2 bag``, Foxglove's seeking) open it.
 
@@ -16,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from lira_hw import msgs
+from lira_hw.command_line import add_common
 from lira_hw.config import Config
 from lira_hw.errors import LiraError
 from lira_hw.logs import Log, ros_topic
@@ -31,6 +34,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     recover = sub.add_parser(
         "recover", help="rewrite a log without a footer (killed recorder) into a complete one"
     )
+    for p in (info, recover):
+        add_common(p, "nested_")  # --config and --set after the subcommand too
     recover.add_argument("files", nargs="+", metavar="FILE", help="MCAP log (file, split files or directory)")
     recover.add_argument(
         "-o", "--output", metavar="FILE", help="output (default: <first file>.recovered.mcap)"

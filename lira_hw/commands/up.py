@@ -1,7 +1,8 @@
 """``lira-hw up``: the driver node of a backend onto the bus, with a live status table until Ctrl-C.
 
 A backend that registers a node (``--backend sim``: the simulator, which also publishes the clock)
-runs that node instead.
+runs that node instead. A backend's own options (the simulator's ``--world``, ``--seed``, ...) are
+declared by that backend (its ``flags`` entry) and set its config keys.
 """
 
 from __future__ import annotations
@@ -13,25 +14,27 @@ import time
 from typing import Any
 
 from lira_hw import bus
+from lira_hw.backends import flags as backend_flags
 from lira_hw.backends import names as backend_names
 from lira_hw.backends import node_runner
 from lira_hw.config import Config
 from lira_hw.nodes.driver import TOPICS_OF, DriverNode
 from lira_hw.nodes.liveness import Liveness
 
+JOINS = True  # a simulating backend may --join the configured bus
+
+
+def simulates(args: argparse.Namespace) -> bool:
+    """A simulating backend runs on simulated time, on a bus of its own unless ``--join``."""
+    flags = backend_flags().get(args.backend)
+    return flags is not None and flags.simulated
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """``up --backend NAME`` with the simulator's flags and ``--record``."""
+    """``up --backend NAME``, the options the backends declare (``--world`` for sim, ...) and ``--record``."""
     parser.add_argument("--backend", choices=backend_names(), default="hw", help="device backend")
-    parser.add_argument("--world", help="sim: world name (sim.world)")
-    parser.add_argument("--seed", type=int, help="sim: world seed (sim.seed)")
-    step = parser.add_mutually_exclusive_group()
-    step.add_argument("--lockstep", dest="lockstep", action="store_true", default=None, help="sim: lockstep")
-    step.add_argument("--realtime", dest="lockstep", action="store_false", help="sim: follow the wall clock")
-    parser.add_argument("--gui", action="store_true", default=None, help="sim: show the PyBullet window")
-    parser.add_argument(
-        "--gamepad", choices=("teacher", "hw"), default="teacher", help="sim: scripted teacher or a real pad"
-    )
+    for flags in backend_flags().values():
+        flags.add_arguments(parser)
     parser.add_argument(
         "--record",
         nargs="?",
@@ -41,28 +44,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def sim_overrides(args: argparse.Namespace) -> dict[str, Any]:
-    """The ``sim.*`` config keys the simulator flags given on the command line set."""
-    flags = {
-        "sim.world": args.world,
-        "sim.seed": args.seed,
-        "sim.lockstep": args.lockstep,
-        "sim.gui": args.gui,
-    }
-    return {key: value for key, value in flags.items() if value is not None}
-
-
 def run(args: argparse.Namespace, config: Config) -> int:
     """Run the driver node until Ctrl-C or SIGTERM."""
+    flags = backend_flags().get(args.backend)
+    if flags is not None:
+        config = config.with_overrides(flags.overrides(args))
     runner = node_runner(args.backend)
     if runner is not None:  # a backend that is its own node (the simulator publishes the clock too)
-        config = config.with_overrides(sim_overrides(args))
+        options = flags.node_options(args) if flags is not None else {}
         with contextlib.ExitStack() as stack:  # that node opens its own session: claim from another
             session = stack.enter_context(bus.open_session(config, "lira_up", owner=True))
             session.claim("driver")
             if args.record is not None:
                 _start_recorder(stack, session, args.record)
-            return int(runner(config, gamepad=args.gamepad) or 0)
+            return int(runner(config, **options) or 0)
     with contextlib.ExitStack() as stack:
         session = stack.enter_context(bus.open_session(config, "lira_driver", owner=True))
         session.claim("driver")
