@@ -1,17 +1,22 @@
 """One robot config (TOML) with a default for every key.
 
-Precedence: ``--set section.key=value`` > ``--config FILE`` > the defaults below. An unknown key or a
-value of the wrong type or out of range is refused at start with a ``ConfigError`` that names the key
-and the reason. ``lira-hw config`` prints the effective config as TOML.
+Each section is declared once, beside the code that reads it: the core's below, every other one by
+its owner through the entry-point group ``lira_hw.settings`` (as backends and commands are), with
+its keys' defaults, meanings (units in brackets), choices and checks. Precedence: ``--set
+section.key=value`` > ``--config FILE`` > the defaults. An unknown key or a value of the wrong type
+or out of range is refused at start with a ``ConfigError`` that names the key and the reason.
+``lira-hw config`` prints the effective config as TOML.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 import re
 import tomllib
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
+from importlib.metadata import entry_points
 from pathlib import Path
 from types import MappingProxyType
 from typing import Any
@@ -66,7 +71,11 @@ def ros_namespace(value: str) -> str | None:
     return "must be / or /name[/name...] (letters, digits and _)"
 
 
-SCHEMA: dict[str, dict[str, Key]] = {
+ENTRY_POINT_GROUP = "lira_hw.settings"  # section = "module:SECTION" ({key: Key}), declared by its owner
+
+# The sections the core itself reads; the others (the simulator's, the scripted teacher's, a
+# third-party backend's or tool's) are registered by their owners and added by ``schema()``.
+CORE: dict[str, dict[str, Key]] = {
     "robot": {
         "name": Key("rosbot", "robot name: the bus keys are lira/<name>/<topic>"),
     },
@@ -202,97 +211,6 @@ SCHEMA: dict[str, dict[str, Key]] = {
             non_negative,
         ),
     },
-    "sim": {
-        "world": Key(
-            "paper-course",
-            "world layout",
-            choices=("line", "forest", "paper-course", "corridor", "corridor-empty"),
-        ),
-        "seed": Key(0, "world layout seed", non_negative),
-        "lockstep": Key(True, "step only when the tick's cmd_vel came (else follow the wall clock)"),
-        "step_timeout": Key(1.0, "in lockstep, step anyway after this long without cmd_vel [s]", positive),
-        "gui": Key(False, "show the PyBullet window"),
-        "odom_noise": Key(0.0, "relative noise on wheel odometry", non_negative),
-        "length": Key(
-            0.0,
-            "course length [m]; 0: the world's own (line 60, forest 40, paper-course 120, corridor 24)",
-            non_negative,
-        ),
-        "obstacles": Key(
-            -1,
-            "obstacle count; -1: the world's own (paper-course 21 per 120 m, corridor 3)",
-            lambda v: None if v >= -1 else "must be >= -1",
-        ),
-        "obstacle_size": Key(0.3, "nominal obstacle width [m]; each varies by +-20% with the seed", positive),
-        "line_width": Key(0.08, "width of the painted line [m]", positive),
-        "substeps": Key(10, "physics substeps (collision checks) per control period", positive),
-        "lidar_beams": Key(130, "beams of the simulated LiDAR", positive),
-        "lidar_fov_deg": Key(130.0, "field of view of the simulated LiDAR, centred ahead [deg]", positive),
-        "lidar_range_min": Key(0.15, "shortest range of the simulated LiDAR [m]", positive),
-        "camera_pitch_deg": Key(
-            40.0, "the simulated camera looks down at the floor this steeply [deg]", positive
-        ),
-        "camera_fov_deg": Key(75.0, "field of view of the simulated camera [deg]", positive),
-    },
-    "teacher": {
-        "demo_length": Key(
-            15.0,
-            "an expert's first demonstration covers this much of its world [m] (0: all of it)",
-            non_negative,
-        ),
-        "speed": Key(0.2, "the scripted teacher's cruise speed [m/s]", positive),
-        "lookahead": Key(0.45, "pure-pursuit lookahead along the planned path [m]", positive),
-        "clearance": Key(0.2, "gap the teacher keeps between the robot's side and an obstacle [m]", positive),
-        "ramp": Key(1.3, "length of the swerve to and from an obstacle's passing offset [m]", positive),
-        "reaction": Key(
-            0.4, "the scripted user steps in this long after the robot asks or danger shows [s]", non_negative
-        ),
-        "correction": Key(0.4, "a correction of the scripted user lasts at least this long [s]", positive),
-        "horizon": Key(
-            1.5, "the scripted user steps in for a collision predicted this far ahead [s]", positive
-        ),
-        "collision_margin": Key(
-            0.05, "a predicted gap to an obstacle below this counts as a collision [m]", non_negative
-        ),
-        "course_limit": Key(
-            0.6, "the scripted user steps in when the robot is this far from the centre line [m]", positive
-        ),
-        "stall": Key(
-            3.0, "the scripted user steps in after this long without progress along the course [s]", positive
-        ),
-        "agree_tol": Key(
-            0.25, "asked, the user holds green for the one expert this close to it (normalised)", positive
-        ),
-        "release_tol": Key(
-            0.5, "the user lets go of green once that expert is this far from it (normalised)", positive
-        ),
-        "reset_after": Key(
-            8.0,
-            "the scripted user lifts the robot back onto the course after holding blue this long "
-            "without progress (a reset; the lap fails) [s]",
-            positive,
-        ),
-        "distance_tol": Key(
-            0.25, "camera expert's training: take over when this far off the line [m]", positive
-        ),
-        "heading_tol_deg": Key(
-            45.0, "camera expert's training: take over when the heading is this far off [deg]", positive
-        ),
-        "min_clearance": Key(
-            0.1,
-            "experts' training: take over when the robot comes this close to an obstacle [m]",
-            non_negative,
-        ),
-        "command_tol": Key(
-            0.5, "camera expert's training: take over when the command is this far off (normalised)", positive
-        ),
-        "patience": Key(
-            0.6, "camera expert's training: a wrong command must last this long first [s]", non_negative
-        ),
-        "hold": Key(
-            1.0, "camera expert's training: once in control, keep it at least this long [s]", non_negative
-        ),
-    },
     "record": {
         "compression": Key("lz4", "chunk compression", choices=("lz4", "zstd", "none")),
         "chunk_size": Key(1 << 20, "chunk size [bytes]", positive),
@@ -303,6 +221,26 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "split_time": Key(0.0, "start a new numbered file after this many seconds (0: never)", non_negative),
     },
 }
+
+
+@functools.cache
+def schema() -> Mapping[str, Mapping[str, Key]]:
+    """Every section's keys: the core's, then each registered one's (by section name)."""
+    sections: dict[str, Mapping[str, Key]] = dict(CORE)
+    for ep in entry_points(group=ENTRY_POINT_GROUP):
+        if ep.name in sections:
+            raise ConfigError(ep.name, f"section declared twice (again by {ep.value})")
+        try:
+            sections[ep.name] = ep.load()
+        except ImportError as exc:
+            raise ConfigError(ep.name, f"its declaration {ep.value} cannot be imported: {exc}") from None
+    return MappingProxyType(sections)
+
+
+def default(dotted: str) -> Any:
+    """The default of ``section.key``, for a constructor's keyword default (declared once, here)."""
+    section, key = _split(dotted)
+    return schema()[section][key].default
 
 
 class Config(Mapping[str, Mapping[str, Any]]):
@@ -338,14 +276,14 @@ class Config(Mapping[str, Mapping[str, Any]]):
         for section, values in self._sections.items():
             lines.append(f"[{section}]")
             for key, value in values.items():
-                lines.append(f"{key} = {_toml_value(value)}  # {SCHEMA[section][key].describe()}")
+                lines.append(f"{key} = {_toml_value(value)}  # {schema()[section][key].describe()}")
             lines.append("")
         return "\n".join(lines)
 
 
 def defaults() -> Config:
     """The config with every key at its default."""
-    return Config({s: {k: key.default for k, key in keys.items()} for s, keys in SCHEMA.items()})
+    return Config({s: {k: key.default for k, key in keys.items()} for s, keys in schema().items()})
 
 
 def load(path: str | Path | None = None, overrides: Iterable[str] = ()) -> Config:
@@ -373,7 +311,7 @@ def load(path: str | Path | None = None, overrides: Iterable[str] = ()) -> Confi
 def choices(dotted: str) -> tuple[str, ...]:
     """The values ``section.key`` may take (for a command line's ``choices=``); () for a free key."""
     section, key = _split(dotted)
-    return SCHEMA[section][key].choices
+    return schema()[section][key].choices
 
 
 def parse_override(text: str) -> tuple[str, Any]:
@@ -390,16 +328,17 @@ def parse_override(text: str) -> tuple[str, Any]:
 
 def _split(dotted: str) -> tuple[str, str]:
     section, _, key = dotted.partition(".")
-    if section not in SCHEMA:
-        raise ConfigError(dotted, f"unknown section {section!r}; known: {', '.join(SCHEMA)}")
-    if key not in SCHEMA[section]:
-        raise ConfigError(dotted, f"unknown key; [{section}] has {', '.join(SCHEMA[section])}")
+    sections = schema()
+    if section not in sections:
+        raise ConfigError(dotted, f"unknown section {section!r}; known: {', '.join(sections)}")
+    if key not in sections[section]:
+        raise ConfigError(dotted, f"unknown key; [{section}] has {', '.join(sections[section])}")
     return section, key
 
 
 def _checked(dotted: str, value: Any) -> Any:
     section, key = _split(dotted)
-    spec = SCHEMA[section][key]
+    spec = schema()[section][key]
     expected = type(spec.default)
     if expected is float and isinstance(value, int) and not isinstance(value, bool):
         value = float(value)

@@ -36,7 +36,7 @@ from collections import Counter
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
-from lira_hw.config import Config
+from lira_hw.config import Config, default
 from lira_hw.geometry import wrap_angle
 from lira_hw.interfaces import Clock, Gamepad, GamepadState, Twist
 from sim.foresight import Foresight
@@ -53,15 +53,15 @@ LIFT_STEP = 0.05  # [m] along its path: how far on a lifted robot is set down wh
 class UserParams:
     """How the scripted user reacts and when it steps in; see ``[teacher]`` in the config."""
 
-    reaction: float = 0.4
-    correction: float = 0.4
-    horizon: float = 1.5
-    collision_margin: float = 0.05
-    course_limit: float = 0.6
-    stall: float = 3.0
-    agree_tol: float = 0.25
-    release_tol: float = 0.5
-    reset_after: float = 8.0
+    reaction: float = default("teacher.reaction")
+    correction: float = default("teacher.correction")
+    horizon: float = default("teacher.horizon")
+    collision_margin: float = default("teacher.collision_margin")
+    course_limit: float = default("teacher.course_limit")
+    stall: float = default("teacher.stall")
+    agree_tol: float = default("teacher.agree_tol")
+    release_tol: float = default("teacher.release_tol")
+    reset_after: float = default("teacher.reset_after")
 
     @classmethod
     def from_config(cls, config: Config) -> UserParams:

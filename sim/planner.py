@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lira_hw.config import Config
+from lira_hw.config import Config, default
 from lira_hw.geometry import wrap_angle
 from lira_hw.interfaces import Twist
 from sim.physics import GroundTruth, RobotSpec
@@ -32,12 +32,12 @@ BEHIND = math.radians(90.0)
 class PlannerParams:
     """How the planned path is shaped and driven; see ``[teacher]`` in the config."""
 
-    speed: float = 0.2
-    lookahead: float = 0.45
-    clearance: float = 0.2
-    ramp: float = 1.3
-    max_linear: float = 0.2
-    max_angular: float = math.radians(210.0)
+    speed: float = default("teacher.speed")
+    lookahead: float = default("teacher.lookahead")
+    clearance: float = default("teacher.clearance")
+    ramp: float = default("teacher.ramp")
+    max_linear: float = default("base.max_linear")
+    max_angular: float = default("base.max_angular")
 
     @classmethod
     def from_config(cls, config: Config) -> PlannerParams:

@@ -80,7 +80,7 @@ def test_printed_config_reloads_to_the_same_config(tmp_path, capsys) -> None:
     got = config_mod.load(path)
     assert {s: dict(v) for s, v in got.items()} == {s: dict(v) for s, v in want.items()}
     assert got["bus"]["connect"] == ["tcp/10.0.0.2:7447"]
-    assert set(tomllib.loads(text)) == set(config_mod.SCHEMA)
+    assert set(tomllib.loads(text)) == set(config_mod.schema())
 
 
 def test_a_config_error_survives_pickling_between_processes() -> None:

@@ -44,7 +44,7 @@ from drivers.rplidar.protocol import (
 )
 from drivers.rplidar.scan import ScanAssembler
 from drivers.serial_link import SerialLink
-from lira_hw.config import Config
+from lira_hw.config import Config, choices, default
 from lira_hw.errors import DeviceLost, DeviceTimeout, ProtocolError
 from lira_hw.interfaces import Clock, Lidar, Scan, wall_clock
 from lira_hw.timing import Backoff, Deadline
@@ -61,23 +61,23 @@ class RPLidar(Lidar):
 
     def __init__(
         self,
-        port: str = "/dev/ttyRPLIDAR",
-        baudrate: int = 115200,
+        port: str = default("lidar.port"),
+        baudrate: int = default("lidar.baudrate"),
         *,
-        model: str = "auto",
-        mode: str = "standard",
-        beams: int = 360,
-        range_max: float = 12.0,
-        pwm: int = 660,
-        mount_yaw_deg: float = 0.0,
-        timeout: float = 1.0,
+        model: str = default("lidar.model"),
+        mode: str = default("lidar.mode"),
+        beams: int = default("lidar.beams"),
+        range_max: float = default("lidar.range_max"),
+        pwm: int = default("lidar.pwm"),
+        mount_yaw_deg: float = default("lidar.mount_yaw_deg"),
+        timeout: float = default("lidar.timeout"),
         spinup: float = 3.0,
         answer_timeout: float = 1.0,
         settle: float = 0.01,
         clock: Clock = wall_clock,
     ) -> None:
-        if mode not in ("standard", "express", "dense"):
-            raise ValueError(f"mode must be standard, express or dense, got {mode!r}")
+        if mode not in choices("lidar.mode"):
+            raise ValueError(f"mode must be one of {', '.join(choices('lidar.mode'))}, got {mode!r}")
         self.link = SerialLink(port, baudrate, timeout=0.02, dtr=False)
         self.model, self.mode, self.pwm = model, mode, pwm
         self.timeout, self.spinup = timeout, spinup
