@@ -1,6 +1,6 @@
 """The PyBullet world as the wire-level emulators' data source, so the real drivers meet a simulated robot.
 
-``WorldSource`` implements ``sim.emulators.sources.RangeSource`` (what a 360-degree RPLiDAR at the
+``WorldSource`` implements ``drivers.emulators.sources.RangeSource`` (what a 360-degree RPLiDAR at the
 robot sees) and ``BaseSource`` (the base moving under commanded velocities, its four infrared
 rangers and battery). The emulators call it from their own threads; a lock keeps PyBullet to one.
 """

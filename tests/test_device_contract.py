@@ -21,14 +21,14 @@ import pygame
 import pytest
 from conftest import wait_for
 
+from drivers.emulators.joystick import FakeJoystick
+from drivers.emulators.microros_firmware import MicroRosFirmware
+from drivers.emulators.rosbot_firmware import RosbotFirmware
+from drivers.emulators.rplidar_device import RPLidarEmulator
 from lira_hw.backends import open_device
 from lira_hw.config import Config
 from lira_hw.errors import DeviceClosed, DeviceLost
 from lira_hw.interfaces import Base, Camera, Device, DeviceState, Frame, Gamepad, GamepadState, Lidar, Scan
-from sim.emulators.joystick import FakeJoystick
-from sim.emulators.microros_firmware import MicroRosFirmware
-from sim.emulators.rosbot_firmware import RosbotFirmware
-from sim.emulators.rplidar_device import RPLidarEmulator
 
 BACKENDS = ("mock", "sim", "hw")
 KINDS = ("base", "lidar", "camera", "gamepad")

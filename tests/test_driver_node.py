@@ -13,13 +13,13 @@ import numpy as np
 import pytest
 from conftest import bus_args, wait_for
 
+from drivers.emulators.rosbot_firmware import RosbotFirmware
 from lira_hw import backends, bus, cli, msgs
 from lira_hw.errors import DeviceError, DriverNotAvailable
 from lira_hw.imaging import policy_view
 from lira_hw.interfaces import Imu, Range, Twist
 from lira_hw.mock import MockBase, MockLidar
 from lira_hw.nodes.driver import DriverNode
-from sim.emulators.rosbot_firmware import RosbotFirmware
 
 
 @pytest.fixture

@@ -6,11 +6,11 @@ import cv2
 import numpy as np
 import pygame
 
+from drivers.emulators.joystick import FakeJoystick
+from drivers.emulators.rosbot_firmware import RosbotFirmware
+from drivers.emulators.rplidar_device import RPLidarEmulator
 from lira_hw.backends import open_device
 from lira_hw.config import defaults
-from sim.emulators.joystick import FakeJoystick
-from sim.emulators.rosbot_firmware import RosbotFirmware
-from sim.emulators.rplidar_device import RPLidarEmulator
 
 
 def test_hw_backend_from_config(tmp_path):

@@ -7,12 +7,12 @@ import time
 import numpy as np
 from conftest import wait_for
 
+from drivers.emulators.rosbot_firmware import RosbotFirmware
+from drivers.emulators.rplidar_device import RPLidarEmulator
+from drivers.emulators.sources import SyntheticRoom
 from lira_hw import bus, msgs
 from lira_hw.interfaces import Twist
 from lira_hw.nodes.driver import DriverNode
-from sim.emulators.rosbot_firmware import RosbotFirmware
-from sim.emulators.rplidar_device import RPLidarEmulator
-from sim.emulators.sources import SyntheticRoom
 
 
 def test_driver_node_carries_hw_scans_odometry_and_cmd_vel(bus_config):

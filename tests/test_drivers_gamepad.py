@@ -9,10 +9,10 @@ from __future__ import annotations
 import pygame
 import pytest
 
+from drivers.emulators.joystick import FakeJoystick
 from drivers.gamepad import PygameGamepad
 from lira_hw.config import defaults
 from lira_hw.gamepad_profile import apply_deadzone
-from sim.emulators.joystick import FakeJoystick
 
 
 class Clock:

@@ -9,6 +9,9 @@ from conftest import wait_for
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from drivers.emulators.microros_firmware import MicroRosFirmware
+from drivers.emulators.rosbot_firmware import RosbotFirmware
+from drivers.emulators.sources import SyntheticRoom
 from drivers.rosbot import MicroRosBase, RosserialBase, open_base
 from drivers.rosbot.detect import detect_firmware
 from drivers.rosbot.kinematics import WHEEL_RADIUS
@@ -18,9 +21,6 @@ from lira_hw.config import defaults
 from lira_hw.errors import DeviceError, DeviceLost
 from lira_hw.interfaces import DeviceState, Twist
 from lira_hw.nodes.driver import DriverNode
-from sim.emulators.microros_firmware import MicroRosFirmware
-from sim.emulators.rosbot_firmware import RosbotFirmware
-from sim.emulators.sources import SyntheticRoom
 
 
 @pytest.fixture

@@ -8,11 +8,11 @@ import sys
 
 from test_bad_input import ROOT, _as_a_user
 
+from drivers.emulators.microros_firmware import MicroRosFirmware
+from drivers.emulators.rosbot_firmware import RosbotFirmware
+from drivers.emulators.rplidar_device import RPLidarEmulator
 from drivers.probe import identify
 from lira_hw.cli import main
-from sim.emulators.microros_firmware import MicroRosFirmware
-from sim.emulators.rosbot_firmware import RosbotFirmware
-from sim.emulators.rplidar_device import RPLidarEmulator
 
 
 def test_probe_names_each_device(capsys):

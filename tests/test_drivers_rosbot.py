@@ -12,13 +12,13 @@ from conftest import wait_for
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from drivers.emulators.rosbot_firmware import RosbotFirmware
+from drivers.emulators.sources import SyntheticRoom
 from drivers.rosbot import RosserialBase
 from drivers.rosbot.messages import deserialize, serialize
 from drivers.rosbot.rosserial import REQUEST_TOPICS, TX_STOP, FrameParser, encode_frame
 from lira_hw.errors import DeviceError, DeviceLost
 from lira_hw.interfaces import DeviceState
-from sim.emulators.rosbot_firmware import RosbotFirmware
-from sim.emulators.sources import SyntheticRoom
 
 FAST = {"pose": 50.0, "velocity": 50.0, "battery": 20.0, "range": 20.0, "imu": 20.0, "joint_states": 20.0}
 CMD_VEL_FRAME = bytes.fromhex(

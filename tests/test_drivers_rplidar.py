@@ -10,6 +10,8 @@ from conftest import wait_for
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from drivers.emulators.rplidar_device import RPLidarEmulator, ScanStream, banner
+from drivers.emulators.sources import SyntheticRoom
 from drivers.rplidar import RPLidar
 from drivers.rplidar.protocol import (
     CONF_SCAN_MODE_COUNT,
@@ -25,8 +27,6 @@ from drivers.rplidar.protocol import (
 from drivers.rplidar.scan import ScanAssembler
 from lira_hw.errors import DeviceLost
 from lira_hw.interfaces import DeviceState
-from sim.emulators.rplidar_device import RPLidarEmulator, ScanStream, banner
-from sim.emulators.sources import SyntheticRoom
 
 ROOM = SyntheticRoom()
 REVS = 6

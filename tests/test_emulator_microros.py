@@ -13,11 +13,11 @@ from collections.abc import Callable
 import pytest
 import serial
 
+from drivers.emulators.microros_firmware import JOINTS, WHEEL_RADIUS, MicroRosFirmware
 from drivers.rosbot.detect import detect_firmware
 from drivers.rosbot.messages import CDR
 from drivers.rosbot.xrce import Agent
 from drivers.rosbot.xrce_framing import FrameParser, encode_frame
-from sim.emulators.microros_firmware import JOINTS, WHEEL_RADIUS, MicroRosFirmware
 
 SUBMESSAGE_CREATE, SUBMESSAGE_TIMESTAMP = 1, 14
 
@@ -146,7 +146,7 @@ def test_joint_state_bytes_match_the_documented_layout():
 
 def test_python_m_sim_emulators_offers_the_micro_ros_firmware(tmp_path):
     proc = subprocess.Popen(
-        [sys.executable, "-m", "sim.emulators", "--firmware", "micro-ros", "--dir", str(tmp_path)],
+        [sys.executable, "-m", "drivers.emulators", "--firmware", "micro-ros", "--dir", str(tmp_path)],
         stdout=subprocess.PIPE,
         text=True,
     )

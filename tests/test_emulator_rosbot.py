@@ -6,9 +6,9 @@ import time
 
 import serial
 
+from drivers.emulators.rosbot_firmware import RosbotFirmware
 from drivers.rosbot.messages import deserialize, serialize
 from drivers.rosbot.rosserial import REQUEST_TOPICS, FrameParser, encode_frame
-from sim.emulators.rosbot_firmware import RosbotFirmware
 
 
 def read_frames(port: serial.Serial, seconds: float, parser: FrameParser) -> list[tuple[int, bytes]]:

@@ -7,9 +7,9 @@ import time
 import numpy as np
 import serial
 
+from drivers.emulators.rplidar_device import RPLidarEmulator, banner
+from drivers.emulators.sources import SyntheticRoom
 from drivers.rplidar.protocol import StandardDecoder, conf_request, express_request, pwm_request
-from sim.emulators.rplidar_device import RPLidarEmulator, banner
-from sim.emulators.sources import SyntheticRoom
 
 
 def read_for(port: serial.Serial, seconds: float) -> bytes:

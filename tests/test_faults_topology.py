@@ -186,10 +186,10 @@ def test_a_restarted_driver_node_is_rejoined_by_the_laptops_processes_and_the_ba
     """The robot's driver node restarts (SIGTERM and a new one, as ``systemctl restart``) three times
     under a laptop's teach node and echo: each time both receive again with no restart of their own,
     and the base, watched at the firmware, does not move from the old node's end to the new one's."""
-    from sim.emulators.camera_video import write_mjpeg
-    from sim.emulators.rosbot_firmware import RosbotFirmware
-    from sim.emulators.rplidar_device import RPLidarEmulator
-    from sim.emulators.sources import SyntheticRoom
+    from drivers.emulators.camera_video import write_mjpeg
+    from drivers.emulators.rosbot_firmware import RosbotFirmware
+    from drivers.emulators.rplidar_device import RPLidarEmulator
+    from drivers.emulators.sources import SyntheticRoom
 
     r = Robot(pki / "ours", "restart")
     alice = r.laptop()

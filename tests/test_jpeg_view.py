@@ -14,11 +14,11 @@ import matplotlib.cbook
 import numpy as np
 import pytest
 
+from drivers.emulators.camera_video import write_mjpeg
 from lira_hw import jpeg, msgs
 from lira_hw.config import defaults
 from lira_hw.errors import ProtocolError
 from lira_hw.learning.observation import camera_view
-from sim.emulators.camera_video import write_mjpeg
 
 
 def logged_view(data: bytes, size: int) -> np.ndarray:

@@ -6,11 +6,11 @@ import os
 
 import pytest
 
+from drivers.emulators.rosbot_firmware import RosbotFirmware
 from drivers.rosbot import RosserialBase
 from drivers.rosbot.rosserial import REQUEST_TOPICS
 from drivers.serial_link import SerialLink
 from lira_hw.errors import DeviceError, DeviceLost
-from sim.emulators.rosbot_firmware import RosbotFirmware
 
 
 def test_a_loop_url_echoes_what_is_written() -> None:

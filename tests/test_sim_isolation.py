@@ -15,13 +15,13 @@ import pytest
 from conftest import free_port, wait_for
 from test_driver_node_process import lira_hw
 
+from drivers.emulators.rosbot_firmware import RosbotFirmware
 from lira_hw import bus, msgs
 from lira_hw.cli import main
 from lira_hw.errors import BusError
 from lira_hw.interfaces import Twist
 from lira_hw.nodes.driver import DriverNode
 from lira_hw.nodes.teach import TeachNode
-from sim.emulators.rosbot_firmware import RosbotFirmware
 
 
 def moving(fw: RosbotFirmware) -> list[tuple[float, float, float]]:

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from drivers.emulators.rplidar_device import RPLidarEmulator
 from drivers.rplidar import RPLidar
-from sim.emulators.rplidar_device import RPLidarEmulator
 from sim.physics import SimWorld
 from sim.world import Obstacle, WorldSpec
 from sim.world_source import WorldSource

@@ -29,9 +29,9 @@ def _frames(fw, firmware: str) -> list[tuple[float, float]]:
 
 def measure(config: Config, firmware: str, commands: int, period: float = 0.05) -> tuple[np.ndarray, int]:
     """Latencies [s] of ``commands`` cmd_vel messages sent every ``period`` s, and how many never arrived."""
+    from drivers.emulators.microros_firmware import MicroRosFirmware
+    from drivers.emulators.rosbot_firmware import RosbotFirmware
     from lira_hw.nodes.driver import DriverNode
-    from sim.emulators.microros_firmware import MicroRosFirmware
-    from sim.emulators.rosbot_firmware import RosbotFirmware
 
     emulator = MicroRosFirmware if firmware == MICROROS else RosbotFirmware
     latencies, missed = [], 0

@@ -65,10 +65,10 @@ def _timed(fn) -> tuple[float, float]:
 
 def decode_runs(samples: int) -> dict[str, float]:
     """Samples per second and CPU seconds per million samples for each stream kind, no port."""
+    from drivers.emulators.rplidar_device import express_scan_bytes, standard_scan_bytes
+    from drivers.emulators.sources import SyntheticRoom
     from drivers.rplidar.protocol import CapsuleDecoder, StandardDecoder
     from drivers.rplidar.scan import ScanAssembler
-    from sim.emulators.rplidar_device import express_scan_bytes, standard_scan_bytes
-    from sim.emulators.sources import SyntheticRoom
 
     room = SyntheticRoom()
     streams = {
@@ -95,8 +95,8 @@ def decode_runs(samples: int) -> dict[str, float]:
 
 def _feeder(blob: bytes):
     """A pty RPLiDAR that answers INFO/HEALTH/SCAN and then streams ``blob`` over and over."""
-    from sim.emulators.pty_device import PtyDevice
-    from sim.emulators.rplidar_device import descriptor
+    from drivers.emulators.pty_device import PtyDevice
+    from drivers.emulators.rplidar_device import descriptor
 
     class Feeder(PtyDevice):
         def __init__(self) -> None:
@@ -299,9 +299,9 @@ def run(args: argparse.Namespace, config: Config) -> int:
     else:
         node = {}
 
+    from drivers.emulators.rplidar_device import standard_scan_bytes
+    from drivers.emulators.sources import SyntheticRoom
     from drivers.rosbot.detect import FIRMWARES
-    from sim.emulators.rplidar_device import standard_scan_bytes
-    from sim.emulators.sources import SyntheticRoom
 
     result: dict[str, float] = dict(node)
     blob = standard_scan_bytes(SyntheticRoom(), SPR * 50, SPR)

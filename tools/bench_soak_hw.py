@@ -68,8 +68,8 @@ class Board:
         self.events = itertools.cycle(("reset", "swap"))
 
     def _start(self, kind: str) -> Any:
-        from sim.emulators.microros_firmware import MicroRosFirmware
-        from sim.emulators.rosbot_firmware import RosbotFirmware
+        from drivers.emulators.microros_firmware import MicroRosFirmware
+        from drivers.emulators.rosbot_firmware import RosbotFirmware
 
         cls = MicroRosFirmware if kind == "micro-ros" else RosbotFirmware
         return cls(self.room, link=self.link).start()
@@ -106,9 +106,9 @@ def soak(config: Config, args: argparse.Namespace, policies: Path, out: Path, co
     """Run the driver node on the emulators, a recorder and a leaving teach node; read the log back."""
     import psutil
 
-    from sim.emulators.camera_video import write_mjpeg
-    from sim.emulators.rplidar_device import RPLidarEmulator
-    from sim.emulators.sources import SyntheticRoom
+    from drivers.emulators.camera_video import write_mjpeg
+    from drivers.emulators.rplidar_device import RPLidarEmulator
+    from drivers.emulators.sources import SyntheticRoom
 
     pki, port = out / "pki", bus.free_port()
     robot, laptop = _keyed(pki, bus.free_port(), bus.free_port(), port, f"soakhw{os.getpid()}")

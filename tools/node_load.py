@@ -54,10 +54,10 @@ class Rig:
         self.config = config.with_overrides({"bus.port": self.port, "robot.name": self.robot})
 
     def __enter__(self) -> Rig:
-        from sim.emulators.camera_video import write_mjpeg
-        from sim.emulators.rosbot_firmware import RosbotFirmware
-        from sim.emulators.rplidar_device import RPLidarEmulator
-        from sim.emulators.sources import SyntheticRoom
+        from drivers.emulators.camera_video import write_mjpeg
+        from drivers.emulators.rosbot_firmware import RosbotFirmware
+        from drivers.emulators.rplidar_device import RPLidarEmulator
+        from drivers.emulators.sources import SyntheticRoom
 
         room = SyntheticRoom()
         tmp = Path(self._stack.enter_context(tempfile.TemporaryDirectory(prefix="lira-bench-")))

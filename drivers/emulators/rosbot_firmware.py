@@ -16,6 +16,8 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from drivers.emulators.pty_device import PtyDevice
+from drivers.emulators.sources import BaseSource, SyntheticRoom
 from drivers.rosbot.messages import MD5, deserialize, serialize
 from drivers.rosbot.rosserial import (
     ID_LOG,
@@ -29,8 +31,6 @@ from drivers.rosbot.rosserial import (
     encode_frame,
 )
 from lira_hw.geometry import quaternion_of_yaw, unicycle, wrap_angle
-from sim.emulators.pty_device import PtyDevice
-from sim.emulators.sources import BaseSource, SyntheticRoom
 
 WHEEL_RADIUS = 0.0425
 ROBOT_WIDTH = 0.215

@@ -1,4 +1,4 @@
-"""``python -m sim.emulators``: an emulated ROSbot base and RPLiDAR on ptys, until Ctrl-C.
+"""``python -m drivers.emulators``: an emulated ROSbot base and RPLiDAR on ptys, until Ctrl-C.
 
 Try the real drivers without a robot, e.g. ``lira-hw probe`` or ``lira-hw up --backend hw`` with
 the ports it prints. The lidar and the base share one synthetic room, so driving changes the scan.
@@ -15,17 +15,17 @@ import tempfile
 import threading
 from pathlib import Path
 
+from drivers.emulators.microros_firmware import MicroRosFirmware
+from drivers.emulators.rosbot_firmware import RosbotFirmware
+from drivers.emulators.rplidar_device import MODELS, RPLidarEmulator
+from drivers.emulators.sources import SyntheticRoom
 from drivers.rosbot.detect import FIRMWARES, MICROROS, ROSSERIAL
 from lira_hw.bus import free_port
-from sim.emulators.microros_firmware import MicroRosFirmware
-from sim.emulators.rosbot_firmware import RosbotFirmware
-from sim.emulators.rplidar_device import MODELS, RPLidarEmulator
-from sim.emulators.sources import SyntheticRoom
 
 
 def main(argv: list[str] | None = None) -> int:
     """Serve both emulators behind stable links in ``--dir``."""
-    parser = argparse.ArgumentParser(prog="python -m sim.emulators", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="python -m drivers.emulators", description=__doc__.splitlines()[0])
     parser.add_argument("--dir", type=Path, default=Path(tempfile.gettempdir()) / "lira-emulators")
     parser.add_argument("--lidar-model", choices=sorted(MODELS), default="a2")
     parser.add_argument("--garbage", type=float, default=0.0, help="chance of junk in each lidar write")

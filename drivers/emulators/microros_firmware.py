@@ -21,9 +21,9 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from drivers.emulators.pty_device import PtyDevice
+from drivers.emulators.sources import BaseSource, SyntheticRoom
 from drivers.rosbot.xrce_framing import FrameParser, encode_frame
-from sim.emulators.pty_device import PtyDevice
-from sim.emulators.sources import BaseSource, SyntheticRoom
 
 # The emulated body: the firmware's wheel radius (include/wheels.hpp, 0.085 m diameter) and the
 # effective skid-steer track Husarion's controller config uses (0.186 m x 1.45).

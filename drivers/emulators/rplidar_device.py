@@ -17,9 +17,9 @@ from pathlib import Path
 
 import numpy as np
 
+from drivers.emulators.pty_device import PtyDevice
+from drivers.emulators.sources import RangeSource, SyntheticRoom
 from drivers.rplidar import protocol as rp
-from sim.emulators.pty_device import PtyDevice
-from sim.emulators.sources import RangeSource, SyntheticRoom
 
 MODELS: dict[str, dict] = {
     "a1": {"model": 0x18, "firmware": (1, 29), "hardware": 7, "scan_hz": 5.5},
