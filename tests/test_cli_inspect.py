@@ -12,8 +12,8 @@ from conftest import wait_for
 from test_msgs_roundtrip import SAMPLES
 
 from lira_hw import bus, cli, msgs
+from lira_hw.commands.echo import summarise
 from lira_hw.interfaces import Twist
-from lira_hw.nodes.inspect_echo import summarise
 
 
 def bus_args(config) -> list[str]:

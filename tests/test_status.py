@@ -9,9 +9,9 @@ import threading
 from conftest import wait_for
 
 from lira_hw import bus, cli, msgs
+from lira_hw.commands.status import RobotStatus
 from lira_hw.interfaces import Twist
 from lira_hw.nodes.driver import DriverNode
-from lira_hw.nodes.status import RobotStatus
 
 
 def test_status_reads_devices_battery_and_the_commander_off_the_bus(bus_config) -> None:

@@ -26,7 +26,7 @@ import psutil
 
 from lira_hw import bus
 from lira_hw.config import Config
-from lira_hw.nodes.rates import TopicRates
+from lira_hw.rates import TopicRates
 
 ROOT = Path(__file__).resolve().parents[1]
 

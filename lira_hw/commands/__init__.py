@@ -1,5 +1,5 @@
-"""The core's one-shot commands and command lines: each module offers ``add_arguments`` and ``run``.
+"""The core's command lines and one-shot commands: each module offers ``add_arguments`` and ``run``.
 
-Long-running nodes live in ``lira_hw.nodes``; a command here opens one for ``lira-hw up`` or looks at
-the bus (``echo``, ``pub``, ``topics``) and ends.
+``up`` opens the driver node (``lira_hw.nodes``); ``echo``, ``pub``, ``topics`` and ``status`` look
+at the bus or drive it from a terminal and end; ``show_config`` prints the effective config.
 """

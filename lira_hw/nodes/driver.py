@@ -29,7 +29,7 @@ from lira_hw.errors import DeviceClosed, DeviceError, DeviceLost, DriverNotAvail
 from lira_hw.gamepad_profile import get_profile
 from lira_hw.interfaces import DEVICE_KINDS, Base, Camera, Device, DeviceState, Frame, Gamepad, Lidar, Twist
 from lira_hw.nodes.command_source import CommandSources
-from lira_hw.nodes.rates import TopicRates
+from lira_hw.rates import TopicRates
 from lira_hw.timing import Backoff, Deadline
 
 LOG = logging.getLogger(__name__)

@@ -35,9 +35,9 @@ from mcap.writer import CompressionType, Writer
 import lira_hw
 from lira_hw import bus, msgs
 from lira_hw.config import Config
+from lira_hw.disk_room import MARGIN, chunk_bound, room, summary_bound
 from lira_hw.errors import DiskFull, LiraError, ProtocolError
 from lira_hw.logs import ros_topic
-from lira_hw.nodes.disk_room import MARGIN, chunk_bound, room, summary_bound
 from lira_hw.timing import wait_until
 
 LOG = logging.getLogger(__name__)

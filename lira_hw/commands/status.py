@@ -18,9 +18,9 @@ import time
 from typing import Any
 
 from lira_hw import bus
+from lira_hw.commands.topics import TopicCensus, bus_status
 from lira_hw.config import Config
 from lira_hw.nodes.driver import TOPICS_OF
-from lira_hw.nodes.inspect_topics import TopicCensus, bus_status
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -23,7 +23,7 @@ from lira_hw import bus, keys, msgs, tls
 from lira_hw.config import Config
 from lira_hw.errors import ProtocolError
 from lira_hw.interfaces import DEVICE_KINDS
-from lira_hw.nodes.rates import TopicRates
+from lira_hw.rates import TopicRates
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
