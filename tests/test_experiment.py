@@ -12,7 +12,7 @@ import json
 
 from lira_hw import cli
 from lira_hw import config as config_mod
-from tools import experiment, reports
+from tools import experiment, experiment_runs, reports
 from tools.laps import Lap, TickRecord
 
 
@@ -114,21 +114,25 @@ def test_experiment_writes_the_tables_and_resumes_without_recomputing(bus_config
 
 def test_a_run_kept_under_other_settings_is_not_reused(tmp_path):
     base = config_mod.defaults()
-    assert experiment.settings_key(base) == experiment.settings_key(base.with_overrides({"bus.port": 9999}))
-    assert experiment.settings_key(base) != experiment.settings_key(base.with_overrides({"sim.length": 25.0}))
-    job = experiment.Job("lira", 3, {}, str(tmp_path), 3, (1000,), False, key="new")
-    assert experiment.kept_result(job) is None
+    assert experiment_runs.settings_key(base) == experiment_runs.settings_key(
+        base.with_overrides({"bus.port": 9999})
+    )
+    assert experiment_runs.settings_key(base) != experiment_runs.settings_key(
+        base.with_overrides({"sim.length": 25.0})
+    )
+    job = experiment_runs.Job("lira", 3, {}, str(tmp_path), 3, (1000,), False, key="new")
+    assert experiment_runs.kept_result(job) is None
     (job.run_dir / "policies").mkdir(parents=True)
     lap = {"seed": 1000, "success": True}
     kept = {"key": "new", "strategy": "lira", "seed": 3, "heldout": [lap, {"seed": 1001}]}
     job.path.write_text(json.dumps(kept | {"key": "old"}))
-    assert experiment.kept_result(job) is None
+    assert experiment_runs.kept_result(job) is None
     job.path.write_text(json.dumps(kept))
-    assert experiment.kept_result(job) == kept | {"heldout": [lap]}  # only the held-out seeds asked for
+    assert experiment_runs.kept_result(job) == kept | {"heldout": [lap]}  # only the held-out seeds asked for
     job.path.write_text(json.dumps(kept | {"heldout": []}))  # taught, but a held-out lap still to drive
-    assert experiment.kept_result(job) is None
+    assert experiment_runs.kept_result(job) is None
     job.path.write_text('{"key": "new", "strat')  # a torn file is recomputed, not a crash
-    assert experiment.kept_result(job) is None
+    assert experiment_runs.kept_result(job) is None
 
 
 def test_a_kept_lap_comes_back_as_the_same_lap():

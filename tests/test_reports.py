@@ -10,7 +10,7 @@ import pytest
 
 from lira_hw import config as config_mod
 from lira_hw.errors import ConfigError
-from tools import experiment, reports
+from tools import experiment, experiment_runs, reports
 from tools.effort import effort_curve
 from tools.laps import Lap, TickRecord
 from tools.sensitivity import write_sensitivity
@@ -137,22 +137,26 @@ def test_each_user_is_named_by_its_settings_and_a_sweep_of_another_key_is_refuse
     with pytest.raises(ConfigError, match=r"teacher\.reaction"):
         experiment.users(base, ["teacher.reaction=-1"])
     # the experts do not depend on the user, so every user is taught with the same experts
-    assert experiment.experts_key(base) == experiment.experts_key(found["teacher.reaction=0.8"])
-    assert experiment.experts_key(base) != experiment.experts_key(base.with_overrides({"teacher.hold": 2.0}))
+    assert experiment_runs.experts_key(base) == experiment_runs.experts_key(found["teacher.reaction=0.8"])
+    assert experiment_runs.experts_key(base) != experiment_runs.experts_key(
+        base.with_overrides({"teacher.hold": 2.0})
+    )
 
 
 def test_the_runs_of_one_user_are_never_reused_for_another(tmp_path):
     base = config_mod.defaults()
     slow = base.with_overrides({"teacher.reaction": 0.8})
     jobs = [
-        experiment.Job("lira", 0, {}, str(tmp_path), 3, (), False, experiment.settings_key(c, laps=3))
+        experiment_runs.Job(
+            "lira", 0, {}, str(tmp_path), 3, (), False, experiment_runs.settings_key(c, laps=3)
+        )
         for c in (base, slow)
     ]
     assert jobs[0].key != jobs[1].key and jobs[0].path != jobs[1].path  # kept side by side
     (jobs[0].run_dir / "policies").mkdir(parents=True)
     jobs[0].path.write_text(json.dumps({"key": jobs[0].key, "heldout": []}))
-    assert experiment.kept_result(jobs[0]) is not None
-    assert experiment.kept_result(jobs[1]) is None  # the slow user's run is still to be made
+    assert experiment_runs.kept_result(jobs[0]) is not None
+    assert experiment_runs.kept_result(jobs[1]) is None  # the slow user's run is still to be made
 
 
 def test_the_report_says_whether_the_user_got_stuck():

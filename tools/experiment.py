@@ -17,24 +17,21 @@ Sect. IV-A and IV-B, Tables I and II, Fig. 6, and how much their findings depend
 Every finished (strategy, seed) run is kept as JSON in ``OUT/runs/KEY``, KEY a digest of the settings
 that shape it (the user among them), so an interrupted experiment resumes where it stopped and one
 user's runs are never taken for another's; runs are spread over worker processes, each with its own
-bus port, or over a Dask cluster. The report is written by ``tools.reports``.
+bus port, or over a Dask cluster. A run is ``tools.experiment_runs``; the report is written by
+``tools.reports``.
 """
 
 from __future__ import annotations
 
 import argparse
 import contextlib
-import faulthandler
-import hashlib
 import json
 import os
 import shutil
-import signal
-import socket
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
@@ -43,10 +40,19 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from lira_hw.config import Config, choices, defaults, parse_override
-from lira_hw.errors import ConfigError, ExperimentError, LiraError
-from sim.gamepad import UserParams
+from lira_hw.errors import ConfigError, LiraError
 from sim.world import SENSOR_WORLDS, SENSORS
-from tools.reports import by_strategy, lap_to_json, print_tables, write_results
+from tools.experiment_runs import (
+    USER_KEYS,
+    Job,
+    experts_key,
+    in_worker,
+    kept_result,
+    run_job,
+    settings_key,
+    write_json,
+)
+from tools.reports import by_strategy, print_tables, write_results
 
 # The strategies in the order the reports show them: the baselines, then LIRA.
 STRATEGIES = tuple(sorted(choices("teach.strategy"), key=lambda s: s == "lira"))
@@ -54,9 +60,6 @@ QUICK = {"sim.length": 25.0}
 SEEDS = 10
 QUICK_SEEDS = 2
 HELDOUT_BASE = 1000
-# The scripted user's own keys (``[teacher]`` as ``sim.gamepad.UserParams`` reads it): what --sweep
-# varies; the experts' training never reads them, so every user is taught with the same experts.
-USER_KEYS = tuple(UserParams.__dataclass_fields__)
 
 
 def simulates(args: argparse.Namespace) -> bool:
@@ -107,43 +110,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--record", action="store_true", help="write an MCAP log of every lap")
 
 
-@dataclass(frozen=True)
-class Job:
-    """One (strategy, seed) run, as plain data so that it crosses to a spawned worker."""
-
-    strategy: str
-    seed: int
-    sections: dict[str, dict[str, Any]]
-    out: str
-    laps: int
-    heldout: tuple[int, ...]
-    record: bool
-    key: str
-    experts: str = "experts"  # the folder under ``out`` of the experts it is taught with
-
-    @property
-    def run_dir(self) -> Path:
-        """The run's folder (its novice, its logs), under the folder of its settings' key."""
-        return Path(self.out) / "runs" / self.key / f"{self.strategy}-seed{self.seed}"
-
-    @property
-    def path(self) -> Path:
-        """Where the finished run is kept."""
-        return self.run_dir.with_suffix(".json")
-
-
-def settings_key(config: Config, **extra: Any) -> str:
-    """A digest of everything that shapes a result, so a run kept from other settings is not reused."""
-    sections = {s: dict(v) for s, v in config.items() if s not in ("bus", "robot", "record")}
-    text = json.dumps({"config": sections, **extra}, sort_keys=True, default=str)
-    return hashlib.sha256(text.encode()).hexdigest()[:16]
-
-
-def experts_key(config: Config) -> str:
-    """The digest of what shapes the experts: the settings without the scripted user's own keys."""
-    return settings_key(config.with_overrides({f"teacher.{k}": defaults()["teacher"][k] for k in USER_KEYS}))
-
-
 def users(config: Config, sweep: Sequence[str]) -> dict[str, Config]:
     """The scripted users to teach with, by name: the configured one, then one per ``--sweep`` setting."""
     found = {user_name(config): config}
@@ -170,150 +136,11 @@ def user_name(config: Config) -> str:
     return ", ".join(changed) or "default user"
 
 
-def _private_bus(config: Config) -> Config:
-    """The config on a loopback port of its own, so parallel workers' buses never cross."""
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
-    return config.with_overrides({"bus.port": port, "robot.name": f"experiment{os.getpid()}p{port}"})
-
-
-def _in_worker(what: str, fn: Callable[..., Any], *args: Any) -> Any:
-    """``fn(*args)``, with a project error turned into one that crosses back from a worker process."""
-    try:
-        return fn(*args)
-    except LiraError as exc:
-        raise ExperimentError(f"{what}: {exc}") from None
-
-
-def run_job(job: Job) -> dict[str, Any]:
-    """Teach a novice with one strategy on one seed, evaluate it on held-out seeds, keep it as JSON."""
-    return _in_worker(f"{job.strategy} seed {job.seed}", _run_job, job)
-
-
-def _run_job(job: Job) -> dict[str, Any]:
-    """Teach (unless a kept run has the teaching part), then drive the held-out seeds not yet driven.
-
-    The teaching result is kept before the held-out laps, and after each of them, so an interrupted
-    run redoes only what is missing; held-out laps reload the learned novice from its policy set.
-    """
-    from lira_hw.learning.policy_set import load_policy_set
-    from lira_hw.learning.strategy import NoviceAlone
-    from tools.laps import run_lap
-
-    config = _private_bus(Config(job.sections)).with_overrides({"sim.seed": job.seed})
-    run_dir = job.run_dir
-    run_dir.mkdir(parents=True, exist_ok=True)
-    with open(run_dir / "progress.log", "a") as log:
-        faulthandler.register(signal.SIGUSR1, file=log, all_threads=True)  # kill -USR1: where it hangs
-        try:
-            result = _kept(job, partial=True) or _teach_run(job, config, run_dir, log)
-            driven = {h["seed"]: h for h in result["heldout"]}
-            policies = load_policy_set(run_dir / "policies", config)
-            for seed in job.heldout:
-                if seed in driven:
-                    continue
-                print(f"held-out seed {seed}: novice alone", file=log, flush=True)
-                lap = run_lap(
-                    config.with_overrides({"sim.seed": seed}),
-                    NoviceAlone(policies.experts, policies.novice, config),
-                    teaching=False,
-                )
-                driven[seed] = _lap_result(lap, seed)
-                result["heldout"] = list(driven.values())
-                _write_json(job.path, result)
-                print(f"held-out seed {seed}: {driven[seed]}", file=log, flush=True)
-        finally:
-            faulthandler.unregister(signal.SIGUSR1)
-    return result | {"heldout": [driven[s] for s in job.heldout]}
-
-
-def _teach_run(job: Job, config: Config, run_dir: Path, log: Any) -> dict[str, Any]:
-    """The teaching part of a run: taught until the novice drives alone; kept, with the novice."""
-    from lira_hw.learning.policy_set import load_policy_set, save_policy_set
-    from tools.effort import effort_curve
-    from tools.sim_teaching import TeachingRecord, teach
-
-    started = time.monotonic()
-    experts = load_policy_set(Path(job.out) / job.experts, config).experts
-    laps, strategy = teach(
-        config,
-        experts,
-        job.strategy,
-        run_dir,
-        laps=job.laps,
-        record=job.record,
-        console=Console(file=log, width=100),
-    )
-    save_policy_set(run_dir / "policies", experts, strategy.novice, config)
-    summary = TeachingRecord(laps=laps).summary(job.strategy)
-    final = next(lap for lap in reversed(laps) if not lap.teaching)
-    result = {
-        "key": job.key,
-        "strategy": job.strategy,
-        "seed": job.seed,
-        **{k: v for k, v in summary.items() if k not in ("strategy", "files", "expert_labels_table1")},
-        "novice_points": int(strategy.novice.size),
-        "heldout": [],
-        "effort_curve": effort_curve([lap for lap in laps if lap.teaching]),
-        "final_lap": lap_to_json(final),
-        "wall_time_s": round(time.monotonic() - started, 1),
-    }
-    _write_json(job.path, result)
-    return result
-
-
-def _lap_result(lap: Any, seed: int) -> dict[str, Any]:
-    return {
-        "seed": seed,
-        "success": lap.success,
-        "finished": lap.finished,
-        "collisions": lap.collisions,
-        "rms_distance_m": lap.rms_distance,
-        "max_distance_m": lap.max_distance,
-        "sim_time_s": round(lap.sim_time, 1),
-        "wall_time_s": round(lap.wall_time, 2),
-        "driving_time_s": round(lap.driving_time, 2),
-        "step_timeouts": lap.step_timeouts,
-        "lap": lap_to_json(lap),
-    }
-
-
-def _write_json(path: Path, data: Any) -> None:
-    """Write atomically: a crash leaves the old file or the new one, never half of one."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(data, indent=1, allow_nan=True) + "\n")
-    os.replace(tmp, path)
-
-
-def _kept(job: Job, *, partial: bool = False) -> dict[str, Any] | None:
-    """The run kept for ``job`` under the same settings: complete (every held-out seed driven), or
-    with ``partial`` at least its teaching part; else None."""
-    try:
-        data = json.loads(job.path.read_text())
-    except (OSError, ValueError):
-        return None
-    if data.get("key") != job.key or not (job.run_dir / "policies").is_dir():
-        return None
-    if partial:
-        return data
-    driven = {h["seed"]: h for h in data["heldout"]}
-    if not all(s in driven for s in job.heldout):
-        return None
-    return data | {"heldout": [driven[s] for s in job.heldout]}
-
-
-def kept_result(job: Job) -> dict[str, Any] | None:
-    """The finished run kept for ``job`` (taught and driven on all its held-out seeds), or None."""
-    return _kept(job)
-
-
 def _train_expert_job(sensor: str, sections: dict[str, dict[str, Any]], where: str) -> Any:
     """Train one expert by demonstration into a policy set of its own (a worker's part of Table I)."""
     from tools.expert_training import train_and_store
 
-    return _in_worker(f"{sensor} expert", train_and_store, sensor, Config(sections), Path(where))
+    return in_worker(f"{sensor} expert", train_and_store, sensor, Config(sections), Path(where))
 
 
 def experts_ready(
@@ -352,7 +179,7 @@ def experts_ready(
     save_policy_set(where, experts, make_novice(experts, config), config)
     shutil.rmtree(parts["lidar"].parent, ignore_errors=True)
     rows = [asdict(reports[s]) | {"total_labels": reports[s].total_labels} for s in SENSORS]
-    _write_json(meta, {"key": key, "reports": rows})
+    write_json(meta, {"key": key, "reports": rows})
     for r in rows:
         say(f"{r['sensor']} expert: {r['total_labels']} labels in {len(r['labels'])} rounds")
     return rows
@@ -389,7 +216,7 @@ def run(args: argparse.Namespace, config: Config) -> int:
                 for seed in range(seeds)
                 for s in args.strategies
             ]
-            _write_json(out / "runs" / key / "settings.json", {"user": name, "config": sections})
+            write_json(out / "runs" / key / "settings.json", {"user": name, "config": sections})
         every = [j for js in jobs.values() for j in js]
         results: dict[tuple[str, str, int], dict[str, Any]] = {}
         for job in every:
