@@ -23,7 +23,7 @@ def test_hw_and_sim_come_from_the_entry_point_group() -> None:
     assert backends.EXTRAS == {"hw": "lira-hw[hw]", "sim": "lira-hw[sim]"}
 
 
-def test_the_core_imports_no_drivers_or_sim_module() -> None:
+def test_the_core_imports_or_names_no_drivers_sim_or_tools_module() -> None:
     for path in sorted((ROOT / "lira_hw").rglob("*.py")):
         for node in ast.walk(ast.parse(path.read_text())):
             names = []
@@ -31,10 +31,13 @@ def test_the_core_imports_no_drivers_or_sim_module() -> None:
                 names = [alias.name for alias in node.names]
             elif isinstance(node, ast.ImportFrom):
                 names = [node.module or ""]
-            elif isinstance(node, ast.Call) and getattr(node.func, "attr", "") == "import_module":
-                names = [a.value for a in node.args if isinstance(a, ast.Constant)]
+            elif isinstance(node, ast.Constant) and isinstance(node.value, str):
+                # a module named in a string (import_module, a command table), or a sim key
+                names = [node.value] if node.value.startswith(("drivers.", "sim.", "tools.")) else []
             for name in names:
-                assert not name.startswith(("drivers", "sim")), f"{path.relative_to(ROOT)} imports {name}"
+                assert not name.startswith(("drivers", "sim", "tools")), (
+                    f"{path.relative_to(ROOT)} names {name}"
+                )
 
 
 def _install(site: Path, entries: str) -> None:
