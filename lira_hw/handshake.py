@@ -2,7 +2,8 @@
 
 zenoh's error on a refused connection says only ``Timeout!``; the reason (the other side closed the
 handshake saying why, or did not answer it at all) is in its debug log, which goes to stdout. So a
-child process opens one client session to the endpoint with that log on, and ``why`` reads it. Only
+child process (``lira_hw.handshake_child``) opens one client session to the endpoint with that log
+on, and ``why`` reads it. Only
 a close ``INVALID`` in answer to the first handshake message is read as another zenoh protocol
 version: that is the reason zenoh gives for one.
 """
@@ -15,8 +16,6 @@ import subprocess
 import sys
 from collections.abc import Mapping
 from typing import Any
-
-import zenoh
 
 PROBE_TIMEOUT = 15.0  # [s] for the child: its imports, plus zenoh's connect timeout
 _CLOSED = re.compile(r"close message \(reason (\w+)\) in response to an? (\w+)")
@@ -36,7 +35,7 @@ def why(bus: Mapping[str, Any], endpoint: str) -> str:
     keys = {k: bus[k] for k in ("tls_ca", "tls_cert", "tls_key")}
     try:
         out = subprocess.run(
-            [sys.executable, "-m", "lira_hw.handshake", endpoint, json.dumps(keys)],
+            [sys.executable, "-m", "lira_hw.handshake_child", endpoint, json.dumps(keys)],
             capture_output=True,
             text=True,
             timeout=PROBE_TIMEOUT,
@@ -71,25 +70,3 @@ def _version() -> str:
     from importlib.metadata import version
 
     return version("eclipse-zenoh")
-
-
-def _main() -> None:
-    """The child: a client session to ``argv[1]`` with the keys of ``argv[2]``, zenoh's log on stdout."""
-    from lira_hw import bus as bus_mod
-    from lira_hw import config as config_mod
-
-    endpoint, keys = sys.argv[1], json.loads(sys.argv[2])
-    sets = [f"bus.{k}={v}" for k, v in keys.items()] + [f"bus.connect=[{json.dumps(endpoint)}]"]
-    config = config_mod.load(None, sets)
-    zenoh.init_log_from_env_or("debug")
-    place = bus_mod.places(config)[0]
-    try:
-        session: Any = zenoh.open(bus_mod.zenoh_config(config, place))
-    except zenoh.ZError:
-        return
-    session.close()
-    print("OPEN OK", flush=True)
-
-
-if __name__ == "__main__":
-    _main()
