@@ -12,7 +12,7 @@ from typing import Any
 
 import serial
 
-from drivers.rosbot.detect import MICROROS, detect_firmware
+from drivers.rosbot.detect import AUTO, MICROROS, detect_firmware
 from drivers.rosbot.microros import MicroRosBase
 from drivers.rosbot.rosserial_base import RosserialBase
 from lira_hw.config import Config
@@ -26,7 +26,7 @@ def open_base(config: Config, **kwargs: Any) -> Base:
     """The base at ``base.port`` for ``base.firmware`` (``auto``: whichever answers), as configured."""
     b = config["base"]
     firmware = b["firmware"]
-    if firmware == "auto":
+    if firmware == AUTO:
         try:
             firmware = detect_firmware(b["port"])
         except (serial.SerialException, OSError) as exc:

@@ -13,10 +13,12 @@ import time
 import serial
 
 from drivers.rosbot import rosserial, xrce_framing
+from lira_hw.config import choices
 
-ROSSERIAL = "rosserial"
-MICROROS = "micro-ros"
-FIRMWARES = (ROSSERIAL, MICROROS)  # the firmware kinds a ROSbot's CORE2 may run
+AUTO = "auto"  # base.firmware's "ask the board"
+# The firmware kinds a ROSbot's CORE2 may run: the other choices of base.firmware, declared there.
+FIRMWARES = tuple(name for name in choices("base.firmware") if name != AUTO)
+ROSSERIAL, MICROROS = FIRMWARES
 BAUDS = {ROSSERIAL: 525000, MICROROS: 576000}  # each firmware's own baud rate
 
 
