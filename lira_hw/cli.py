@@ -3,11 +3,11 @@
 Commands are found through the entry-point group ``lira_hw.commands`` (``name = "module"``), as
 backends are: this package registers its own in pyproject.toml, and another package adds commands
 with entries of its own. A command module offers ``add_arguments(parser)`` and ``run(args, config)
--> int``; one that simulates offers ``simulates(args) -> bool`` (it then runs on a bus of its own)
-and ``JOINS = True`` when it may ``--join`` the configured bus. ``--config`` and ``--set`` work
-before and after every command and subcommand name (``lira_hw.command_line``). SIGTERM is turned
-into ``KeyboardInterrupt`` so that every ``with`` block (zenoh sessions, devices) closes and the
-robot is left stopped. Every command runs its numeric
+-> int``; one that always simulates says ``SIMULATED = True``, one that may offers ``simulates(args)
+-> bool`` (it then runs on a bus of its own), and ``JOINS = True`` when it may ``--join`` the
+configured bus. ``--config`` and ``--set`` work before and after every command and subcommand name
+(``lira_hw.command_line``). SIGTERM is turned into ``KeyboardInterrupt`` so that every ``with``
+block (zenoh sessions, devices) closes and the robot is left stopped. Every command runs its numeric
 libraries on one thread (``lira_hw.threads``), set before numpy loads, so a run repeats bit for bit,
 and hands its freed heap back to the OS every few seconds (``lira_hw.heap``), so a node that runs for
 hours holds what it uses, not its busiest minute.
@@ -95,7 +95,7 @@ def main(argv: list[str] | None = None) -> int:
         config = config_mod.load(args.config, args.set)
         module = importlib.import_module(commands()[args.command])
         simulates = getattr(module, "simulates", None)
-        if simulates is not None and simulates(args):
+        if getattr(module, "SIMULATED", False) or (simulates is not None and simulates(args)):
             from lira_hw.bus import isolate
 
             config, where = isolate(config, join=getattr(args, "join", False))

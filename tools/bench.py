@@ -14,9 +14,7 @@ BENCHES = ("bus", "sim", "learn", "drivers", "record", "view", "soak", "calibrat
 JSON_FILE = ("calibration",)  # benches that may write their JSON to a file: --json [FILE]
 
 
-def simulates(args: argparse.Namespace) -> bool:
-    """Always: it runs on simulated time, on a bus of its own."""
-    return True
+SIMULATED = True  # runs on simulated time, on a bus of its own
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

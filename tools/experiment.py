@@ -62,9 +62,7 @@ QUICK_SEEDS = 2
 HELDOUT_BASE = 1000
 
 
-def simulates(args: argparse.Namespace) -> bool:
-    """Always: it runs on simulated time, on a bus of its own."""
-    return True
+SIMULATED = True  # runs on simulated time, on a bus of its own
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -410,9 +410,7 @@ def train_and_store(
     return report
 
 
-def simulates(args: argparse.Namespace) -> bool:
-    """Always: it runs on simulated time, on a bus of its own."""
-    return True
+SIMULATED = True  # runs on simulated time, on a bus of its own
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -37,12 +37,8 @@ QUICK = {"sim.length": 25.0}  # the paper-course only: the corridor is short alr
 REASONS = ("asked", "safety", "stall")  # why the scripted user took the gamepad (sim.gamepad)
 
 
-JOINS = True  # may --join the configured bus
-
-
-def simulates(args: argparse.Namespace) -> bool:
-    """Always: the session runs on simulated time, on a bus of its own unless ``--join``."""
-    return True
+SIMULATED = True  # runs on simulated time, on a bus of its own
+JOINS = True  # ... unless --join: the configured bus
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

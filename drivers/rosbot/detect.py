@@ -9,17 +9,26 @@ micro-ROS's; the first valid frames of either kind decide. Nothing here moves th
 from __future__ import annotations
 
 import time
+from typing import Any
 
 import serial
 
 from drivers.rosbot import rosserial, xrce_framing
-from lira_hw.config import choices
+from lira_hw.config import Config, choices
 
 AUTO = "auto"  # base.firmware's "ask the board"
 # The firmware kinds a ROSbot's CORE2 may run: the other choices of base.firmware, declared there.
 FIRMWARES = tuple(name for name in choices("base.firmware") if name != AUTO)
 ROSSERIAL, MICROROS = FIRMWARES
 BAUDS = {ROSSERIAL: 525000, MICROROS: 576000}  # each firmware's own baud rate
+
+
+def base_options(config: Config, firmware: str) -> dict[str, Any]:
+    """What either ROSbot driver takes from ``[base]``: the port, the baud rate (``firmware``'s own when
+    ``base.baudrate`` is 0) and the limits."""
+    b = config["base"]
+    options = {k: b[k] for k in ("port", "max_linear", "max_angular", "cmd_timeout")}
+    return options | {"baudrate": b["baudrate"] or BAUDS[firmware]}
 
 
 class Classifier:

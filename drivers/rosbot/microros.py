@@ -21,7 +21,7 @@ import threading
 import time
 from typing import Any
 
-from drivers.rosbot.detect import BAUDS, MICROROS
+from drivers.rosbot.detect import BAUDS, MICROROS, base_options
 from drivers.rosbot.kinematics import WHEELS, SkidSteer, WheelOdometry
 from drivers.rosbot.messages import CDR
 from drivers.rosbot.readings import LatestReadings
@@ -33,7 +33,6 @@ from lira_hw.interfaces import Base, Imu, Odometry, Range, Twist
 
 log = logging.getLogger(__name__)
 
-BAUDRATE = BAUDS[MICROROS]
 MOTORS_CMD = "_motors_cmd"
 BUTTONS = {"button/left": 1, "button/right": 2}
 AGENT_ADDRESS = 0  # framing address of the agent
@@ -58,7 +57,7 @@ class MicroRosBase(LatestReadings, Base):
     def __init__(
         self,
         port: str = "/dev/ttyROSBOT",
-        baudrate: int = BAUDRATE,
+        baudrate: int = BAUDS[MICROROS],
         *,
         kinematics: SkidSteer | None = None,
         gyro_yaw: bool = True,
@@ -94,9 +93,7 @@ class MicroRosBase(LatestReadings, Base):
     def from_config(cls, config: Config, **kwargs: Any) -> MicroRosBase:
         """The base at ``base.port`` (``base.baudrate``, 576000 when 0) with the configured limits."""
         b = config["base"]
-        options = {k: b[k] for k in ("port", "max_linear", "max_angular", "cmd_timeout")}
-        options["baudrate"] = b["baudrate"] or BAUDRATE
-        options["kinematics"] = SkidSteer(b["wheel_radius"], b["track"])
+        options = base_options(config, MICROROS) | {"kinematics": SkidSteer(b["wheel_radius"], b["track"])}
         return cls(**{**options, **kwargs})
 
     # --- what the reader keeps -------------------------------------------------------------------

@@ -21,7 +21,7 @@ from collections import deque
 from dataclasses import dataclass
 from typing import Any
 
-from drivers.rosbot.detect import BAUDS, ROSSERIAL
+from drivers.rosbot.detect import BAUDS, ROSSERIAL, base_options
 from drivers.rosbot.messages import deserialize, layout_for, serialize
 from drivers.rosbot.readings import LatestReadings
 from drivers.rosbot.rosserial import (
@@ -102,10 +102,7 @@ class RosserialBase(LatestReadings, Base):
     @classmethod
     def from_config(cls, config: Config, **kwargs: Any) -> RosserialBase:
         """The base at ``base.port`` (``base.baudrate``, 525000 when 0) with the configured limits."""
-        b = config["base"]
-        options = {k: b[k] for k in ("port", "max_linear", "max_angular", "cmd_timeout")}
-        options["baudrate"] = b["baudrate"] or BAUDS[ROSSERIAL]
-        options["sync_timeout"] = b["sync_timeout"]
+        options = base_options(config, ROSSERIAL) | {"sync_timeout": config["base"]["sync_timeout"]}
         return cls(**{**options, **kwargs})
 
     # --- what the reader keeps -------------------------------------------------------------
