@@ -65,10 +65,10 @@ def _timed(fn) -> tuple[float, float]:
 
 def decode_runs(samples: int) -> dict[str, float]:
     """Samples per second and CPU seconds per million samples for each stream kind, no port."""
+    from drivers.emulators.rplidar_device import express_scan_bytes, standard_scan_bytes
+    from drivers.emulators.sources import SyntheticRoom
     from drivers.rplidar.protocol import CapsuleDecoder, StandardDecoder
     from drivers.rplidar.scan import ScanAssembler
-    from sim.emulators.rplidar_device import express_scan_bytes, standard_scan_bytes
-    from sim.emulators.sources import SyntheticRoom
 
     room = SyntheticRoom()
     streams = {
@@ -95,8 +95,8 @@ def decode_runs(samples: int) -> dict[str, float]:
 
 def _feeder(blob: bytes):
     """A pty RPLiDAR that answers INFO/HEALTH/SCAN and then streams ``blob`` over and over."""
-    from sim.emulators.pty_device import PtyDevice
-    from sim.emulators.rplidar_device import descriptor
+    from drivers.emulators.pty_device import PtyDevice
+    from drivers.emulators.rplidar_device import descriptor
 
     class Feeder(PtyDevice):
         def __init__(self) -> None:
@@ -299,8 +299,9 @@ def run(args: argparse.Namespace, config: Config) -> int:
     else:
         node = {}
 
-    from sim.emulators.rplidar_device import standard_scan_bytes
-    from sim.emulators.sources import SyntheticRoom
+    from drivers.emulators.rplidar_device import standard_scan_bytes
+    from drivers.emulators.sources import SyntheticRoom
+    from drivers.rosbot.detect import FIRMWARES
 
     result: dict[str, float] = dict(node)
     blob = standard_scan_bytes(SyntheticRoom(), SPR * 50, SPR)
@@ -311,7 +312,7 @@ def run(args: argparse.Namespace, config: Config) -> int:
         ours = pty_ours(blob, args.seconds)
         progress.update(task, advance=1, description="rplidar 0.9.2 through a pty")
         pypi = pty_pypi(blob, args.seconds)
-        for firmware in ("micro-ros", "rosserial"):
+        for firmware in reversed(FIRMWARES):
             progress.update(task, advance=1, description=f"cmd_vel to the {firmware} wheel frame")
             result.update(base_latency_figures(config, firmware, args.commands))
         progress.update(task, advance=1)
@@ -352,7 +353,7 @@ def run(args: argparse.Namespace, config: Config) -> int:
     )
     for column in ("firmware", "p50 [ms]", "p99 [ms]", "lost"):
         base.add_column(column, justify="left" if column == "firmware" else "right")
-    for firmware in ("micro-ros", "rosserial"):
+    for firmware in reversed(FIRMWARES):
         key = "base_" + firmware.replace("-", "")
         base.add_row(
             firmware,
