@@ -144,7 +144,7 @@ def test_joint_state_bytes_match_the_documented_layout():
     assert WHEEL_RADIUS == 0.0425
 
 
-def test_python_m_sim_emulators_offers_the_micro_ros_firmware(tmp_path):
+def test_python_m_drivers_emulators_offers_the_micro_ros_firmware(tmp_path):
     proc = subprocess.Popen(
         [sys.executable, "-m", "drivers.emulators", "--firmware", "micro-ros", "--dir", str(tmp_path)],
         stdout=subprocess.PIPE,
