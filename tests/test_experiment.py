@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import csv
 import json
+import shutil
 
 from lira_hw import cli
 from lira_hw import config as config_mod
@@ -182,3 +183,21 @@ def test_findings_compare_lira_with_the_baselines_on_the_same_seeds():
     assert "experts: 28% (100 of 360)" in lines[4]
     assert "No Expert 2/2, Expert Averaging 3/3, LIRA 2/2" in lines[5]
     assert "No Expert 3/4, Expert Averaging 4/6, LIRA 3/4" in lines[6]
+
+
+def test_kept_experts_copied_elsewhere_keep_their_runs_and_other_experts_do_not(tmp_path):
+    from tools.experiment import _experts_key
+
+    kept = tmp_path / "experts"
+    kept.mkdir()
+    (tmp_path / "experts.json").write_text('{"key": "k"}')
+    for name in ("manifest.json", "gp-lidar.npz"):
+        (kept / name).write_bytes(name.encode() * 100)
+    key = _experts_key(kept)
+    copy = tmp_path / "elsewhere" / "experts"
+    shutil.copytree(kept, copy, copy_function=shutil.copyfile)  # new files, new mtimes, same bytes
+    shutil.copy(tmp_path / "experts.json", copy.with_suffix(".json"))
+    assert key and _experts_key(copy) == key
+    (copy / "gp-lidar.npz").write_bytes(b"retrained")
+    assert _experts_key(copy) != key
+    assert _experts_key(tmp_path / "none") == ""

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import hashlib
 import json
 import os
 import shutil
@@ -262,11 +263,13 @@ def default_length(world: str) -> float:
 
 
 def _experts_key(where: Path) -> str:
-    """The kept experts' own key: new experts make every kept run stale."""
+    """The kept experts' own key and a digest of their files: other experts make every kept run
+    stale, a copy of the same ones (``cp`` without ``-p``, a cluster's shared folder) does not."""
     try:
-        return json.loads(where.with_suffix(".json").read_text())["key"] + str(
-            (where / "manifest.json").stat().st_mtime_ns
-        )
+        digest = hashlib.sha256()
+        for path in sorted(p for p in where.iterdir() if p.is_file()):
+            digest.update(path.name.encode() + b"\0" + path.read_bytes())
+        return json.loads(where.with_suffix(".json").read_text())["key"] + digest.hexdigest()[:16]
     except (OSError, ValueError, KeyError):
         return ""
 
