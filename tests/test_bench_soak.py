@@ -82,3 +82,14 @@ def test_the_hw_soak_tells_a_sawtooth_from_a_leak_by_its_trend():
     leak = soak(lambda i: 80.0 + 3.0 * (i % 4) + 0.6 * i)  # the sawtooth on a rising floor
     assert leak["rss_trend_by_process"]["recorder"] > 5
     assert not bench_soak_hw.ok(leak)
+
+
+def test_a_soak_too_short_to_measure_growth_after_its_warm_up_is_refused_with_what_to_change():
+    from lira_hw.errors import LiraError
+    from tools.bench_soak import after_warmup
+
+    assert after_warmup([60.0 * i for i in range(1, 21)], 20.0, "laps", "shorten --length") == 4
+    with pytest.raises(
+        LiraError, match=r"only 3 rejoins in 60\.0 min, 1 after the warm-up .*lower --leave-every"
+    ):
+        after_warmup([300.0, 600.0, 1000.0], 60.0, "rejoins", "lower --leave-every")

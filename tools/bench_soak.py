@@ -289,13 +289,7 @@ def _result(
     load_start: tuple[float, ...],
     cpu_percent: float,
 ) -> dict[str, Any]:
-    warmup = WARMUP * args.minutes * 60.0
-    warm = next((i for i, lap in enumerate(watch.laps) if lap["at_s"] >= warmup), len(watch.laps))
-    if len(watch.at_lap_end) - warm < 2:
-        raise LiraError(
-            f"only {len(watch.laps)} laps in {args.minutes} min, {len(watch.laps) - warm} after the "
-            f"warm-up ({warmup:.0f} s): run longer or shorten --length"
-        )
+    warm = after_warmup([lap["at_s"] for lap in watch.laps], args.minutes, "laps", "shorten --length")
     return {
         "minutes": args.minutes,
         "laps": len(watch.laps),
@@ -319,6 +313,19 @@ def _result(
         **{k: v for k, v in checked.items() if k not in ("ticks", "lost_decisions")},
         **machine_figures(wall, load_start, cpu_percent),
     }
+
+
+def after_warmup(at_s: list[float], minutes: float, what: str, advice: str) -> int:
+    """The first sample at or after the warm-up (``WARMUP`` of the run), refused with ``advice`` when
+    fewer than two samples follow it: growth needs two points to be measured between."""
+    warmup = WARMUP * minutes * 60.0
+    warm = next((i for i, at in enumerate(at_s) if at >= warmup), len(at_s))
+    if len(at_s) - warm < 2:
+        raise LiraError(
+            f"only {len(at_s)} {what} in {minutes} min, {len(at_s) - warm} after the warm-up "
+            f"({warmup:.0f} s): run longer or {advice}"
+        )
+    return warm
 
 
 def growth_figures(samples: list[dict[str, Sample]], warm: int, names: tuple[str, ...]) -> dict[str, Any]:

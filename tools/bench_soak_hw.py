@@ -33,7 +33,15 @@ from lira_hw import config as config_mod
 from lira_hw.config import Config
 from lira_hw.errors import LiraError
 from lira_hw.logs import Log
-from tools.bench_soak import WARMUP, Sample, _kill_all, _sample, _stop, growth_figures, machine_figures
+from tools.bench_soak import (
+    Sample,
+    _kill_all,
+    _sample,
+    _stop,
+    after_warmup,
+    growth_figures,
+    machine_figures,
+)
 
 PROCESSES = ("driver", "recorder")  # the long-lived ones; the teach node is restarted on purpose
 FIRMWARE_PERIOD = 0.1  # [s] the driver repeats a standing command this often, and the firmware obeys it
@@ -256,13 +264,7 @@ def _result(
     load_start: tuple[float, ...],
     cpu_percent: float,
 ) -> dict[str, Any]:
-    warmup = WARMUP * args.minutes * 60.0
-    warm = next((i for i, at in enumerate(watch.at_s) if at >= warmup), len(watch.at_s))
-    if len(watch.at_rejoin) - warm < 2:
-        raise LiraError(
-            f"only {len(watch.at_rejoin)} rejoins in {args.minutes} min, {len(watch.at_rejoin) - warm} after "
-            f"the warm-up ({warmup:.0f} s): run longer or lower --leave-every"
-        )
+    warm = after_warmup(watch.at_s, args.minutes, "rejoins", "lower --leave-every")
     limit = config["base"]["cmd_timeout"] + FIRMWARE_PERIOD
     return {
         "backend": "hw",
