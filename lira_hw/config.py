@@ -178,6 +178,12 @@ CORE: dict[str, dict[str, Key]] = {
         "novice_lengthscale_cap": Key(
             3.0, "cap on the novice's lengthscales, in units of each latent's spread (0: none)", non_negative
         ),
+        "novice_confidence_cap": Key(
+            0.0,
+            "above 0: the novice's confidence is the variance of a second GP whose lengthscales are "
+            "capped at this many latent spreads (0: its mean's own GP, as the paper)",
+            non_negative,
+        ),
         "slowdown": Key(0.3, "command scale while the robot asks the human", unit_interval),
         "agree_tol": Key(
             0.25, "experts agree when their actions differ by less than this (normalised)", positive

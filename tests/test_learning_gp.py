@@ -13,6 +13,7 @@ import tensorflow as tf
 
 from lira_hw.learning.gp import Hyperparameters, OnlineGP, fit_hyperparameters
 from lira_hw.learning.policy import GPPolicy
+from lira_hw.learning.two_scale_gp import TwoScaleGP
 
 TOL = 1e-8
 NOISE = 0.01
@@ -159,3 +160,51 @@ def test_bad_inputs_are_refused(toy):
         toy.predict(np.zeros((2, 3)))
     with pytest.raises(ValueError, match="> 0"):
         Hyperparameters([1.0, -1.0], 1.0, 0.1)
+
+
+def test_a_two_scale_gp_acts_on_the_long_lengthscales_and_doubts_on_the_short(data, hyper):
+    """Its mean is that of a GP with the mean's hyperparameters, its s that of a GP with the
+    confidence's, after additions and Eq. 3 corrections (which change no variance)."""
+    X, Y, Xt = data
+    short = Hyperparameters(hyper.lengthscales / 3, hyper.signal_variance, hyper.noise_variance)
+    gp = TwoScaleGP(hyper, short, 2, 500, X[:60], Y[:60])
+    along, doubt = OnlineGP(hyper, 2, 500, X[:60], Y[:60]), OnlineGP(short, 2, 500, X[:60], Y[:60])
+    rng = np.random.default_rng(3)
+    for i in range(60, 80):
+        for g in (gp, along, doubt):
+            g.add(X[i], Y[i])
+        x, a = rng.uniform(-1, 1, 3), rng.uniform(-1, 1, 2)
+        for g in (gp, along):
+            g.correct(x, a)
+    ours = gp.predict(Xt)
+    np.testing.assert_allclose(ours.mean, along.predict(Xt).mean, atol=TOL, rtol=0)
+    np.testing.assert_allclose(ours.s, doubt.predict(Xt).s, atol=TOL, rtol=0)
+    assert gp.n == 80 and np.array_equal(gp.targets, along.targets)
+    copy = gp.like(gp.arrays())
+    np.testing.assert_allclose(copy.predict(Xt).s, ours.s, atol=TOL, rtol=0)
+    with pytest.raises(ValueError, match="dim"):
+        TwoScaleGP(hyper, Hyperparameters([1.0], 1.0, 0.01), 2, 500)
+
+
+def test_a_label_carries_further_than_the_confidence_in_it():
+    """1-D, taught once at 0: one lengthscale away (the confidence's) the label still carries (the
+    mean's lengthscale is 3) but the policy is unsure there; a single GP at 3 would be confident."""
+    mean, confidence = Hyperparameters([3.0], 1.0, 0.01), Hyperparameters([1.0], 1.0, 0.01)
+    gp, single = TwoScaleGP(mean, confidence, 1, 10), OnlineGP(mean, 1, 10)
+    for g in (gp, single):
+        g.add(np.array([0.0]), np.array([1.0]))
+    there, alone = gp.predict(np.array([1.0])), single.predict(np.array([1.0]))
+    assert there.mean[0, 0] > 0.9 and there.s[0] > 0.5
+    assert alone.s[0] < 0.2 and there.mean[0, 0] == pytest.approx(alone.mean[0, 0])
+
+
+def test_each_scale_keeps_a_taught_view_only_where_it_was_unsure():
+    """Taught along a line every half lengthscale of the mean: the mean, confident there after its
+    first points, corrects instead of adding (its data stay sparse); the confidence adds them all."""
+    mean, confidence = Hyperparameters([3.0], 1.0, 0.01), Hyperparameters([0.2], 1.0, 0.01)
+    gp = TwoScaleGP(mean, confidence, 1, 100)
+    outcomes = [gp.learn(np.array([x]), np.array([1.0]), 0.2) for x in np.arange(0.0, 6.0, 0.5)]
+    assert outcomes[0] == "added" and outcomes.count("added") == gp.n < 6
+    assert gp.confidence_gp.n == 12 and np.all(gp.predict(np.arange(0.0, 6.0, 0.5)[:, None]).s < 0.2)
+    saved = gp.like(gp.arrays())
+    assert saved.n == gp.n and saved.confidence_gp.n == 12

@@ -10,6 +10,7 @@ import pytest
 from lira_hw import config as config_mod
 from lira_hw.interfaces import Frame, Scan
 from lira_hw.learning import synthetic
+from lira_hw.learning.gp import OnlineGP
 from lira_hw.learning.observation import camera_view, lidar_view
 from lira_hw.learning.policy import make_novice, train_expert
 from lira_hw.learning.strategy import HumanInput, make_strategy
@@ -53,6 +54,10 @@ def test_novice_starts_empty_with_the_experts_hyperparameters(experts, demos):
     spread = np.concatenate([e.gp.inputs.std(axis=0) for e in experts])
     cap = CONFIG["learning"]["novice_lengthscale_cap"]
     np.testing.assert_allclose(capped, np.minimum(expert_ls, cap * spread))
+    assert isinstance(novice.gp, OnlineGP)  # by default its confidence is its mean's own GP's
+    two = make_novice(experts, CONFIG.with_overrides({"learning.novice_confidence_cap": 1.0}))
+    np.testing.assert_allclose(two.gp.confidence.lengthscales, np.minimum(expert_ls, spread))
+    np.testing.assert_allclose(two.gp.hyper.lengthscales, capped)
     first = novice.predict({s: demos[s][0][0] for s in demos})
     assert first.variance == 1.0 and np.all(first.action == 0)
 

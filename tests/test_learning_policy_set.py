@@ -39,17 +39,27 @@ def policies(views):
         gp = OnlineGP(hyper, 2, 2000, encoder.encode(v), actions / action_scale(CONFIG))
         experts.append(GPPolicy(sensor, {sensor: encoder}, gp, action_scale(CONFIG)))
     novice = make_novice(experts, CONFIG)
+    _teach(novice, views)
+    return experts, novice
+
+
+def _teach(novice, views) -> None:
     for i in range(5):
         novice.update({s: views[s][0][i * 10] for s in views}, [0.1, 0.2 * i], 0.4)
-    return experts, novice
 
 
 def obs_at(views, i):
     return {sensor: views[sensor][0][i] for sensor in views}
 
 
-def test_round_trip_gives_the_same_predictions(tmp_path, views, policies):
+@pytest.mark.parametrize("confidence_cap", [0.0, 1.0])
+def test_round_trip_gives_the_same_predictions(tmp_path, views, policies, confidence_cap):
     experts, novice = policies
+    if confidence_cap:  # a novice whose confidence has lengthscales of its own (TwoScaleGP)
+        novice = make_novice(
+            experts, CONFIG.with_overrides({"learning.novice_confidence_cap": confidence_cap})
+        )
+        _teach(novice, views)
     save_policy_set(tmp_path / "set", experts, novice, CONFIG)
     loaded = load_policy_set(tmp_path / "set", CONFIG)
     assert [e.name for e in loaded.experts] == ["lidar", "camera"] and loaded.novice.size == novice.size
@@ -58,6 +68,10 @@ def test_round_trip_gives_the_same_predictions(tmp_path, views, policies):
             p, q = before.predict(obs_at(views, i)), after.predict(obs_at(views, i))
             np.testing.assert_allclose(q.action, p.action, rtol=0, atol=1e-12)
             assert q.variance == pytest.approx(p.variance, abs=1e-12)
+    assert type(loaded.novice.gp) is type(novice.gp)
+    if confidence_cap:
+        assert loaded.novice.gp.confidence.to_dict() == novice.gp.confidence.to_dict()
+        assert loaded.novice.gp.confidence_gp.n == novice.gp.confidence_gp.n
     manifest = loaded.manifest
     assert manifest["format"] == 1 and {"numpy", "torch", "python"} <= set(manifest["versions"])
     assert manifest["config"]["learning"]["theta"] == CONFIG["learning"]["theta"]

@@ -120,20 +120,20 @@ def _gpflow(strategy: Any, lidar: np.ndarray, camera: np.ndarray, probe: np.ndar
     from lira_hw.learning.policy import encode_views
 
     policies = [strategy.novice, *strategy.experts.values()]
-    models = [to_gpflow(p.gp) for p in policies]
-    for model in models:
+    pairs = [(p, to_gpflow(part)) for p in policies for part in dict.fromkeys(_parts(p.gp))]
+    for _, model in pairs:
         model.predict_y(probe[:1, : model.data[0].shape[1]])  # first call builds the graph
     times = []
     for v_lidar, v_camera in zip(lidar, camera, strict=True):
         start = time.perf_counter()
         latents = encode_views(strategy.encoders, {"lidar": v_lidar, "camera": v_camera})
-        for policy, model in zip(policies, models, strict=True):
+        for policy, model in pairs:
             model.predict_y(policy.features(latents)[None])
         times.append(time.perf_counter() - start)
-    novice, model = strategy.novice.gp, models[0]
-    ours = novice.predict(probe)
-    f_mean, f_var = (t.numpy() for t in model.predict_f(probe))
-    y_mean, y_var = (t.numpy() for t in model.predict_y(probe))
+    ours = strategy.novice.gp.predict(probe)
+    mean_model, variance_model = (to_gpflow(part) for part in _parts(strategy.novice.gp))
+    f_mean, y_mean = (mean_model.predict_f(probe)[0].numpy(), mean_model.predict_y(probe)[0].numpy())
+    f_var, y_var = (variance_model.predict_f(probe)[1].numpy(), variance_model.predict_y(probe)[1].numpy())
     error = max(
         np.abs(ours.mean - f_mean).max(),
         np.abs(ours.mean - y_mean).max(),
@@ -141,6 +141,14 @@ def _gpflow(strategy: Any, lidar: np.ndarray, camera: np.ndarray, probe: np.ndar
         np.abs(ours.var_y[:, None] - y_var).max(),
     )
     return 1e3 * float(np.median(times)), float(error)
+
+
+def _parts(gp: Any) -> tuple[Any, Any]:
+    """(the OnlineGP whose mean is read, the one whose variance is read): the same one twice, or the
+    two of a ``TwoScaleGP``."""
+    from lira_hw.learning.two_scale_gp import TwoScaleGP
+
+    return (gp.mean_gp, gp.confidence_gp) if isinstance(gp, TwoScaleGP) else (gp, gp)
 
 
 def _refactor_vs_extend(gp: Any, X: np.ndarray, Y: np.ndarray) -> tuple[float, float]:

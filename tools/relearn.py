@@ -400,17 +400,16 @@ def refit_novice(novice: Any, config: Mapping[str, Any]) -> Any:
     """The novice with its hyperparameters refitted (GPflow, marginal likelihood) on its final data.
 
     The data (inputs and Eq. 3-corrected targets) stay as they are; only the kernel and the noise
-    change, and the GP is refactorised with them.
+    change, and the GP is refactorised with them (a two-scale novice keeps its confidence's).
     """
-    from lira_hw.learning.gp import OnlineGP, fit_hyperparameters
+    from lira_hw.learning.gp import fit_hyperparameters
     from lira_hw.learning.policy import GPPolicy
 
     if novice.size < 2:
         raise RelearnError(f"--refit needs a novice with at least 2 points, it has {novice.size}")
-    X, Y = np.array(novice.gp.inputs), np.array(novice.gp.targets)
-    hyper = fit_hyperparameters(X, Y, seed=int(config["learning"]["seed"]))
-    gp = OnlineGP(hyper, novice.gp.n_outputs, novice.gp.max_points, X, Y)
-    return GPPolicy(novice.name, novice.encoders, gp, novice.action_scale)
+    arrays = novice.gp.arrays()
+    hyper = fit_hyperparameters(arrays["X"], arrays["Y"], seed=int(config["learning"]["seed"]))
+    return GPPolicy(novice.name, novice.encoders, novice.gp.like(arrays, hyper), novice.action_scale)
 
 
 class _Stopwatch:

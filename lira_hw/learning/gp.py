@@ -196,6 +196,14 @@ class OnlineGP:
         self._Z[:n] = forward_solve(self._L, n, Y.T).T
         self._cache = None
 
+    def arrays(self) -> dict[str, np.ndarray]:
+        """Copies of the data, as saved: inputs X and targets Y."""
+        return {"X": np.array(self.inputs), "Y": np.array(self.targets)}
+
+    def like(self, arrays: dict[str, np.ndarray], hyper: Hyperparameters | None = None) -> OnlineGP:
+        """A GP of this kind and cap holding ``arrays`` (as ``arrays()`` gives), with ``hyper`` or these."""
+        return OnlineGP(hyper or self.hyper, self.n_outputs, self.max_points, arrays["X"], arrays["Y"])
+
     # -- posterior --------------------------------------------------------------------------------
 
     def predict(self, x: np.ndarray) -> GPPrediction:
@@ -242,6 +250,21 @@ class OnlineGP:
         self._X[n], self._Xs[n], self._Y[n] = x, x * self._inv_ls, y
         self._n = n + 1
         self._cache = None
+
+    def learn(self, x: np.ndarray, y: np.ndarray, theta: float) -> str:
+        """Where unsure (s >= theta) add the point; else correct the data (paper Eq. 3).
+
+        Full, the label is applied as an Eq. 3 correction, so the data stop growing but still follow
+        the teacher. Returns "added", "corrected" or "corrected (data full)".
+        """
+        if self.predict(x).s[0] < theta:
+            self.correct(x, y)
+            return "corrected"
+        if self.full:
+            self.correct(x, y)
+            return "corrected (data full)"
+        self.add(x, y)
+        return "added"
 
     def correct(self, x: np.ndarray, a: np.ndarray) -> None:
         """Paper Eq. 3: y_i += k(x_i, x) / (signal_var + noise) * (a - mu(x)) for every stored i.

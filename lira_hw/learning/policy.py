@@ -15,6 +15,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from lira_hw.learning.gp import Hyperparameters, OnlineGP, fit_hyperparameters
+from lira_hw.learning.two_scale_gp import TwoScaleGP
 
 ACTIONS = ("linear", "angular")
 
@@ -62,7 +63,11 @@ class GPPolicy:
     """Encoders of its sensors + one ``OnlineGP`` on their concatenated latents, two outputs."""
 
     def __init__(
-        self, name: str, encoders: Mapping[str, ViewEncoder], gp: OnlineGP, action_scale: Sequence[float]
+        self,
+        name: str,
+        encoders: Mapping[str, ViewEncoder],
+        gp: OnlineGP | TwoScaleGP,
+        action_scale: Sequence[float],
     ) -> None:
         if sum(enc.latent for enc in encoders.values()) != gp.dim or gp.n_outputs != len(ACTIONS):
             raise ValueError(f"policy {name}: GP of dim {gp.dim} does not fit its encoders' latents")
@@ -99,22 +104,10 @@ class GPPolicy:
         return self.update_latents(encode_views(self.encoders, obs), action, theta)
 
     def update_latents(self, latents: Mapping[str, np.ndarray], action: Sequence[float], theta: float) -> str:
-        """Where not confident (s >= theta) add the point; else correct the data (paper Eq. 3).
-
-        At ``max_points`` nothing is added any more: the label is applied as an Eq. 3 correction,
-        so the data stops growing but still follows the teacher. Returns "added", "corrected" or
-        "corrected (data full)".
-        """
-        x = self.features(latents)
+        """Learn label ``action`` at these latents by the GP's rule (``OnlineGP.learn``: add where
+        unsure, else paper Eq. 3); returns "added", "corrected" or "corrected (data full)"."""
         y = np.asarray(action, dtype=np.float64) / self.action_scale
-        if not self.gp.predict(x).s[0] < theta:
-            if not self.gp.full:
-                self.gp.add(x, y)
-                return "added"
-            self.gp.correct(x, y)
-            return "corrected (data full)"
-        self.gp.correct(x, y)
-        return "corrected"
+        return self.gp.learn(self.features(latents), y, theta)
 
 
 def action_scale(config: Mapping[str, Any]) -> np.ndarray:
@@ -155,28 +148,40 @@ def make_novice(experts: Sequence[GPPolicy], config: Mapping[str, Any]) -> GPPol
     makes a latent the expert's action does not depend on nearly flat, which is right for the
     expert's prediction but wrong for the novice's confidence: the novice must notice a new
     situation in any latent (an obstacle the camera expert never saw, a bend after a straight), or
-    it is confident where it has never been. How far that works is measured by ``lira-hw bench
-    calibration`` (docs/results/calibration.md): a cap of 1 spread made the novice's confidence tell
-    where it was wrong on held-out layouts (AUROC 0.90, against 0.52 at 3), but left it too unsure to
-    learn the 120 m course within the teaching-lap limit, so the default stays at 3. The signal and noise
-    variances are the experts' means (in units of the limits).
+    it is confident where it has never been. One cap could not serve both (docs/results/
+    calibration.md): at 1 spread the novice's confidence told where it was wrong on held-out layouts
+    but its mean learnt the 120 m course too slowly, at 3 the reverse. With
+    ``learning.novice_confidence_cap`` > 0 the confidence is the variance of a second GP whose
+    lengthscales are capped at that many spreads (a ``TwoScaleGP``): better calibrated, but it asks
+    so often that it took more labels, so it is off by default. The signal and noise variances are
+    the experts' means (in units of the limits).
     """
     if not experts:
         raise ValueError("the novice needs at least one expert")
     encoders: dict[str, ViewEncoder] = {}
     for expert in experts:
         encoders.update(expert.encoders)
-    cap = float(config["learning"]["novice_lengthscale_cap"])
+    learning = config["learning"]
+    hyper = _novice_hyperparameters(experts, float(learning["novice_lengthscale_cap"]))
+    cap, conf_cap = int(learning["max_points"]), float(learning["novice_confidence_cap"])
+    if conf_cap > 0:
+        confidence = _novice_hyperparameters(experts, conf_cap)
+        gp: OnlineGP | TwoScaleGP = TwoScaleGP(hyper, confidence, len(ACTIONS), cap)
+    else:
+        gp = OnlineGP(hyper, len(ACTIONS), cap)
+    return GPPolicy("novice", encoders, gp, action_scale(config))
+
+
+def _novice_hyperparameters(experts: Sequence[GPPolicy], cap: float) -> Hyperparameters:
+    """The experts' lengthscales concatenated, each capped at ``cap`` spreads of its latent (0: none)."""
     lengthscales = []
     for e in experts:
         ls = np.array(e.gp.hyper.lengthscales, dtype=np.float64)
         if cap > 0 and e.gp.n > 1:
             ls = np.minimum(ls, cap * np.maximum(e.gp.inputs.std(axis=0), 1e-3))
         lengthscales.append(ls)
-    hyper = Hyperparameters(
+    return Hyperparameters(
         np.concatenate(lengthscales),
         float(np.mean([e.gp.hyper.signal_variance for e in experts])),
         float(np.mean([e.gp.hyper.noise_variance for e in experts])),
     )
-    gp = OnlineGP(hyper, len(ACTIONS), int(config["learning"]["max_points"]))
-    return GPPolicy("novice", encoders, gp, action_scale(config))

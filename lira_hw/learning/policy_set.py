@@ -29,6 +29,7 @@ from lira_hw.errors import PolicyError
 from lira_hw.learning.encoders import Encoder
 from lira_hw.learning.gp import Hyperparameters, OnlineGP
 from lira_hw.learning.policy import ACTIONS, GPPolicy
+from lira_hw.learning.two_scale_gp import TwoScaleGP
 
 FORMAT = 1
 MANIFEST = "manifest.json"
@@ -100,17 +101,18 @@ def _write(tmp: Path, experts: Sequence[GPPolicy], novice: GPPolicy, config: Map
     for policy in policies:
         name = f"gp-{policy.name}.npz"
         with (tmp / name).open("wb") as f:
-            np.savez(f, X=policy.gp.inputs, Y=policy.gp.targets)
-        entries.append(
-            {
-                "name": policy.name,
-                "sensors": list(policy.sensors),
-                "file": name,
-                "points": policy.size,
-                "hyperparameters": policy.gp.hyper.to_dict(),
-                "action_scale": [float(v) for v in policy.action_scale],
-            }
-        )
+            np.savez(f, **policy.gp.arrays())
+        entry = {
+            "name": policy.name,
+            "sensors": list(policy.sensors),
+            "file": name,
+            "points": policy.size,
+            "hyperparameters": policy.gp.hyper.to_dict(),
+            "action_scale": [float(v) for v in policy.action_scale],
+        }
+        if isinstance(policy.gp, TwoScaleGP):
+            entry["confidence_hyperparameters"] = policy.gp.confidence.to_dict()
+        entries.append(entry)
     manifest = {
         "format": FORMAT,
         "created": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
@@ -169,16 +171,26 @@ def _policy(path: Path, entry: dict[str, Any], encoders: dict[str, Encoder], cap
     file = path / entry["file"]
     try:
         with np.load(file, allow_pickle=False) as data:
-            X, Y = data["X"], data["Y"]
+            arrays = {key: data[key] for key in data.files}
+        X, Y = arrays["X"], arrays["Y"]
     except FileNotFoundError:
         raise PolicyError(f"{file} is missing") from None
     except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
         raise PolicyError(f"{file} is not readable GP data: {exc}") from None
     try:
         hyper = Hyperparameters.from_dict(entry["hyperparameters"])
-        if len(X) > cap:
-            raise ValueError(f"{len(X)} points exceed learning.max_points={cap}")
-        gp = OnlineGP(hyper, len(ACTIONS), cap, X, Y)
+        for name, rows in arrays.items():
+            if len(rows) > cap:
+                raise ValueError(f"{len(rows)} points ({name}) exceed learning.max_points={cap}")
+        gp: OnlineGP | TwoScaleGP
+        if "confidence_hyperparameters" in entry:
+            confidence = Hyperparameters.from_dict(entry["confidence_hyperparameters"])
+            X_confidence = arrays.get("X_confidence")
+            if X_confidence is None:
+                raise ValueError("confidence_hyperparameters without the confidence's inputs (X_confidence)")
+            gp = TwoScaleGP(hyper, confidence, len(ACTIONS), cap, X, Y, X_confidence)
+        else:
+            gp = OnlineGP(hyper, len(ACTIONS), cap, X, Y)
         policy_encoders = {sensor: encoders[sensor] for sensor in entry["sensors"]}
         return GPPolicy(entry["name"], policy_encoders, gp, entry["action_scale"])
     except (ValueError, np.linalg.LinAlgError) as exc:

@@ -23,7 +23,6 @@ from typing import Any
 import numpy as np
 
 from lira_hw.config import Config
-from lira_hw.learning.gp import OnlineGP
 from lira_hw.learning.policy import GPPolicy
 from lira_hw.learning.policy_set import PolicySet, load_policy_set, save_policy_set
 
@@ -34,8 +33,7 @@ LOG = logging.getLogger(__name__)
 class _Snapshot:
     """The novice's data at one tick: enough to rebuild it off the tick thread."""
 
-    X: np.ndarray
-    Y: np.ndarray
+    arrays: dict[str, np.ndarray]
     reason: str
 
 
@@ -107,7 +105,7 @@ class Autosaver:
 
     def request(self, reason: str) -> None:
         """Snapshot the novice now (on the caller's thread) and have it written in the background."""
-        snapshot = _Snapshot(self.novice.gp.inputs.copy(), self.novice.gp.targets.copy(), reason)
+        snapshot = _Snapshot(self.novice.gp.arrays(), reason)
         self._changed = False
         self._due = time.monotonic() + self.every
         with self._cond:
@@ -127,14 +125,9 @@ class Autosaver:
 
     def _write(self, snapshot: _Snapshot) -> None:
         started = time.perf_counter()
-        gp = self.novice.gp
         try:
-            novice = GPPolicy(
-                self.novice.name,
-                self.novice.encoders,
-                OnlineGP(gp.hyper, gp.n_outputs, gp.max_points, snapshot.X, snapshot.Y),
-                self.novice.action_scale,
-            )
+            gp = self.novice.gp.like(snapshot.arrays)
+            novice = GPPolicy(self.novice.name, self.novice.encoders, gp, self.novice.action_scale)
             save_policy_set(self.path, self.experts, novice, self.config)
         except Exception as exc:  # a full disk must not stop teaching: say it, try again next time
             self.failures += 1
@@ -144,7 +137,9 @@ class Autosaver:
         self.saves += 1
         self.last_ok = True
         self.save_times.append(time.perf_counter() - started)
-        LOG.info("saved the novice (%d points) to %s: %s", len(snapshot.X), self.path, snapshot.reason)
+        LOG.info(
+            "saved the novice (%d points) to %s: %s", len(snapshot.arrays["X"]), self.path, snapshot.reason
+        )
 
     def close(self) -> None:
         """Save the novice as it is now, wait for the write, stop the thread."""
