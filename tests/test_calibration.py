@@ -16,7 +16,7 @@ from lira_hw.learning.gp import Hyperparameters, OnlineGP
 from lira_hw.learning.policy import GPPolicy, action_scale
 from sim.physics import SimWorld
 from sim.world import make_world
-from tools.calibration import PUSH, Pushes, auroc, figures, judge_lap, line_in_view
+from tools.calibration import PUSH, Pushes, auroc, figures, judge_lap, line_in_view, taught_label_off
 
 
 def _pairwise_auroc(scores, positives) -> float:
@@ -58,6 +58,7 @@ def test_a_policy_confidently_wrong_is_confident_at_nearly_every_wrong_tick():
     result = figures(ticks, float(config["learning"]["theta"]))
     assert result["ticks"] == 60 and result["wrong_ticks"] >= 55
     assert result["confident_when_wrong"] > 0.95
+    assert result["taught_wrong_when_wrong"] > 0.95  # wrong at the one view it was taught: aliased
     # the scripted user took over (a stall, or the robot leaving the course), so the lap went on
     assert any(t.driver.startswith("user:") for t in ticks)
     assert any(t.driver == "spinner" for t in ticks)
@@ -161,3 +162,15 @@ def test_bench_calibration_refuses_a_taught_layout_as_held_out(capsys):
     assert "--seeds: 0 is the layout taught on (sim.seed)" in capsys.readouterr().err
     assert main(["bench", "calibration", "--layouts", "0"]) == 2
     assert "--layouts must be at least 1" in capsys.readouterr().err
+
+
+def test_the_taught_label_is_the_one_at_the_nearest_point_as_the_kernel_sees_it():
+    """Two taught points: (1, 0) is nearer in raw units, (0, 3) in the kernel's (lengthscales 0.1, 10)."""
+    X, Y = np.array([[1.0, 0.0], [0.0, 3.0]]), np.array([[1.0, 0.0], [0.0, 0.0]])
+    gp = OnlineGP(Hyperparameters(np.array([0.1, 10.0]), 1.0, 1e-2), 2, 10, X, Y)
+    policy = GPPolicy("p", {"camera": ConstantEncoder()}, gp, [1.0, 1.0])
+    x = np.zeros(2)
+    assert taught_label_off(policy, x, np.array([0.0, 0.1]), 0.25) is False  # (0, 3)'s label fits
+    assert taught_label_off(policy, x, np.array([1.0, 0.0]), 0.25) is True
+    empty = GPPolicy("e", {"camera": ConstantEncoder()}, OnlineGP(gp.hyper, 2, 10), [1.0, 1.0])
+    assert taught_label_off(empty, x, np.zeros(2), 0.25) is None

@@ -185,7 +185,7 @@ def run(args: argparse.Namespace, config: Config) -> int:
     to_stdout = args.json == "-"
     console = Console(stderr=to_stdout)
     if not console.is_terminal:
-        console.width = 170  # a log keeps the table on one line per row
+        console.width = 190  # a log keeps the table on one line per row
     started = time.monotonic()
     if args.quick:
         config = config.with_overrides(QUICK)
@@ -321,6 +321,7 @@ def _table(result: dict[str, Any]) -> Table:
     t.add_column("laps")
     t.add_column("wrong against")
     columns = ("ticks", "wrong", "lin/ang/hit", "AUROC", "conf.|wrong", "unsure|right", "unsure|no line")
+    columns += ("taught wrong|wrong",)
     for col in (*columns, "s p50 / p95"):
         t.add_column(col, justify="right")
     for name, entry in result["policies"].items():
@@ -342,6 +343,7 @@ def _table(result: dict[str, Any]) -> Table:
                 _fraction(f["confident_when_wrong"]),
                 _fraction(f["unsure_when_right"]),
                 _fraction(f.get("unsure_when_no_line")) if name == "camera" else "",
+                _fraction(f.get("taught_wrong_when_wrong")),
                 f"{f['s_median']:.2g} / {f['s_p95']:.2g}" if f["ticks"] else "-",
             )
     share = _fraction(result["unasked_while_confident"])

@@ -29,7 +29,7 @@ import numpy as np
 
 from lira_hw.config import Config
 from lira_hw.interfaces import Twist
-from lira_hw.learning.policy import GPPolicy
+from lira_hw.learning.policy import GPPolicy, encode_views
 from sim.world import WorldSpec
 
 NEAR, FAR = 0.02, 3.0  # [m] the camera renderer's clipping planes (sim.physics)
@@ -45,7 +45,8 @@ class TickSample:
     whether the painted line was in the camera's view, why it was wrong (its linear or its angular
     velocity off by more than the tolerance, its action leading into a collision), and whether it was
     wrong against the demonstrator that trained it (None when not judged so); where it was: along the
-    course and off its centre line [m]."""
+    course and off its centre line [m]; and whether the label taught at its nearest stored point was
+    wrong here too (``taught_label_off``, None for a policy without data)."""
 
     s: float
     wrong: bool
@@ -57,6 +58,7 @@ class TickSample:
     wrong_vs_demonstrator: bool | None = None
     progress: float = 0.0
     distance: float = 0.0
+    taught_label_off: bool | None = None
 
 
 @dataclass(frozen=True)
@@ -79,6 +81,18 @@ class Pushes:
         duration = rng.uniform(self.shortest, self.longest)
         linear, rate, side = rng.uniform(0.0, limits[0]), rng.uniform(0.0, limits[1]), rng.choice((-1.0, 1.0))
         return Twist(float(linear), float(side * rate)) if stamp - k * self.every < duration else None
+
+
+def taught_label_off(policy: GPPolicy, x: np.ndarray, desired: np.ndarray, agree_tol: float) -> bool | None:
+    """True where the label stored at the point of ``policy``'s data nearest its input ``x`` (by the
+    distance its kernel sees: scaled by its lengthscales) is more than ``agree_tol`` from ``desired``
+    (both in units of the limits). Such a view was taught, with an action that is wrong here: no
+    measure of how new a view is can flag it. None when the policy has no data."""
+    gp = policy.gp
+    if not gp.n:
+        return None
+    d2 = (((gp.inputs - x) / gp.hyper.lengthscales) ** 2).sum(axis=1)
+    return bool(np.abs(gp.targets[int(np.argmin(d2))] - desired).max() > agree_tol)
 
 
 def judged_ticks(samples: Sequence[TickSample]) -> list[TickSample]:
@@ -137,6 +151,8 @@ def figures(samples: Sequence[TickSample], theta: float, *, bins: int = 10) -> d
     wrong = np.array([t.wrong for t in samples], dtype=bool)
     no_line = np.array([not t.line_in_view for t in samples], dtype=bool)
     by_user = np.array([t.driver.startswith(USER) for t in samples], dtype=bool)
+    taught_known = np.array([t.taught_label_off is not None for t in samples], dtype=bool)
+    taught_off = np.array([bool(t.taught_label_off) for t in samples], dtype=bool)
     unsure = s >= theta
     value = auroc(s, wrong) if len(s) else math.nan
     return {
@@ -144,6 +160,8 @@ def figures(samples: Sequence[TickSample], theta: float, *, bins: int = 10) -> d
         "confident_when_wrong": _share(~unsure, wrong),
         "unsure_when_right": _share(unsure, ~wrong),
         "unsure_when_no_line": _share(unsure, no_line),
+        "taught_wrong_when_wrong": _share(taught_off, wrong & taught_known),
+        "taught_wrong_when_right": _share(taught_off, ~wrong & taught_known),
         "wrong_rate": _share(wrong, np.ones_like(wrong)),
         "ticks": len(s),
         "wrong_ticks": int(wrong.sum()),
@@ -255,7 +273,10 @@ def judge_lap(
             if truth.done:
                 break
             pad = user.read()  # the user judges what it saw last tick, as over the bus
-            pred = policy.predict(views(world, config, policy.sensors))  # no render a LiDAR never sees
+            latents = encode_views(
+                policy.encoders, views(world, config, policy.sensors)
+            )  # no render a LiDAR never sees
+            pred = policy.predict_latents(latents)
             action = Twist(*(float(v) for v in np.clip(pred.action, -limits, limits)))
             desired = user.planner.desired_action(truth)
             gap = user.foresight.predicted_gap(
@@ -278,7 +299,10 @@ def judge_lap(
             in_view = line_in_view(spec, world.pose, world.camera)
             why = (linear_off, angular_off, collision)
             where = (truth.progress, truth.distance)
-            samples.append(TickSample(pred.variance, wrong, driver, in_view, *why, wrong_demo, *where))
+            taught = taught_label_off(policy, policy.features(latents), np.array([dl, da]), agree_tol)
+            samples.append(
+                TickSample(pred.variance, wrong, driver, in_view, *why, wrong_demo, *where, taught)
+            )
             source = policy.name if driver == policy.name else "human"
             user.observe_decision(
                 truth.stamp, False, (policy.name,), (action.linear,), (action.angular,), source=source
