@@ -103,7 +103,8 @@ def test_handshake_maps_ids_by_name_and_type(firmware, base):
     assert topics["pose"].topic_id == 127 and topics["range/rl"].topic_id == 132
     assert firmware.frames_in[0] == REQUEST_TOPICS
     assert wait_for(lambda: base.stats["time_replies"] >= 1)
-    assert "ROSbot firmware 0.16.2" in base.firmware_log
+    # the firmware sends its log line after the time request the host may already have answered
+    assert wait_for(lambda: "ROSbot firmware 0.16.2" in base.firmware_log)
 
 
 def test_drive_reaches_the_firmware_as_the_documented_frame(firmware, base):
