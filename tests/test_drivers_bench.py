@@ -45,7 +45,9 @@ def test_bench_drivers_measures_the_nodes_under_their_devices_load(capsys):
     result = json.loads(capsys.readouterr().out)
     served = {"camera": "image_compressed", "lidar": "scan", "base": "odom", "gamepad": "joy"}
     for device, topic in served.items():
-        assert result[f"ours_{device}_cpu_percent"] > 0 and result[f"ours_{device}_rss_mb"] > 20
+        # measured: a node at 20 Hz may spend less than one 10 ms clock tick of CPU in the 2 s
+        assert result[f"ours_{device}_cpu_percent"] >= 0 and result[f"ours_{device}_rss_mb"] > 20
         assert result[f"ours_{device}_{topic}_hz"] > 0  # the device's load was really there
         assert result[f"ours_all_{topic}_hz"] > 0
+    assert sum(result[f"ours_{device}_cpu_percent"] for device in served) > 0
     assert result["teach_cpu_percent"] > 0 and result["teach_decision_hz"] > 0

@@ -178,12 +178,22 @@ def _decisions_per_chunk(path: Path) -> list[int]:
     return counts
 
 
+def _quiet(watcher: Watcher, still: float = 1.0, within: float = 15.0) -> None:
+    """Wait until no decision has arrived for ``still`` s (at most ``within`` s)."""
+    end = time.monotonic() + within
+    count, since = len(watcher.decisions), time.monotonic()
+    while time.monotonic() < end and time.monotonic() - since < still:
+        time.sleep(0.05)
+        if len(watcher.decisions) != count:
+            count, since = len(watcher.decisions), time.monotonic()
+
+
 def test_sigkilled_teach_node_stops_the_base_and_a_new_one_resumes_what_was_saved(lap):
     rig, watcher, _ = lap
     cmd_timeout = rig.config["base"]["cmd_timeout"]
     assert wait_for(lambda: (rig.save / "manifest.json").exists() and watcher.moving(), START)
     killed = rig.kill("teach")
-    time.sleep(0.3)  # what the teach node sent before it died arrives
+    _quiet(watcher)  # what the teach node sent before it died has arrived (0.3 s was short on a busy CI)
     last = watcher.taught()[-1]
     taught = int(last.msg.novice_size)
 

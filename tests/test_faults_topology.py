@@ -216,23 +216,22 @@ def test_a_restarted_driver_node_is_rejoined_by_the_laptops_processes_and_the_ba
         }
         hw = [a for k, v in devices.items() for a in ("--set", f"{k}={v}")]
 
+        logs: list[Path] = []
+
         def driver() -> subprocess.Popen:
-            return lira_hw(
-                "up",
-                "--backend",
-                "hw",
-                *NO_PAD,
-                *r.robot,
-                *hw,
-                stdout=subprocess.DEVNULL,
-                stderr=subprocess.DEVNULL,
-            )
+            logs.append(tmp_path / f"driver-{len(logs)}.log")  # a node that does not come up says why
+            with logs[-1].open("w") as err:
+                return lira_hw(
+                    "up", "--backend", "hw", *NO_PAD, *r.robot, *hw, stdout=subprocess.DEVNULL, stderr=err
+                )
 
         thread = threading.Thread(target=watch_motion, daemon=True)
         thread.start()
         try:
             procs.append(driver())
-            assert wait_for(lambda: {"base", "lidar", "camera"} <= session.alive(0.2), START)
+            assert wait_for(lambda: {"base", "lidar", "camera"} <= session.alive(0.2), START), logs[
+                -1
+            ].read_text()
             with echo_out.open("w") as f:
                 procs.append(
                     lira_hw("echo", "scan", "--count", "100000", "--timeout", "300", *alice, stdout=f)
@@ -247,7 +246,7 @@ def test_a_restarted_driver_node_is_rejoined_by_the_laptops_processes_and_the_ba
                 down = time.monotonic()
                 seen = (len(watcher.decisions) + 5, lines(echo_out) + 5)
                 procs[0] = driver()
-                assert wait_for(lambda: "base" in session.alive(0.2), START)
+                assert wait_for(lambda: "base" in session.alive(0.2), START), logs[-1].read_text()[-4000:]
                 base_up = time.monotonic()
                 assert wait_for(
                     lambda seen=seen: len(watcher.decisions) > seen[0] and lines(echo_out) > seen[1], START
