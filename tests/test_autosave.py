@@ -14,7 +14,9 @@ import pytest
 from conftest import wait_for
 
 from lira_hw import config as config_mod
+from lira_hw.learning.policy import make_novice
 from lira_hw.learning.policy_set import load_policy_set
+from lira_hw.learning.two_scale_gp import TwoScaleGP
 from lira_hw.nodes.autosave import Autosaver, resume
 
 
@@ -86,6 +88,20 @@ def test_a_new_teach_node_resumes_from_the_saved_set(taught, policy_dir):
     resumed, origin = resume(policy_dir, path, config)
     assert origin == f"resuming from {path} (novice: 7 points)"
     np.testing.assert_array_equal(resumed.novice.gp.inputs, policies.novice.gp.inputs)
+
+
+def test_a_two_scale_novice_is_saved_and_resumed_with_both_its_scales(taught, policy_dir):
+    config, policies, path = taught
+    config = config.with_overrides({"learning.novice_confidence_cap": 1.0})
+    novice = make_novice(policies.experts, config)
+    _teach(novice, 6, np.random.default_rng(4))
+    novice.gp.confidence_gp.add(np.full(novice.gp.dim, 9.0), np.zeros(1))  # a view only it was unsure of
+    Autosaver(path, policies.experts, novice, config).close()
+    resumed, origin = resume(policy_dir, path, config)
+    assert origin == f"resuming from {path} (novice: 6 points)"
+    gp = resumed.novice.gp
+    assert isinstance(gp, TwoScaleGP) and gp.confidence_gp.n == 7
+    np.testing.assert_array_equal(gp.confidence_gp.inputs, novice.gp.confidence_gp.inputs)
 
 
 def test_a_save_killed_between_its_renames_is_put_back(taught, policy_dir):

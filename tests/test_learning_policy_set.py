@@ -134,6 +134,18 @@ def test_missing_or_broken_parts_are_named(saved, tmp_path):
         load_policy_set(saved)
 
 
+def test_a_two_scale_novice_without_its_confidence_inputs_is_refused(tmp_path, views, policies):
+    experts, _ = policies
+    novice = make_novice(experts, CONFIG.with_overrides({"learning.novice_confidence_cap": 1.0}))
+    _teach(novice, views)
+    saved = save_policy_set(tmp_path / "set", experts, novice, CONFIG)
+    with np.load(saved / "gp-novice.npz") as data:
+        np.savez(saved / "gp-novice.npz", X=data["X"], Y=data["Y"])  # X_confidence lost
+    with pytest.raises(PolicyError, match=re.escape("gp-novice.npz: policy novice is inconsistent")) as err:
+        load_policy_set(saved)
+    assert "X_confidence" in str(err.value)
+
+
 def test_an_other_format_version_is_refused(saved):
     manifest = json.loads((saved / "manifest.json").read_text())
     manifest["format"] = 99
