@@ -213,7 +213,8 @@ def test_a_pulled_base_cable_is_down_at_once_and_up_again_when_plugged(bus_confi
         )
         odom = peer.latest("odom")
         with DriverNode(config, "hw", node_session, kinds=("base",)) as node:
-            assert wait_for(lambda: [e for e, _ in events] == ["PUT"] and odom.count >= 5, timeout=10.0)
+            up = wait_for(lambda: [e for e, _ in events] == ["PUT"] and odom.count >= 5, timeout=10.0)
+            assert up, f"liveliness {events}, {odom.count} odometry messages (failed once in a loaded suite)"
             pulled = time.monotonic()
             fw.unplug()
             assert wait_for(lambda: [e for e, _ in events] == ["PUT", "DELETE"], timeout=10.0)

@@ -273,9 +273,8 @@ def judge_lap(
             if truth.done:
                 break
             pad = user.read()  # the user judges what it saw last tick, as over the bus
-            latents = encode_views(
-                policy.encoders, views(world, config, policy.sensors)
-            )  # no render a LiDAR never sees
+            seen = views(world, config, policy.sensors)  # no render a LiDAR never sees
+            latents = encode_views(policy.encoders, seen)
             pred = policy.predict_latents(latents)
             action = Twist(*(float(v) for v in np.clip(pred.action, -limits, limits)))
             desired = user.planner.desired_action(truth)
