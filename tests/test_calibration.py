@@ -6,6 +6,7 @@ import csv
 import itertools
 import json
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -16,7 +17,17 @@ from lira_hw.learning.gp import Hyperparameters, OnlineGP
 from lira_hw.learning.policy import GPPolicy, action_scale
 from sim.physics import SimWorld
 from sim.world import make_world
-from tools.calibration import PUSH, Pushes, auroc, figures, judge_lap, line_in_view, taught_label_off
+from tools.calibration import (
+    PUSH,
+    Pushes,
+    TickSample,
+    auroc,
+    figures,
+    judge_lap,
+    line_in_view,
+    taught_label_off,
+    view_ceiling,
+)
 
 
 def _pairwise_auroc(scores, positives) -> float:
@@ -59,6 +70,7 @@ def test_a_policy_confidently_wrong_is_confident_at_nearly_every_wrong_tick():
     assert result["ticks"] == 60 and result["wrong_ticks"] >= 55
     assert result["confident_when_wrong"] > 0.95
     assert result["taught_wrong_when_wrong"] > 0.95  # wrong at the one view it was taught: aliased
+    assert {t.view for t in ticks} == {(0.0, 0.0)}  # the one input it ever saw, kept for the view ceiling
     # the scripted user took over (a stall, or the robot leaving the course), so the lap went on
     assert any(t.driver.startswith("user:") for t in ticks)
     assert any(t.driver == "spinner" for t in ticks)
@@ -134,6 +146,7 @@ def test_bench_calibration_teaches_a_novice_and_writes_each_policys_figures(tmp_
         "steering" in result["policies"]["novice"]
         and "steering" in result["policies"]["lidar"]["paper_course"]
     )
+    assert result["policies"]["lidar"]["view_ceiling_auroc"] is None  # one layout: no other to fit on
     share = result["unasked_while_confident"]
     assert share is None or 0.0 <= share <= 1.0
     assert result["seeds"] == [1000]
@@ -174,3 +187,30 @@ def test_the_taught_label_is_the_one_at_the_nearest_point_as_the_kernel_sees_it(
     assert taught_label_off(policy, x, np.array([1.0, 0.0]), 0.25) is True
     empty = GPPolicy("e", {"camera": ConstantEncoder()}, OnlineGP(gp.hyper, 2, 10), [1.0, 1.0])
     assert taught_label_off(empty, x, np.zeros(2), 0.25) is None
+
+
+def _layout(rng: np.random.Generator, wrong_where, n: int = 300) -> list[TickSample]:
+    """``n`` ticks at random 2-D inputs, wrong where ``wrong_where(inputs)``; every tenth a push's."""
+    views = rng.uniform(-1, 1, (n, 2))
+    wrong = wrong_where(views)
+    return [
+        TickSample(0.0, bool(w), PUSH if i % 10 == 0 else "p", True, view=tuple(v))
+        for i, (v, w) in enumerate(zip(views, wrong, strict=True))
+    ]
+
+
+def test_the_view_ceiling_tells_mistakes_the_view_shows_from_mistakes_it_does_not():
+    rng = np.random.default_rng(5)
+    visible = [_layout(rng, lambda v: v[:, 0] > 0.3) for _ in range(3)]  # wrong at one side of the view
+    assert view_ceiling(visible) > 0.95
+    coin = [_layout(rng, lambda v: rng.random(len(v)) < 0.5) for _ in range(3)]  # wrong by chance
+    assert 0.4 < view_ceiling(coin) < 0.6
+    # aliased: the same views wrong on one layout and right on the other, as where the path the
+    # user follows is not in the view; fitted to the other layout, the vote is wrong-way round
+    aliased = [_layout(rng, lambda v: v[:, 0] > 0), _layout(rng, lambda v: v[:, 0] <= 0)]
+    assert view_ceiling(aliased) < 0.1
+    assert view_ceiling(visible[:1]) is None  # one layout: nothing to fit on
+    assert view_ceiling([[replace(t, view=()) for t in lap] for lap in visible]) is None  # no inputs
+    # a push's ticks are not judged: wrong everywhere, they change nothing
+    pushed = [[replace(t, wrong=True) if t.driver == PUSH else t for t in lap] for lap in visible]
+    assert view_ceiling(pushed) == view_ceiling(visible)

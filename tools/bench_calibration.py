@@ -13,7 +13,10 @@
 3. Per policy: AUROC of s as a predictor of "wrong", the share of wrong ticks it was confident at,
    of right ticks it was unsure at (for the camera expert also of no-line ticks it was unsure at); for
    the novice also the share of the user's unasked interventions while teaching that came while it was
-   confident. A table, a reliability plot (PNG) and, with ``--json``, one JSON object.
+   confident; and the view ceiling (``tools.calibration.view_ceiling``): how well a function of the
+   policy's view fitted to its mistakes on the other layouts tells them on each, the most any
+   confidence of the view could show. A table, a reliability plot (PNG) and, with ``--json``, one JSON
+   object.
 """
 
 from __future__ import annotations
@@ -178,6 +181,7 @@ def run(args: argparse.Namespace, config: Config) -> int:
         judged_by_demonstrator,
         judged_ticks,
         steering_only,
+        view_ceiling,
         write_ticks,
     )
     from tools.plots import plot_reliability
@@ -207,13 +211,18 @@ def run(args: argparse.Namespace, config: Config) -> int:
     console.rule(f"judging on held-out layouts {', '.join(map(str, seeds))}")
     judge_started = time.monotonic()
     laps = judged(runs, seeds, config, console)
-    ticks: dict[tuple[str, str, bool], list[Any]] = {}
+    layouts: dict[tuple[str, str, bool], list[Any]] = {}
     for (label, world, _, pushed), samples in laps.items():
-        ticks.setdefault((label, world, pushed), []).extend(samples)
+        layouts.setdefault((label, world, pushed), []).append(samples)
+    ticks = {key: [t for lap in group for t in lap] for key, group in layouts.items()}
     stages["judging_s"] = time.monotonic() - judge_started
     theta = float(config["learning"]["theta"])
     measured = {
-        key: figures(samples, theta) | {"steering": _headline(figures(steering_only(samples), theta))}
+        key: figures(samples, theta)
+        | {
+            "view_ceiling_auroc": view_ceiling(layouts[key]),
+            "steering": _headline(figures(steering_only(samples), theta)),
+        }
         for key, samples in ticks.items()
     }
     novice_key = ("novice", PAPER)
@@ -320,7 +329,8 @@ def _table(result: dict[str, Any]) -> Table:
     t.add_column("world")
     t.add_column("laps")
     t.add_column("wrong against")
-    columns = ("ticks", "wrong", "lin/ang/hit", "AUROC", "conf.|wrong", "unsure|right", "unsure|no line")
+    columns = ("ticks", "wrong", "lin/ang/hit", "AUROC", "view ceiling", "conf.|wrong", "unsure|right")
+    columns += ("unsure|no line",)
     columns += ("taught wrong|wrong",)
     for col in (*columns, "s p50 / p95"):
         t.add_column(col, justify="right")
@@ -340,6 +350,7 @@ def _table(result: dict[str, Any]) -> Table:
                 _fraction(f["wrong_rate"]),
                 _why(f),
                 _fraction(f["auroc"]),
+                _fraction(f.get("view_ceiling_auroc")),
                 _fraction(f["confident_when_wrong"]),
                 _fraction(f["unsure_when_right"]),
                 _fraction(f.get("unsure_when_no_line")) if name == "camera" else "",

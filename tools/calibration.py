@@ -21,7 +21,7 @@ from __future__ import annotations
 import csv
 import math
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -36,6 +36,7 @@ NEAR, FAR = 0.02, 3.0  # [m] the camera renderer's clipping planes (sim.physics)
 USER = "user"  # who drove a tick the scripted user held the gamepad (its reason follows, "user:safety")
 PUSH = f"{USER}:push"  # who drove a tick of a push: recorded, never judged
 PUSH_SALT = 24  # keeps a layout's pushes apart from its world's own draws of the same seed
+CEILING_K = 25  # the view ceiling's vote: this many nearest ticks of the other layouts
 
 
 @dataclass(frozen=True)
@@ -45,8 +46,9 @@ class TickSample:
     whether the painted line was in the camera's view, why it was wrong (its linear or its angular
     velocity off by more than the tolerance, its action leading into a collision), and whether it was
     wrong against the demonstrator that trained it (None when not judged so); where it was: along the
-    course and off its centre line [m]; and whether the label taught at its nearest stored point was
-    wrong here too (``taught_label_off``, None for a policy without data)."""
+    course and off its centre line [m]; whether the label taught at its nearest stored point was
+    wrong here too (``taught_label_off``, None for a policy without data); and the policy's input (its
+    latents as its GP takes them), for ``view_ceiling``."""
 
     s: float
     wrong: bool
@@ -59,6 +61,7 @@ class TickSample:
     progress: float = 0.0
     distance: float = 0.0
     taught_label_off: bool | None = None
+    view: tuple[float, ...] = field(default=(), repr=False, compare=False)
 
 
 @dataclass(frozen=True)
@@ -179,6 +182,43 @@ def figures(samples: Sequence[TickSample], theta: float, *, bins: int = 10) -> d
     }
 
 
+def view_ceiling(layouts: Sequence[Sequence[TickSample]], k: int = CEILING_K) -> float | None:
+    """How well *any* function of the policy's view could tell its wrong ticks: the AUROC of each
+    layout's judged ticks scored by the share wrong among the ``k`` judged ticks of the other layouts
+    whose inputs lie nearest. A confidence fitted to these very mistakes could do about this well; near
+    0.5, the mistakes are not in the view (the same view is right on one layout and wrong on another),
+    and no variance, novelty or threshold can flag them. None with fewer than two layouts, no inputs
+    or one class only."""
+    groups = [g for g in map(judged_ticks, layouts) if g and g[0].view]
+    if len(groups) < 2:
+        return None
+    scores, wrong = [], []
+    for i, held_out in enumerate(groups):
+        taught = [t for j, g in enumerate(groups) if j != i for t in g]
+        X = np.array([t.view for t in taught], dtype=np.float64)
+        y = np.array([t.wrong for t in taught], dtype=np.float64)
+        scores.append(_nearest_share(X, y, np.array([t.view for t in held_out], dtype=np.float64), k))
+        wrong.extend(t.wrong for t in held_out)
+    value = auroc(np.concatenate(scores), wrong)
+    return None if math.isnan(value) else value
+
+
+def _nearest_share(X: np.ndarray, y: np.ndarray, Q: np.ndarray, k: int, chunk: int = 512) -> np.ndarray:
+    """The mean of ``y`` over the ``k`` rows of ``X`` nearest each row of ``Q``, every input dimension
+    measured in units of its spread in ``X`` (so no latent counts more for its scale alone)."""
+    spread = X.std(axis=0)
+    spread[spread < 1e-9] = 1.0
+    X, Q = X / spread, Q / spread
+    k = min(k, len(X))
+    norms = (X**2).sum(axis=1)
+    out = np.empty(len(Q))
+    for start in range(0, len(Q), chunk):
+        d2 = norms - 2.0 * Q[start : start + chunk] @ X.T  # |q|^2 is the same along a row
+        nearest = np.argpartition(d2, k - 1, axis=1)[:, :k]
+        out[start : start + chunk] = y[nearest].mean(axis=1)
+    return out
+
+
 def reliability(s: np.ndarray, wrong: np.ndarray, bins: int) -> list[dict[str, float]]:
     """Equal-count bins of s (so a squashed s still shows a trend): each bin's mean s, rate of wrong
     ticks and tick count."""
@@ -221,8 +261,9 @@ def line_in_view(spec: WorldSpec, pose: tuple[float, float, float], camera: Any)
 
 
 def write_ticks(path: Path, laps: Mapping[tuple[str, str, int, bool], Sequence[TickSample]]) -> Path:
-    """Every tick as a CSV row, by (policy, world, seed, pushed lap), for a closer look than the figures."""
-    names = [f.name for f in fields(TickSample)]
+    """Every tick as a CSV row, by (policy, world, seed, pushed lap), for a closer look than the figures
+    (without the policy's input, which would make a row as long as its latents)."""
+    names = [f.name for f in fields(TickSample) if f.name != "view"]
     path.parent.mkdir(parents=True, exist_ok=True)
     with open(path, "w", newline="") as f:
         out = csv.writer(f)
@@ -298,9 +339,11 @@ def judge_lap(
             in_view = line_in_view(spec, world.pose, world.camera)
             why = (linear_off, angular_off, collision)
             where = (truth.progress, truth.distance)
-            taught = taught_label_off(policy, policy.features(latents), np.array([dl, da]), agree_tol)
+            x = policy.features(latents)
+            taught = taught_label_off(policy, x, np.array([dl, da]), agree_tol)
+            view = tuple(float(v) for v in x)
             samples.append(
-                TickSample(pred.variance, wrong, driver, in_view, *why, wrong_demo, *where, taught)
+                TickSample(pred.variance, wrong, driver, in_view, *why, wrong_demo, *where, taught, view)
             )
             source = policy.name if driver == policy.name else "human"
             user.observe_decision(
