@@ -221,7 +221,8 @@ def run(args: argparse.Namespace, config: Config) -> int:
         key: figures(samples, theta)
         | {
             "view_ceiling_auroc": view_ceiling(layouts[key]),
-            "steering": _headline(figures(steering_only(samples), theta)),
+            "steering": _headline(figures(steering_only(samples), theta))
+            | {"view_ceiling_auroc": view_ceiling([steering_only(lap) for lap in layouts[key]])},
         }
         for key, samples in ticks.items()
     }
