@@ -184,6 +184,12 @@ CORE: dict[str, dict[str, Key]] = {
             "capped at this many latent spreads (0: its mean's own GP, as the paper)",
             non_negative,
         ),
+        "doubt_lengthscale_cap": Key(
+            0.0,
+            "above 0: each policy also learns where the person's labels showed it wrong (its doubt), "
+            "at its lengthscales capped at this many latent spreads (0: the variance alone, as the paper)",
+            non_negative,
+        ),
         "slowdown": Key(0.3, "command scale while the robot asks the human", unit_interval),
         "agree_tol": Key(
             0.25, "experts agree when their actions differ by less than this (normalised)", positive

@@ -16,6 +16,7 @@ from conftest import wait_for
 from lira_hw import config as config_mod
 from lira_hw.learning.policy import make_novice
 from lira_hw.learning.policy_set import load_policy_set
+from lira_hw.learning.strategy import make_strategy
 from lira_hw.learning.two_scale_gp import TwoScaleGP
 from lira_hw.nodes.autosave import Autosaver, resume
 
@@ -118,3 +119,24 @@ def test_a_save_killed_between_its_renames_is_put_back(taught, policy_dir):
     assert origin == f"resuming from {path} (novice: 4 points)"
     Autosaver(path, policies.experts, policies.novice, config).close()  # the new teach node's
     assert sorted(p.name for p in path.parent.iterdir()) == [path.name]
+
+
+def test_the_doubts_learnt_while_teaching_are_saved_and_resumed_the_experts_too(taught, policy_dir):
+    config, policies, path = taught
+    config = config.with_overrides({"learning.doubt_lengthscale_cap": 1.0})
+    strategy = make_strategy("lira", policies.experts, make_novice(policies.experts, config), config)
+    rng = np.random.default_rng(5)
+    views = {e.name: rng.normal(size=e.gp.dim) for e in policies.experts}
+    for expert in policies.experts:  # each shown wrong at a view of its own
+        expert.doubt.learn(views[expert.name], True, 0.2)
+    strategy.novice.doubt.learn(np.zeros(strategy.novice.gp.dim), True, 0.2)
+    saver = Autosaver(path, policies.experts, strategy.novice, config)
+    saver.request("a test")
+    for expert in policies.experts:  # more outcomes after that save: the last one, on close, has them
+        expert.doubt.learn(-views[expert.name], False, 0.2)
+    saver.close()  # and the last save has it all
+    resumed, _ = resume(policy_dir, path, config)
+    for before, after in zip(policies.experts, resumed.experts, strict=True):
+        assert after.doubt.n == 2
+        assert after.doubt.at(views[before.name]) == pytest.approx(before.doubt.at(views[before.name]))
+    assert resumed.novice.doubt.n == 1 and resumed.novice.doubt.at(np.zeros(strategy.novice.gp.dim)) > 0.49

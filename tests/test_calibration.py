@@ -147,6 +147,7 @@ def test_bench_calibration_teaches_a_novice_and_writes_each_policys_figures(tmp_
         and "steering" in result["policies"]["lidar"]["paper_course"]
     )
     assert result["policies"]["lidar"]["view_ceiling_auroc"] is None  # one layout: no other to fit on
+    assert result["doubt_outcomes"] == {"camera": None, "lidar": None, "novice": None}  # the default: none
     share = result["unasked_while_confident"]
     assert share is None or 0.0 <= share <= 1.0
     assert result["seeds"] == [1000]

@@ -15,7 +15,7 @@ from lira_hw.errors import PolicyError
 from lira_hw.learning import synthetic
 from lira_hw.learning.encoders import train_encoder
 from lira_hw.learning.gp import Hyperparameters, OnlineGP
-from lira_hw.learning.policy import GPPolicy, action_scale, make_novice
+from lira_hw.learning.policy import GPPolicy, action_scale, encode_views, make_novice, new_doubt
 from lira_hw.learning.policy_set import load_policy_set, save_policy_set
 
 CONFIG = config_mod.defaults()
@@ -171,3 +171,33 @@ def test_loading_does_not_import_tensorflow(saved, policies):
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.split() == [str(policies[1].size), "False", "False"]
+
+
+def test_doubts_round_trip_and_a_set_that_lost_them_is_refused(tmp_path, views, policies):
+    experts, _ = policies
+    config = CONFIG.with_overrides({"learning.doubt_lengthscale_cap": 1.0})
+    novice = make_novice(experts, config)
+    _teach(novice, views)
+    lidar = GPPolicy(
+        "lidar", experts[0].encoders, experts[0].gp, experts[0].action_scale, new_doubt(experts[:1], config)
+    )
+    for i, policy in enumerate((novice, lidar)):  # the person showed each wrong at one view, right at another
+        latents = encode_views(policy.encoders, obs_at(views, 10))
+        policy.doubt.learn(policy.features(latents), True, 0.2)
+        policy.doubt.learn(policy.features(encode_views(policy.encoders, obs_at(views, 60 + i))), False, 0.2)
+    saved = save_policy_set(tmp_path / "set", [lidar, experts[1]], novice, config)
+    loaded = load_policy_set(saved, config)
+    assert loaded.experts[1].doubt is None  # the camera expert had none
+    for before, after in ((novice, loaded.novice), (lidar, loaded.experts[0])):
+        assert after.doubt.n == 2
+        np.testing.assert_array_equal(after.doubt.lengthscales, before.doubt.lengthscales)
+        for i in (10, 60, 61, 90):
+            assert after.predict(obs_at(views, i)).variance == pytest.approx(
+                before.predict(obs_at(views, i)).variance, abs=1e-12
+            )
+    assert loaded.novice.predict(obs_at(views, 10)).variance > 0.49  # shown wrong there: it remembers
+    with np.load(saved / "gp-lidar.npz") as data:
+        np.savez(saved / "gp-lidar.npz", X=data["X"], Y=data["Y"])  # the doubt's outcomes lost
+    with pytest.raises(PolicyError, match=re.escape("gp-lidar.npz: policy lidar is inconsistent")) as err:
+        load_policy_set(saved)
+    assert "X_doubt" in str(err.value)

@@ -225,3 +225,29 @@ def test_human_input_from_the_gamepad():
 def test_unknown_strategy_is_refused(lira):
     with pytest.raises(ValueError, match="no-expert"):
         make_strategy("greedy", [], lira.novice, CONFIG)
+
+
+def test_with_doubts_the_person_shows_lira_which_confident_expert_not_to_follow():
+    config = CONFIG.with_overrides({"learning.doubt_lengthscale_cap": 1.0})
+    experts = [
+        expert("lidar", lambda x: STRAIGHT),
+        expert("camera", lambda x: STRAIGHT if x <= 0.5 else TURN),
+    ]
+    lira = make_strategy("lira", experts, make_novice(experts, config), config)
+    assert all(e.doubt is not None and e.doubt.n == 0 for e in experts)  # each given an empty doubt
+    # both experts know this view and disagree (the camera sees its line, the LiDAR nothing): ask
+    assert lira.decide(obs(0.2, 0.7), human()).queried
+    for _ in range(3):  # the person turns with the line where the LiDAR expert would go straight
+        lira.decide(obs(0.2, 0.9), human(TURN))
+    lidar, camera = lira.experts["lidar"], lira.experts["camera"]
+    assert lidar.predict(obs(0.2, 0.9)).variance >= THETA  # shown wrong at its view 0.2: unsure there
+    assert camera.predict(obs(0.2, 0.9)).variance < THETA  # shown right
+    assert lidar.predict(obs(0.8, 0.9)).variance < THETA  # its other views are as sure as before
+    d = lira.decide(obs(0.2, 0.7), human())  # the novice has not seen camera 0.7: LIRA resolves
+    assert d.source == "expert:camera" and not d.queried and "only this expert confident" in d.reason
+    # without doubts the same labels leave the experts as they were: LIRA asks again
+    plain = [expert("lidar", lambda x: STRAIGHT), expert("camera", lambda x: STRAIGHT if x <= 0.5 else TURN)]
+    lira = make_strategy("lira", plain, make_novice(plain, CONFIG), CONFIG)
+    for _ in range(3):
+        lira.decide(obs(0.2, 0.9), human(TURN))
+    assert plain[0].doubt is None and lira.decide(obs(0.2, 0.7), human()).queried

@@ -288,7 +288,13 @@ def run(tmp_path_factory):
     # The run revisits the demonstrated places (same seed), so the experts are confident there.
     online = load_policy_set(tmp / "first", CONFIG)
     strategy = make_strategy("lira", online.experts, online.novice, CONFIG)
-    log = LogWriter(tmp / "teach.mcap", seed=1)
+    _teach_online(strategy, tmp / "teach.mcap")
+    return tmp, first, strategy.novice
+
+
+def _teach_online(strategy, path) -> None:
+    """40 ticks of the teach node's ``strategy`` on the logged views, a human stepping in every third."""
+    log = LogWriter(path, seed=1)
     for k in range(40):
         t = T0 + 100 + k * PERIOD
         obs, _ = log.sensors(t)
@@ -296,7 +302,6 @@ def run(tmp_path_factory):
         decision = strategy.decide(obs, human)
         log.decision(t, **decision.to_msg_fields())
     log.close()
-    return tmp, first, strategy.novice
 
 
 def _same_gp(a, b) -> None:
@@ -319,6 +324,20 @@ def test_relearning_the_same_logs_twice_gives_identical_policies_and_the_online_
     assert online_novice.size > 0
     _same_gp(again.novice, online_novice)  # replaying the labels in order is the run's novice
     np.testing.assert_array_equal(result.novice_sizes, result.datasets.teaching.novice_sizes)
+
+
+def test_with_doubts_relearning_replays_every_policys_doubt_as_the_run_learnt_it(run, tmp_path):
+    tmp, _, _ = run
+    config = CONFIG.with_overrides({"learning.doubt_lengthscale_cap": 1.0})
+    online = load_policy_set(tmp / "first", config)
+    strategy = make_strategy("lira", online.experts, online.novice, config)
+    _teach_online(strategy, tmp_path / "teach.mcap")
+    again = relearn([tmp_path / "teach.mcap"], config, tmp_path / "again", experts=tmp / "first")
+    for a, b in zip([*online.experts, strategy.novice], [*again.experts, again.novice], strict=True):
+        assert b.doubt.n == a.doubt.n > 0, b.name
+        np.testing.assert_array_equal(b.doubt.gp.inputs, a.doubt.gp.inputs)
+        np.testing.assert_array_equal(b.doubt.gp.targets, a.doubt.gp.targets)
+    assert (again.novice.doubt.gp.targets > 0.5).any()  # the person did show the novice wrong
 
 
 def test_relearning_with_kept_experts_replays_the_novice_and_refit_changes_only_its_kernel(run, capsys):

@@ -16,7 +16,8 @@
    confident; and the view ceiling (``tools.calibration.view_ceiling``): how well a function of the
    policy's view fitted to its mistakes on the other layouts tells them on each, the most any
    confidence of the view could show. A table, a reliability plot (PNG) and, with ``--json``, one JSON
-   object.
+   object. With doubts (``learning.doubt_lengthscale_cap``) every policy is judged with the doubt it
+   learnt while the novice was taught (``doubt_outcomes``: how many outcomes each holds).
 """
 
 from __future__ import annotations
@@ -266,6 +267,7 @@ def run(args: argparse.Namespace, config: Config) -> int:
         "course_length_m": config["sim"]["length"] or None,
         "novice_points": int(novice.size),
         "expert_points": {e.name: int(e.size) for e in experts},
+        "doubt_outcomes": {p.name: p.doubt.n if p.doubt else None for p in (*experts, novice)},
         "teaching": teaching,
         "plot": str(png),
         "ticks_csv": str(csv_path),

@@ -377,19 +377,24 @@ def replay_novice(
     step: Callable[[], None] | None = None,
 ) -> tuple[Any, np.ndarray]:
     """A novice made from ``experts`` that learnt ``teaching``'s labels in order (the paper's update),
-    and its size after each label.
+    and its size after each label; with doubts (``learning.doubt_lengthscale_cap``), each human label
+    also teaches every policy's doubt, as on the teach node.
 
     Views are encoded one at a time like on the teach node, so with the run's encoders the result is
     the run's novice.
     """
-    from lira_hw.learning.policy import encode_views, make_novice
+    from lira_hw.learning.policy import encode_views, give_doubts, make_novice, teach_doubts
 
     novice = make_novice(experts, config)
-    theta = float(config["learning"]["theta"])
+    give_doubts(experts, novice, config)
+    theta, agree_tol = float(config["learning"]["theta"]), float(config["learning"]["agree_tol"])
     sizes = np.zeros(len(teaching), dtype=np.int64)
     for i in range(len(teaching)):
         obs = {sensor: teaching.views(sensor)[i] for sensor in novice.sensors}
-        novice.update_latents(encode_views(novice.encoders, obs), teaching.labels[i], theta)
+        latents = encode_views(novice.encoders, obs)
+        if teaching.sources[i] == "human":
+            teach_doubts((novice, *experts), latents, teaching.labels[i], theta, agree_tol)
+        novice.update_latents(latents, teaching.labels[i], theta)
         sizes[i] = novice.size
         if step is not None:
             step()
@@ -403,13 +408,12 @@ def refit_novice(novice: Any, config: Mapping[str, Any]) -> Any:
     change, and the GP is refactorised with them (a two-scale novice keeps its confidence's).
     """
     from lira_hw.learning.gp import fit_hyperparameters
-    from lira_hw.learning.policy import GPPolicy
 
     if novice.size < 2:
         raise RelearnError(f"--refit needs a novice with at least 2 points, it has {novice.size}")
-    arrays = novice.gp.arrays()
+    arrays = novice.arrays()
     hyper = fit_hyperparameters(arrays["X"], arrays["Y"], seed=int(config["learning"]["seed"]))
-    return GPPolicy(novice.name, novice.encoders, novice.gp.like(arrays, hyper), novice.action_scale)
+    return novice.like(arrays, hyper)
 
 
 class _Stopwatch:

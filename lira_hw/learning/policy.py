@@ -14,6 +14,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from lira_hw.learning.doubt import Doubt
 from lira_hw.learning.gp import Hyperparameters, OnlineGP, fit_hyperparameters
 from lira_hw.learning.two_scale_gp import TwoScaleGP
 
@@ -60,7 +61,8 @@ def encode_views(encoders: Mapping[str, ViewEncoder], obs: Mapping[str, np.ndarr
 
 
 class GPPolicy:
-    """Encoders of its sensors + one ``OnlineGP`` on their concatenated latents, two outputs."""
+    """Encoders of its sensors + one ``OnlineGP`` on their concatenated latents, two outputs; and,
+    when it has one, its ``Doubt``: where the person's labels showed it wrong."""
 
     def __init__(
         self,
@@ -68,13 +70,17 @@ class GPPolicy:
         encoders: Mapping[str, ViewEncoder],
         gp: OnlineGP | TwoScaleGP,
         action_scale: Sequence[float],
+        doubt: Doubt | None = None,
     ) -> None:
         if sum(enc.latent for enc in encoders.values()) != gp.dim or gp.n_outputs != len(ACTIONS):
             raise ValueError(f"policy {name}: GP of dim {gp.dim} does not fit its encoders' latents")
+        if doubt is not None and doubt.lengthscales.size != gp.dim:
+            raise ValueError(f"policy {name}: doubt of dim {doubt.lengthscales.size}, its GP's {gp.dim}")
         self.name = name
         self.encoders = dict(encoders)
         self.gp = gp
         self.action_scale = np.asarray(action_scale, dtype=np.float64)
+        self.doubt = doubt
 
     @property
     def sensors(self) -> tuple[str, ...]:
@@ -95,9 +101,39 @@ class GPPolicy:
         return self.predict_latents(encode_views(self.encoders, obs))
 
     def predict_latents(self, latents: Mapping[str, np.ndarray]) -> Prediction:
-        """As ``predict``, from latents already computed this tick."""
-        post = self.gp.predict(self.features(latents))
-        return Prediction(post.mean[0] * self.action_scale, float(post.s[0]))
+        """As ``predict``, from latents already computed this tick. With a doubt, s is the larger of
+        the GP's normalised variance and the doubt there."""
+        x = self.features(latents)
+        post = self.gp.predict(x)
+        s = float(post.s[0])
+        if self.doubt is not None:
+            s = max(s, self.doubt.at(x))
+        return Prediction(post.mean[0] * self.action_scale, s)
+
+    def judge_latents(
+        self, latents: Mapping[str, np.ndarray], action: Sequence[float], theta: float, agree_tol: float
+    ) -> bool | None:
+        """Teach its doubt whether its action at these latents was more than ``agree_tol`` (in units of
+        the limits) from the person's ``action``, where it knew the view (the GP's s below ``theta``).
+        Returns whether it was wrong; None where it did not know the view, or has no doubt."""
+        if self.doubt is None:
+            return None
+        x = self.features(latents)
+        post = self.gp.predict(x)  # the prediction of this tick, cached
+        if post.s[0] >= theta:
+            return None
+        wrong = bool(np.max(np.abs(post.mean[0] - np.asarray(action) / self.action_scale)) > agree_tol)
+        self.doubt.learn(x, wrong, theta)
+        return wrong
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """Copies of what it learnt, as saved: its GP's data and its doubt's outcomes."""
+        return {**self.gp.arrays(), **(self.doubt.arrays() if self.doubt is not None else {})}
+
+    def like(self, arrays: dict[str, np.ndarray], hyper: Hyperparameters | None = None) -> GPPolicy:
+        """This policy holding ``arrays`` (as ``arrays()`` gives), with ``hyper`` or its GP's own."""
+        doubt = None if self.doubt is None else self.doubt.like(arrays)
+        return GPPolicy(self.name, self.encoders, self.gp.like(arrays, hyper), self.action_scale, doubt)
 
     def update(self, obs: Mapping[str, np.ndarray], action: Sequence[float], theta: float) -> str:
         """Learn label ``action`` at ``obs``; returns what it did (see ``update_latents``)."""
@@ -162,17 +198,50 @@ def make_novice(experts: Sequence[GPPolicy], config: Mapping[str, Any]) -> GPPol
     for expert in experts:
         encoders.update(expert.encoders)
     learning = config["learning"]
-    hyper = _novice_hyperparameters(experts, float(learning["novice_lengthscale_cap"]))
+    hyper = _capped_hyperparameters(experts, float(learning["novice_lengthscale_cap"]))
     cap, conf_cap = int(learning["max_points"]), float(learning["novice_confidence_cap"])
     if conf_cap > 0:
-        confidence = _novice_hyperparameters(experts, conf_cap)
+        confidence = _capped_hyperparameters(experts, conf_cap)
         gp: OnlineGP | TwoScaleGP = TwoScaleGP(hyper, confidence, len(ACTIONS), cap)
     else:
         gp = OnlineGP(hyper, len(ACTIONS), cap)
-    return GPPolicy("novice", encoders, gp, action_scale(config))
+    return GPPolicy("novice", encoders, gp, action_scale(config), new_doubt(experts, config))
 
 
-def _novice_hyperparameters(experts: Sequence[GPPolicy], cap: float) -> Hyperparameters:
+def new_doubt(experts: Sequence[GPPolicy], config: Mapping[str, Any]) -> Doubt | None:
+    """An empty ``Doubt`` for a policy on these experts' latents (one expert: for that expert), its
+    lengthscales theirs capped at ``learning.doubt_lengthscale_cap`` spreads of each latent; None
+    when that is 0 (the confidence is the variance alone, as the paper's)."""
+    learning = config["learning"]
+    cap = float(learning["doubt_lengthscale_cap"])
+    if cap <= 0:
+        return None
+    return Doubt(_capped_hyperparameters(experts, cap).lengthscales, int(learning["max_points"]))
+
+
+def give_doubts(experts: Sequence[GPPolicy], novice: GPPolicy, config: Mapping[str, Any]) -> None:
+    """With ``learning.doubt_lengthscale_cap`` above 0, give every policy that has none an empty doubt
+    (an expert's on its own latents, the novice's on all the experts')."""
+    for expert in experts:
+        expert.doubt = expert.doubt or new_doubt([expert], config)
+    novice.doubt = novice.doubt or new_doubt(experts, config)
+
+
+def teach_doubts(
+    policies: Sequence[GPPolicy],
+    latents: Mapping[str, np.ndarray],
+    action: Sequence[float],
+    theta: float,
+    agree_tol: float,
+) -> None:
+    """A label from the person is a test of every policy at that view: each policy's doubt learns
+    whether its action was the person's ``action`` (``GPPolicy.judge_latents``); the novice's before
+    it learns the label."""
+    for policy in policies:
+        policy.judge_latents(latents, action, theta, agree_tol)
+
+
+def _capped_hyperparameters(experts: Sequence[GPPolicy], cap: float) -> Hyperparameters:
     """The experts' lengthscales concatenated, each capped at ``cap`` spreads of its latent (0: none)."""
     lengthscales = []
     for e in experts:

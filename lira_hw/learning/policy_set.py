@@ -2,9 +2,9 @@
 
 One directory: ``manifest.json`` (format version, library versions, the config sections used, the
 hyperparameters and shapes), one ``encoder-<sensor>.pt`` per sensor and one ``gp-<policy>.npz`` of
-GP data per policy. It is written to a temporary directory beside the target, fsynced, read back,
-and only then renamed into place, so a crash or a bad policy never replaces a good set. Loading
-needs numpy, scipy and torch, never TensorFlow.
+GP data per policy (with its doubt's outcomes, when it has one). It is written to a temporary
+directory beside the target, fsynced, read back, and only then renamed into place, so a crash or a
+bad policy never replaces a good set. Loading needs numpy, scipy and torch, never TensorFlow.
 """
 
 from __future__ import annotations
@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from lira_hw.errors import PolicyError
+from lira_hw.learning.doubt import Doubt
 from lira_hw.learning.encoders import Encoder
 from lira_hw.learning.gp import Hyperparameters, OnlineGP
 from lira_hw.learning.policy import ACTIONS, GPPolicy
@@ -101,7 +102,7 @@ def _write(tmp: Path, experts: Sequence[GPPolicy], novice: GPPolicy, config: Map
     for policy in policies:
         name = f"gp-{policy.name}.npz"
         with (tmp / name).open("wb") as f:
-            np.savez(f, **policy.gp.arrays())
+            np.savez(f, **policy.arrays())
         entry = {
             "name": policy.name,
             "sensors": list(policy.sensors),
@@ -112,6 +113,8 @@ def _write(tmp: Path, experts: Sequence[GPPolicy], novice: GPPolicy, config: Map
         }
         if isinstance(policy.gp, TwoScaleGP):
             entry["confidence_hyperparameters"] = policy.gp.confidence.to_dict()
+        if policy.doubt is not None:
+            entry["doubt_lengthscales"] = [float(v) for v in policy.doubt.lengthscales]
         entries.append(entry)
     manifest = {
         "format": FORMAT,
@@ -191,8 +194,13 @@ def _policy(path: Path, entry: dict[str, Any], encoders: dict[str, Encoder], cap
             gp = TwoScaleGP(hyper, confidence, len(ACTIONS), cap, X, Y, X_confidence)
         else:
             gp = OnlineGP(hyper, len(ACTIONS), cap, X, Y)
+        doubt = None
+        if "doubt_lengthscales" in entry:
+            if "X_doubt" not in arrays or "Y_doubt" not in arrays:
+                raise ValueError("doubt_lengthscales without the doubt's outcomes (X_doubt, Y_doubt)")
+            doubt = Doubt(np.asarray(entry["doubt_lengthscales"]), cap, arrays["X_doubt"], arrays["Y_doubt"])
         policy_encoders = {sensor: encoders[sensor] for sensor in entry["sensors"]}
-        return GPPolicy(entry["name"], policy_encoders, gp, entry["action_scale"])
+        return GPPolicy(entry["name"], policy_encoders, gp, entry["action_scale"], doubt)
     except (ValueError, np.linalg.LinAlgError) as exc:
         raise PolicyError(f"{file}: policy {entry['name']} is inconsistent: {exc}") from None
 

@@ -16,7 +16,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from lira_hw.interfaces import GamepadState
-from lira_hw.learning.policy import GPPolicy, Prediction, encode_views
+from lira_hw.learning.policy import GPPolicy, Prediction, encode_views, give_doubts, teach_doubts
 
 
 @dataclass(frozen=True)
@@ -102,7 +102,11 @@ class _Choice:
 
 
 class Strategy(ABC):
-    """Decide one tick from the observation and the human's input; teach the novice."""
+    """Decide one tick from the observation and the human's input; teach the novice.
+
+    With ``learning.doubt_lengthscale_cap`` above 0, every policy without a doubt is given an empty
+    one here, and each human label teaches each policy's doubt (``GPPolicy.judge_latents``).
+    """
 
     name: ClassVar[str]
 
@@ -119,9 +123,11 @@ class Strategy(ABC):
         for expert in experts:
             self.encoders.update(expert.encoders)
         self.long_term_expert: str | None = None
+        give_doubts(experts, novice, config)
 
     def decide(self, obs: Mapping[str, np.ndarray], human: HumanInput) -> Decision:
-        """Encode each sensor once, ask every policy, choose, and apply the label to the novice."""
+        """Encode each sensor once, ask every policy, choose, and apply the label to the novice; a
+        human label also teaches every policy's doubt whether its action was the person's."""
         latents = encode_views(self.encoders, obs)
         novice = self.novice.predict_latents(latents)
         experts = {name: expert.predict_latents(latents) for name, expert in self.experts.items()}
@@ -134,6 +140,9 @@ class Strategy(ABC):
         label = None
         if choice.label is not None:
             label = self._clip(choice.label)
+            if choice.label_source == "human":
+                policies = (self.novice, *self.experts.values())
+                teach_doubts(policies, latents, label, self.theta, self.agree_tol)
             reason += f"; novice {self.novice.update_latents(latents, label, self.theta)}"
         executed = self._clip(choice.action)
         names = ("novice", *experts)

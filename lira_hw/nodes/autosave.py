@@ -31,9 +31,10 @@ LOG = logging.getLogger(__name__)
 
 @dataclass(frozen=True)
 class _Snapshot:
-    """The novice's data at one tick: enough to rebuild it off the tick thread."""
+    """What the policies learnt, by name, at one tick: enough to rebuild them off the tick thread (the
+    novice's data, and every doubt)."""
 
-    arrays: dict[str, np.ndarray]
+    arrays: dict[str, dict[str, np.ndarray]]
     reason: str
 
 
@@ -105,7 +106,8 @@ class Autosaver:
 
     def request(self, reason: str) -> None:
         """Snapshot the novice now (on the caller's thread) and have it written in the background."""
-        snapshot = _Snapshot(self.novice.gp.arrays(), reason)
+        learning = [p for p in self.experts if p.doubt is not None] + [self.novice]
+        snapshot = _Snapshot({p.name: p.arrays() for p in learning}, reason)
         self._changed = False
         self._due = time.monotonic() + self.every
         with self._cond:
@@ -126,9 +128,9 @@ class Autosaver:
     def _write(self, snapshot: _Snapshot) -> None:
         started = time.perf_counter()
         try:
-            gp = self.novice.gp.like(snapshot.arrays)
-            novice = GPPolicy(self.novice.name, self.novice.encoders, gp, self.novice.action_scale)
-            save_policy_set(self.path, self.experts, novice, self.config)
+            taught = snapshot.arrays
+            experts = [e.like(taught[e.name]) if e.name in taught else e for e in self.experts]
+            save_policy_set(self.path, experts, self.novice.like(taught[self.novice.name]), self.config)
         except Exception as exc:  # a full disk must not stop teaching: say it, try again next time
             self.failures += 1
             self.last_ok = False
@@ -138,7 +140,10 @@ class Autosaver:
         self.last_ok = True
         self.save_times.append(time.perf_counter() - started)
         LOG.info(
-            "saved the novice (%d points) to %s: %s", len(snapshot.arrays["X"]), self.path, snapshot.reason
+            "saved the novice (%d points) to %s: %s",
+            len(snapshot.arrays[self.novice.name]["X"]),
+            self.path,
+            snapshot.reason,
         )
 
     def close(self) -> None:
