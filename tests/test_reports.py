@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+from pathlib import Path
 
 import pytest
 
@@ -142,6 +143,14 @@ def test_each_user_is_named_by_its_settings_and_a_sweep_of_another_key_is_refuse
     assert experiment_runs.experts_key(base) != experiment_runs.experts_key(
         base.with_overrides({"teacher.hold": 2.0})
     )
+    # nor on the keys only the novice reads: a novice or doubt setting keeps the stored experts
+    novice = base.with_overrides(
+        {"learning.doubt_lengthscale_cap": 1.0, "learning.novice_lengthscale_cap": 1.0}
+    )
+    assert experiment_runs.experts_key(novice) == experiment_runs.experts_key(base)
+    assert experiment_runs.settings_key(novice) != experiment_runs.settings_key(base)  # but not its runs
+    stored = json.loads((Path(__file__).parents[1] / "docs/results/experts.json").read_text())
+    assert stored["key"] == experiment_runs.experts_key(base)  # the experts in docs/results are these
 
 
 def test_the_runs_of_one_user_are_never_reused_for_another(tmp_path):
