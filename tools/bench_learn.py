@@ -71,7 +71,11 @@ def tick_bench(
         train_s = time.perf_counter() - start
     novice = make_novice(experts, config)
     encode_views(novice.encoders, {"lidar": lidar[0], "camera": camera[0]})  # warm up torch
-    X = np.hstack([experts[0].encoders["lidar"].encode(lidar), experts[1].encoders["camera"].encode(camera)])
+    latents = {
+        "lidar": experts[0].encoders["lidar"].encode(lidar),
+        "camera": experts[1].encoders["camera"].encode(camera),
+    }
+    X = np.hstack([latents["lidar"], latents["camera"]])
     Y = (lidar_actions + camera_actions) / 2 / novice.action_scale
     result: dict[str, Any] = {"train_experts_s": train_s, "expert_points": demos, "ticks": ticks}
     result["load_average_1min"] = os.getloadavg()[0]
@@ -81,6 +85,10 @@ def tick_bench(
             strategy = make_strategy("lira", experts, make_novice(experts, config), config)
             gp = strategy.novice.gp
             gp.reset(X[:n], Y[:n])
+            for policy in (strategy.novice, *experts):
+                if policy.doubt is not None:  # with doubts: as full as the novice's data, half wrong
+                    inputs = np.hstack([latents[sensor][:n] for sensor in policy.sensors])
+                    policy.doubt.gp.reset(inputs, (np.arange(n) % 2 == 1).astype(float)[:, None])
             times = []
             added, cpu_times = 0, []
             for i in range(ticks):
