@@ -34,7 +34,7 @@ def at(x: float) -> dict[str, np.ndarray]:
 
 
 def test_a_doubt_is_the_share_of_wrong_outcomes_near_a_view_and_nothing_far_from_them():
-    doubt = Doubt(np.array([0.1]), 100)
+    doubt = Doubt(np.array([0.1]))
     assert doubt.at(np.array([0.3])) == 0.0  # nothing seen: no doubt (the variance covers the unknown)
     doubt.learn(np.array([0.3]), True, THETA)
     assert doubt.at(np.array([0.3])) == pytest.approx(0.5)  # one wrong: even odds
@@ -47,7 +47,7 @@ def test_a_doubt_is_the_share_of_wrong_outcomes_near_a_view_and_nothing_far_from
 
 
 def test_a_policy_shown_wrong_is_unsure_there_and_stays_confident_where_it_was_right():
-    policy = straight_ahead(Doubt(np.array([0.1]), 100))
+    policy = straight_ahead(Doubt(np.array([0.1])))
     latents = {"lidar": np.array([0.3])}
     assert policy.predict(at(0.3)).variance < 1e-3  # next to its data: the variance alone says sure
     person = [0.06, 1.0]  # slow, turning: far from full speed straight ahead

@@ -86,9 +86,10 @@ def tick_bench(
             gp = strategy.novice.gp
             gp.reset(X[:n], Y[:n])
             for policy in (strategy.novice, *experts):
-                if policy.doubt is not None:  # with doubts: as full as the novice's data, half wrong
-                    inputs = np.hstack([latents[sensor][:n] for sensor in policy.sensors])
-                    policy.doubt.gp.reset(inputs, (np.arange(n) % 2 == 1).astype(float)[:, None])
+                if policy.doubt is not None:  # with doubts: each as full as it may be, half wrong
+                    m = min(n, policy.doubt.gp.max_points)
+                    inputs = np.hstack([latents[sensor][:m] for sensor in policy.sensors])
+                    policy.doubt.gp.reset(inputs, (np.arange(m) % 2 == 1).astype(float)[:, None])
             times = []
             added, cpu_times = 0, []
             for i in range(ticks):

@@ -19,20 +19,19 @@ from lira_hw.learning.gp import Hyperparameters, OnlineGP
 # A 0/1 outcome varies by at most 0.25: signal and noise variance alike, so one wrong label at a view
 # gives a doubt of 0.5 there, five in a row 0.83, and one right label after one wrong 0.33.
 OUTCOME_VARIANCE = 0.25
+# Outcomes kept per policy; beyond, each is an Eq. 3 correction. A doubt is a coarse map, and three of
+# them at 2000 outcomes would cost a tick more than the novice's own 2000 points (`bench learn`).
+MAX_OUTCOMES = 500
 
 
 class Doubt:
     """The chance that a policy's action is wrong at a view, as far as the person's labels showed it."""
 
     def __init__(
-        self,
-        lengthscales: np.ndarray,
-        max_points: int,
-        X: np.ndarray | None = None,
-        Y: np.ndarray | None = None,
+        self, lengthscales: np.ndarray, X: np.ndarray | None = None, Y: np.ndarray | None = None
     ) -> None:
         hyper = Hyperparameters(lengthscales, OUTCOME_VARIANCE, OUTCOME_VARIANCE)
-        self.gp = OnlineGP(hyper, 1, max_points, X, Y)
+        self.gp = OnlineGP(hyper, 1, MAX_OUTCOMES, X, Y)
 
     @property
     def lengthscales(self) -> np.ndarray:
@@ -61,5 +60,5 @@ class Doubt:
         return {"X_doubt": data["X"], "Y_doubt": data["Y"]}
 
     def like(self, arrays: dict[str, np.ndarray]) -> Doubt:
-        """A doubt of these lengthscales and cap holding ``arrays`` (as ``arrays()`` gives)."""
-        return Doubt(self.lengthscales, self.gp.max_points, arrays["X_doubt"], arrays["Y_doubt"])
+        """A doubt of these lengthscales holding ``arrays`` (as ``arrays()`` gives)."""
+        return Doubt(self.lengthscales, arrays["X_doubt"], arrays["Y_doubt"])

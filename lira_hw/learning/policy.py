@@ -216,7 +216,7 @@ def new_doubt(experts: Sequence[GPPolicy], config: Mapping[str, Any]) -> Doubt |
     cap = float(learning["doubt_lengthscale_cap"])
     if cap <= 0:
         return None
-    return Doubt(_capped_hyperparameters(experts, cap).lengthscales, int(learning["max_points"]))
+    return Doubt(_capped_hyperparameters(experts, cap).lengthscales)
 
 
 def give_doubts(experts: Sequence[GPPolicy], novice: GPPolicy, config: Mapping[str, Any]) -> None:

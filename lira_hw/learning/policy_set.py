@@ -198,7 +198,7 @@ def _policy(path: Path, entry: dict[str, Any], encoders: dict[str, Encoder], cap
         if "doubt_lengthscales" in entry:
             if "X_doubt" not in arrays or "Y_doubt" not in arrays:
                 raise ValueError("doubt_lengthscales without the doubt's outcomes (X_doubt, Y_doubt)")
-            doubt = Doubt(np.asarray(entry["doubt_lengthscales"]), cap, arrays["X_doubt"], arrays["Y_doubt"])
+            doubt = Doubt(np.asarray(entry["doubt_lengthscales"]), arrays["X_doubt"], arrays["Y_doubt"])
         policy_encoders = {sensor: encoders[sensor] for sensor in entry["sensors"]}
         return GPPolicy(entry["name"], policy_encoders, gp, entry["action_scale"], doubt)
     except (ValueError, np.linalg.LinAlgError) as exc:
