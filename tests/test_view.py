@@ -327,8 +327,9 @@ def test_a_replayed_log_streams_like_the_live_bus(bus_config, tmp_path) -> None:
             Replayer(s, path, as_fast_as_possible=True).run()
             assert client.until(lambda: len(client.received("/lira/decision")) == 5, 30)
             assert client.until(lambda: len(client.received("/scan")) == 5, 30)
+            last = round(0.2 * 4 * 1e9)  # the server's clock follows the log: its last time comes too
+            assert client.until(lambda: bool(client.times) and max(client.times) == last, 30), client.times
     replayed = client.received("/lira/decision")
     stamps = [round(0.2 * k * 1e9) for k in range(5)]
     assert [f.log_time for f in replayed] == stamps  # the log's sim time
     assert [json.loads(f.payload)["stamp"] for f in replayed] == pytest.approx([0.2 * k for k in range(5)])
-    assert client.times and max(client.times) == stamps[-1]  # the server's clock follows the log
