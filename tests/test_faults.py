@@ -215,7 +215,7 @@ def test_sigkilled_teach_node_stops_the_base_and_a_new_one_resumes_what_was_save
     )
     if rig.lockstep:  # the simulator steps only on the tick's command: the last decision's was the last;
         # the odometry that shows the stop comes once a period, and a slow machine may lag one more
-        # (0.8 s seen once in a loaded suite; 0.6 s alone)
+        # (0.8 s seen once in a loaded suite, against a bound of 0.6 s)
         assert stop.stamp - last.stamp <= cmd_timeout + 0.1 + 2.0 / rig.config["teach"]["rate"] + 1e-6
     else:  # a late command is driven at the next period: count from the kill, one odometry period more
         assert stop.arrived - killed <= cmd_timeout + 0.1 + 1.0 / rig.config["teach"]["rate"]

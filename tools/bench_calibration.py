@@ -333,8 +333,7 @@ def _table(result: dict[str, Any]) -> Table:
     t.add_column("laps")
     t.add_column("wrong against")
     columns = ("ticks", "wrong", "lin/ang/hit", "AUROC", "view ceiling", "conf.|wrong", "unsure|right")
-    columns += ("unsure|no line",)
-    columns += ("taught wrong|wrong",)
+    columns += ("unsure|no line", "taught wrong|wrong")
     for col in (*columns, "s p50 / p95"):
         t.add_column(col, justify="right")
     for name, entry in result["policies"].items():

@@ -223,8 +223,10 @@ def give_doubts(experts: Sequence[GPPolicy], novice: GPPolicy, config: Mapping[s
     """With ``learning.doubt_lengthscale_cap`` above 0, give every policy that has none an empty doubt
     (an expert's on its own latents, the novice's on all the experts')."""
     for expert in experts:
-        expert.doubt = expert.doubt or new_doubt([expert], config)
-    novice.doubt = novice.doubt or new_doubt(experts, config)
+        if expert.doubt is None:
+            expert.doubt = new_doubt([expert], config)
+    if novice.doubt is None:
+        novice.doubt = new_doubt(experts, config)
 
 
 def teach_doubts(
