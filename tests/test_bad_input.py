@@ -41,7 +41,7 @@ def _log(path: Path) -> Path:
     """A real lira-hw log: a few scans and decisions through the recorder's writer."""
     from lira_hw import bus, msgs
     from lira_hw.nodes.recorder import McapFile
-    from tools.bench_record import example_message
+    from tools.bench.record import example_message
 
     f = McapFile(path)
     for i in range(20):
@@ -68,7 +68,7 @@ def _foreign(path: Path, usable: bool = False) -> Path:
             w.add_message(channel, i * 10**8, json.dumps({"battery": 12.0 - i}).encode(), i * 10**8)
         if usable:
             from lira_hw import bus, msgs
-            from tools.bench_record import example_message
+            from tools.bench.record import example_message
 
             scan = w.register_schema(
                 "sensor_msgs/msg/LaserScan", "ros2msg", msgs.msgdef(bus.TOPICS["scan"].msgtype).encode()

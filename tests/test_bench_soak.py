@@ -7,7 +7,8 @@ import argparse
 
 import pytest
 
-from tools.bench_soak import PROCESSES, Sample, Watch, _result
+from tools.bench.soak import PROCESSES, Watch, _result
+from tools.bench.soak_watch import Sample
 
 CHECKED = {"ticks": 1000, "lost_decisions": 0}
 
@@ -45,48 +46,48 @@ def test_a_leak_shows_both_from_the_first_lap_and_after_the_warm_up():
 
 def test_the_hw_soak_passes_on_no_growth_after_warm_up_and_fails_on_a_long_coast():
     from lira_hw import config as config_mod
-    from tools import bench_soak_hw
+    from tools.bench import soak_hw
 
-    watch = bench_soak_hw.Watch(coasts=[0.0, 0.52, 0.1])
+    watch = soak_hw.Watch(coasts=[0.0, 0.52, 0.1])
     for i in range(12):  # a rejoin every 5 minutes of an hour, the recorder warming up in the first 15
         watch.at_s.append(300.0 * i + 30.0)
         rss = {"driver": 100.0, "recorder": 80.0 + 2.0 * min(i, 3)}
-        watch.at_rejoin.append({name: Sample(rss[name], 30, 12) for name in bench_soak_hw.PROCESSES})
+        watch.at_rejoin.append({name: Sample(rss[name], 30, 12) for name in soak_hw.PROCESSES})
     args = argparse.Namespace(minutes=60.0)
     config = config_mod.defaults()
-    result = bench_soak_hw._result(args, config, watch, CHECKED, 3600.0, (1.0, 1.0, 1.0), 50)
+    result = soak_hw._result(args, config, watch, CHECKED, 3600.0, (1.0, 1.0, 1.0), 50)
     assert result["rss_growth_mb"] == 6.0 and result["rss_growth_mb_after_warmup"] == 0.0
     assert result["longest_coast_s"] == 0.52 and result["coast_limit_s"] == 0.6
-    assert bench_soak_hw.ok(result)
+    assert soak_hw.ok(result)
     watch.coasts.append(0.9)  # the base kept going after the teach node left: the watchdog failed
-    assert not bench_soak_hw.ok(bench_soak_hw._result(args, config, watch, CHECKED, 3600.0, (1.0,) * 3, 50))
+    assert not soak_hw.ok(soak_hw._result(args, config, watch, CHECKED, 3600.0, (1.0,) * 3, 50))
 
 
 def test_the_hw_soak_tells_a_sawtooth_from_a_leak_by_its_trend():
     from lira_hw import config as config_mod
-    from tools import bench_soak_hw
+    from tools.bench import soak_hw
 
     def soak(recorder_rss) -> dict:
-        watch = bench_soak_hw.Watch(coasts=[0.1])
+        watch = soak_hw.Watch(coasts=[0.1])
         for i in range(20):  # a rejoin every 3 minutes of an hour
             watch.at_s.append(180.0 * i + 30.0)
             rss = {"driver": 100.0, "recorder": recorder_rss(i)}
-            watch.at_rejoin.append({name: Sample(rss[name], 30, 12) for name in bench_soak_hw.PROCESSES})
+            watch.at_rejoin.append({name: Sample(rss[name], 30, 12) for name in soak_hw.PROCESSES})
         args = argparse.Namespace(minutes=60.0)
-        return bench_soak_hw._result(args, config_mod.defaults(), watch, CHECKED, 3600.0, (1.0,) * 3, 50)
+        return soak_hw._result(args, config_mod.defaults(), watch, CHECKED, 3600.0, (1.0,) * 3, 50)
 
     # each split log file's index filling and freed: 80 -> 89 MB and back, the last sample at a peak
     sawtooth = soak(lambda i: 80.0 + 3.0 * (i % 4))
     assert sawtooth["rss_growth_mb_after_warmup"] > 5 and sawtooth["rss_trend_mb_after_warmup"] <= 1.5
-    assert bench_soak_hw.ok(sawtooth)
+    assert soak_hw.ok(sawtooth)
     leak = soak(lambda i: 80.0 + 3.0 * (i % 4) + 0.6 * i)  # the sawtooth on a rising floor
     assert leak["rss_trend_by_process"]["recorder"] > 5
-    assert not bench_soak_hw.ok(leak)
+    assert not soak_hw.ok(leak)
 
 
 def test_a_soak_too_short_to_measure_growth_after_its_warm_up_is_refused_with_what_to_change():
     from lira_hw.errors import LiraError
-    from tools.bench_soak import after_warmup
+    from tools.bench.soak_watch import after_warmup
 
     assert after_warmup([60.0 * i for i in range(1, 21)], 20.0, "laps", "shorten --length") == 4
     with pytest.raises(

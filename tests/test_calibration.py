@@ -17,7 +17,7 @@ from lira_hw.learning.gp import Hyperparameters, OnlineGP
 from lira_hw.learning.policy import GPPolicy, action_scale
 from sim.physics import SimWorld
 from sim.world import make_world
-from tools.calibration import (
+from tools.calibration.judge import (
     PUSH,
     Pushes,
     TickSample,

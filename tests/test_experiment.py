@@ -13,8 +13,9 @@ import shutil
 
 from lira_hw import cli
 from lira_hw import config as config_mod
-from tools import experiment, experiment_runs, reports
-from tools.laps import Lap, TickRecord
+from tools.experiment import command, reports
+from tools.experiment import runs as experiment_runs
+from tools.teaching.laps import Lap, TickRecord
 
 
 def _argv(bus_config, out, *extra: str) -> list[str]:
@@ -54,7 +55,7 @@ def test_experiment_writes_the_tables_and_resumes_without_recomputing(bus_config
         assert r["labels_human"] + r["labels_expert"] == sum(r["labels_by_source"].values())
         assert r["teaching_laps"] >= 1
         assert r["final_lap"]["ticks"] and not r["final_lap"]["teaching"]
-        assert [h["seed"] for h in r["heldout"]] == [experiment.HELDOUT_BASE]
+        assert [h["seed"] for h in r["heldout"]] == [command.HELDOUT_BASE]
         assert (out / "runs" / r["key"] / f"{r['strategy']}-seed0" / "policies" / "manifest.json").exists()
     # No Expert learns from the human alone; LIRA takes labels from the experts too.
     assert runs["no-expert-seed0"]["labels_human"] > 0
@@ -170,7 +171,7 @@ def test_findings_compare_lira_with_the_baselines_on_the_same_seeds():
         run("lira", 0, 120, 0.15, expert=40),
         run("lira", 1, 140, 0.22, expert=60),
     ]
-    lines = reports.findings(reports.by_strategy(runs, experiment.STRATEGIES))
+    lines = reports.findings(reports.by_strategy(runs, command.STRATEGIES))
     assert (
         "fewer human labels than No Expert? **yes**: mean 130 vs 200 (ratio 0.65); lower on 1 of 2"
         in lines[0]
@@ -186,7 +187,7 @@ def test_findings_compare_lira_with_the_baselines_on_the_same_seeds():
 
 
 def test_kept_experts_copied_elsewhere_keep_their_runs_and_other_experts_do_not(tmp_path):
-    from tools.experiment import _experts_key
+    from tools.experiment.command import _experts_key
 
     kept = tmp_path / "experts"
     kept.mkdir()

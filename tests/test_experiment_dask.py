@@ -15,7 +15,7 @@ from distributed import LocalCluster
 
 from lira_hw import cli
 from lira_hw import config as config_mod
-from tools import experiment_runs
+from tools.experiment import runs as experiment_runs
 
 SETTINGS = ["sim.length=10", "sim.obstacles=1"]
 

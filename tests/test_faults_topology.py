@@ -27,7 +27,7 @@ from test_keyed_bus import keyed, run
 
 from lira_hw import bus
 from lira_hw import config as config_mod
-from tools.foxglove_client import FoxgloveClient
+from tools.bench.foxglove_client import FoxgloveClient
 
 NO_PAD = ["--set", "gamepad.enabled=false"]
 

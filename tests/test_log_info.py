@@ -12,8 +12,8 @@ from test_record import publish, wait_written
 from lira_hw import bus, cli, msgs
 from lira_hw.logs import Log, LogNotFound
 from lira_hw.nodes.recorder import McapFile, Recorder
-from tools.bench_record import example_message
-from tools.log_info import describe
+from tools.bench.record import example_message
+from tools.logs.info import describe
 
 
 def test_info_counts_topics_rates_and_labels(bus_config, tmp_path, capsys):

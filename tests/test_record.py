@@ -18,7 +18,7 @@ from rosbags.highlevel import AnyReader
 from lira_hw import bus, cli, msgs
 from lira_hw.logs import Log
 from lira_hw.nodes.recorder import Recorder
-from tools.bench_record import example_message
+from tools.bench.record import example_message
 
 
 def publish(session: bus.Session, topics: list[str], n: int, t0: float = 1000.0) -> dict[str, list[bytes]]:

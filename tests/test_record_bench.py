@@ -9,7 +9,7 @@ from lira_hw import cli
 
 def test_bench_record_reports_drops_rate_and_cpu(capsys, monkeypatch):
     argv = ["bench", "record", "--duration", "1", "--compression", "lz4", "--json"]
-    monkeypatch.setattr("sys.argv", ["lira-hw", *argv])  # tools.bench picks the benchmark from sys.argv
+    monkeypatch.setattr("sys.argv", ["lira-hw", *argv])  # the bench command reads sys.argv
     assert cli.main(argv) == 0
     report = json.loads(capsys.readouterr().out)
     sent, recorded = report["sent_by_topic_lz4"], report["recorded_by_topic_lz4"]

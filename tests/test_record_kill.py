@@ -15,7 +15,7 @@ from rosbags.highlevel.anyreader import AnyReaderError
 
 from lira_hw import bus, cli, msgs
 from lira_hw.logs import Log
-from tools.bench_record import example_message
+from tools.bench.record import example_message
 
 CHUNK_TIME = 0.2
 

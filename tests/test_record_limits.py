@@ -18,7 +18,7 @@ from mcap_ros2.reader import read_ros2_messages
 from lira_hw import bus, cli, msgs
 from lira_hw.errors import DiskFull
 from lira_hw.nodes.recorder import Recorder
-from tools.bench_record import example_message
+from tools.bench.record import example_message
 
 ROOT = Path(__file__).resolve().parents[1]
 LIMITED_RECORD = """

@@ -17,7 +17,7 @@ from lira_hw.learning.policy_set import load_policy_set
 from lira_hw.learning.strategy import HumanInput, make_strategy
 from lira_hw.logs import LogNotFound
 from lira_hw.nodes.recorder import McapFile
-from tools.relearn import RelearnError, build_datasets, relearn, relearn_with_report
+from tools.logs.relearn import RelearnError, build_datasets, relearn, relearn_with_report
 
 CONFIG = config_mod.defaults()
 PERIOD = 0.2  # 5 Hz ticks
@@ -374,7 +374,7 @@ def test_a_bad_log_never_replaces_a_good_policy_set(run, tmp_path):
 def test_a_recorded_lockstep_lap_over_the_bus_relearns_to_the_novice_it_taught(run, bus_config, tmp_path):
     """The real thing: sim node, teach node and recorder on a zenoh session; the log's labels replayed
     with the run's experts give the run's novice exactly (the pairing is the teach node's)."""
-    from tools.laps import run_lap
+    from tools.teaching.laps import run_lap
 
     tmp, first, _ = run
     strategy = make_strategy("lira", first.experts, load_policy_set(tmp / "first").novice, bus_config)

@@ -12,10 +12,11 @@ import pytest
 
 from lira_hw import config as config_mod
 from lira_hw.errors import ConfigError
-from tools import experiment, experiment_runs, reports
-from tools.effort import effort_curve
-from tools.laps import Lap, TickRecord
-from tools.sensitivity import write_sensitivity
+from tools.experiment import command, reports
+from tools.experiment import runs as experiment_runs
+from tools.experiment.effort import effort_curve
+from tools.experiment.sensitivity import write_sensitivity
+from tools.teaching.laps import Lap, TickRecord
 
 
 def _lap(sources: list[str], teaching: bool = True, length: float = 24.0) -> Lap:
@@ -131,13 +132,13 @@ def test_sensitivity_orders_the_strategies_per_user_and_says_whether_the_order_h
 
 def test_each_user_is_named_by_its_settings_and_a_sweep_of_another_key_is_refused():
     base = config_mod.defaults()
-    found = experiment.users(base, ["teacher.course_limit=0.3", "teacher.reaction=0.8"])
+    found = command.users(base, ["teacher.course_limit=0.3", "teacher.reaction=0.8"])
     assert list(found) == ["default user", "teacher.course_limit=0.3", "teacher.reaction=0.8"]
     assert found["teacher.reaction=0.8"]["teacher"]["reaction"] == 0.8
     with pytest.raises(ConfigError, match="--sweep"):
-        experiment.users(base, ["sim.length=10"])
+        command.users(base, ["sim.length=10"])
     with pytest.raises(ConfigError, match=r"teacher\.reaction"):
-        experiment.users(base, ["teacher.reaction=-1"])
+        command.users(base, ["teacher.reaction=-1"])
     # the experts do not depend on the user, so every user is taught with the same experts
     assert experiment_runs.experts_key(base) == experiment_runs.experts_key(found["teacher.reaction=0.8"])
     assert experiment_runs.experts_key(base) != experiment_runs.experts_key(
@@ -185,7 +186,7 @@ def test_the_report_says_whether_the_user_got_stuck():
 
 def test_where_the_novice_was_unsure_is_kept_with_a_run_and_old_runs_still_load(tmp_path):
     from lira_hw import msgs
-    from tools import laps
+    from tools.teaching import laps
 
     unsure = msgs.decision_msg(1.0, policy_names=["novice", "lidar"], policy_variance=[0.35, 0.01], theta=0.2)
     sure = msgs.decision_msg(1.2, policy_names=["novice", "lidar"], policy_variance=[0.05, 0.5], theta=0.2)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from tools import bench_sim
+from tools.bench import sim as bench_sim
 
 
 def test_bench_sim_prints_one_json_object_with_both_realtime_factors(bus_config, tmp_path, capsys):

@@ -8,7 +8,7 @@ import pytest
 
 from lira_hw.cli import main
 from lira_hw.logs import Log
-from tools.laps import Lap, TickRecord
+from tools.teaching.laps import Lap, TickRecord
 
 
 def test_the_simulated_session_writes_its_summary_plot_logs_and_policies(tmp_path, bus_config, policy_dir):

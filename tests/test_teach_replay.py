@@ -15,7 +15,7 @@ from lira_hw.learning.strategy import make_strategy
 from lira_hw.logs import Log
 from lira_hw.nodes.replayer import Replayer
 from lira_hw.nodes.teach import TeachNode
-from tools.laps import run_lap
+from tools.teaching.laps import run_lap
 
 TICKS = 60
 

@@ -24,8 +24,8 @@ from lira_hw.geometry import yaw_of_quaternion
 from lira_hw.interfaces import Odometry
 from lira_hw.logs import ros_topic
 from lira_hw.nodes.view import View, import_foxglove
-from tools.bench_record import example_message
-from tools.foxglove_client import SUBPROTOCOLS, FoxgloveClient
+from tools.bench.foxglove_client import SUBPROTOCOLS, FoxgloveClient
+from tools.bench.record import example_message
 
 DERIVED = {
     "/path": "nav_msgs/msg/Path",

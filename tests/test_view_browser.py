@@ -139,7 +139,7 @@ def sim_log(tmp_path_factory, policy_dir) -> tuple[Any, Path]:
     from lira_hw import config as config_mod
     from lira_hw.learning.policy_set import load_policy_set
     from lira_hw.learning.strategy import make_strategy
-    from tools.laps import run_lap
+    from tools.teaching.laps import run_lap
 
     sets = [f"bus.port={free_port()}", "robot.name=studiosim", "sim.length=12", "sim.obstacles=2"]
     config = config_mod.load(None, sets)  # obstacles close by, for the scan to hit

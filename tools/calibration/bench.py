@@ -13,7 +13,7 @@
 3. Per policy: AUROC of s as a predictor of "wrong", the share of wrong ticks it was confident at,
    of right ticks it was unsure at (for the camera expert also of no-line ticks it was unsure at); for
    the novice also the share of the user's unasked interventions while teaching that came while it was
-   confident; and the view ceiling (``tools.calibration.view_ceiling``): how well a function of the
+   confident; and the view ceiling (``tools.calibration.judge.view_ceiling``): how well a function of the
    policy's view fitted to its mistakes on the other layouts tells them on each, the most any
    confidence of the view could show. A table, a reliability plot (PNG) and, with ``--json``, one JSON
    object. With doubts (``learning.doubt_lengthscale_cap``) every policy is judged with the doubt it
@@ -94,7 +94,7 @@ def prepared_policies(
     """(experts, novice, teaching summary or None, seconds per stage): the set of ``--policies``; else
     the experts of ``--experts`` or trained now, and a novice taught now."""
     from lira_hw.learning.policy_set import load_policy_set, save_policy_set
-    from tools.sim_teaching import TeachingRecord, load_or_train_experts, teach
+    from tools.teaching.session import TeachingRecord, load_or_train_experts, teach
 
     if args.policies and args.experts:
         raise LiraError("--policies measures a set as it is, --experts teaches a new novice: give one")
@@ -150,7 +150,7 @@ def judged(
     pushes); the ticks by (label, world, seed, pushed). An expert in its own world is also judged
     against its demonstrator."""
     from sim.world import world_from_config
-    from tools.calibration import Pushes, judge_lap
+    from tools.calibration.judge import Pushes, judge_lap
 
     laps: dict[tuple[str, str, int, bool], list[Any]] = {}
     columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
@@ -176,7 +176,7 @@ def judged(
 
 def run(args: argparse.Namespace, config: Config) -> int:
     """Measure and report; 0 once measured, whatever the figures say."""
-    from tools.calibration import (
+    from tools.calibration.judge import (
         PUSH,
         figures,
         judged_by_demonstrator,
@@ -185,7 +185,7 @@ def run(args: argparse.Namespace, config: Config) -> int:
         view_ceiling,
         write_ticks,
     )
-    from tools.plots import plot_reliability
+    from tools.calibration.plot import plot_reliability
 
     to_stdout = args.json == "-"
     console = Console(stderr=to_stdout)

@@ -23,7 +23,6 @@ import contextlib
 import json
 import os
 import signal
-import statistics
 import subprocess
 import sys
 import tempfile
@@ -37,10 +36,18 @@ from lira_hw import bus, heap, msgs
 from lira_hw.config import Config
 from lira_hw.errors import LiraError
 from lira_hw.logs import Log
+from tools.bench.soak_watch import (
+    Sample,
+    after_warmup,
+    growth_figures,
+    kill_all,
+    machine_figures,
+    sample,
+    stop_process,
+)
 
 PROCESSES = ("driver", "teach", "recorder")
 PAUSE = 11.0  # [s] between laps: the transient zenoh threads of the last session's end are gone
-WARMUP = 0.25  # of the run: growth counts from the first lap's end after it
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -63,9 +70,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default="sim",
         help="sim: the simulator's laps; hw: the hardware driver node on the wire-level emulators",
     )
-    from tools import bench_soak_hw
+    from tools.bench import soak_hw
 
-    bench_soak_hw.add_arguments(parser)
+    soak_hw.add_arguments(parser)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -80,7 +87,7 @@ def drive_laps(config: Config, stop: threading.Event, pause: float = PAUSE) -> N
     sample is taken) or stdin closes, so every sample is taken at the same quiet point of the cycle.
     """
     from sim.node import SimNode
-    from tools.laps import tick_limit
+    from tools.teaching.laps import tick_limit
 
     node, lap = SimNode(config, gamepad="teacher", stop=stop), 0
     while True:
@@ -117,15 +124,6 @@ def _driver_main() -> None:
 
 
 @dataclass
-class Sample:
-    """One process at one moment."""
-
-    rss_mb: float
-    fds: int
-    threads: int
-
-
-@dataclass
 class Watch:
     """Samples of the three processes at every lap's end, and the laps the driver reported."""
 
@@ -146,10 +144,10 @@ def run(args: argparse.Namespace, config: Config) -> int:
             Path(args.policies) if args.policies else _synthetic_policies(Path(tmp) / "experts", console)
         )
         if args.backend == "hw":
-            from tools import bench_soak_hw
+            from tools.bench import soak_hw
 
-            result = bench_soak_hw.soak(config, args, policies, out, console)
-            ok = bench_soak_hw.ok(result)
+            result = soak_hw.soak(config, args, policies, out, console)
+            ok = soak_hw.ok(result)
         else:
             result = soak(config, args, policies, out, console)
             ok = (
@@ -170,7 +168,7 @@ def soak(config: Config, args: argparse.Namespace, policies: Path, out: Path, co
     import psutil
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-    from tools.bench_record import _free_port
+    from tools.bench.record import _free_port
 
     port, robot = _free_port(), f"soak{os.getpid()}"
     own = {
@@ -179,7 +177,7 @@ def soak(config: Config, args: argparse.Namespace, policies: Path, out: Path, co
         "sim.world": args.world,
         "sim.length": args.length,
         "learning.max_points": args.novice_points,
-        "teach.clock": "sim",  # as in tools.laps: between laps the teach node waits for the next clock
+        "teach.clock": "sim",  # as in a lap: between laps the teach node waits for the next clock
     }
     common = [*(["--config", args.config] if args.config else [])]
     for item in [*args.set, *(f"{k}={v}" for k, v in own.items())]:
@@ -191,7 +189,7 @@ def soak(config: Config, args: argparse.Namespace, policies: Path, out: Path, co
     load_start = os.getloadavg()
     psutil.cpu_percent()  # starts the machine-wide CPU measurement
     with bus.open_session(config.with_overrides(own)) as hub, contextlib.ExitStack() as cleanup:
-        cleanup.callback(_kill_all, procs)
+        cleanup.callback(kill_all, procs)
         decisions = hub.latest("decision")
         procs["recorder"] = _spawn(["lira_hw.cli", "record", "-o", str(log_path)], common, out)
         procs["teach"] = _spawn(
@@ -199,7 +197,7 @@ def soak(config: Config, args: argparse.Namespace, policies: Path, out: Path, co
         )
         _await_presence(hub, {"recorder": procs["recorder"], "teach": procs["teach"]})
         procs["driver"] = _spawn(
-            ["tools.bench_soak"], common, out, stdout=subprocess.PIPE, stdin=subprocess.PIPE
+            ["tools.bench.soak"], common, out, stdout=subprocess.PIPE, stdin=subprocess.PIPE
         )
         handles = {name: psutil.Process(p.pid) for name, p in procs.items()}
 
@@ -217,7 +215,7 @@ def soak(config: Config, args: argparse.Namespace, policies: Path, out: Path, co
                 lap["novice_points"] = novice_size()
                 lap["at_s"] = time.monotonic() - started
                 watch.laps.append(lap)
-                watch.at_lap_end.append({name: _sample(h) for name, h in handles.items()})
+                watch.at_lap_end.append({name: sample(h) for name, h in handles.items()})
                 with contextlib.suppress(OSError):  # the driver stopped meanwhile
                     driver.stdin.write("sampled\n")
                     driver.stdin.flush()
@@ -232,7 +230,7 @@ def soak(config: Config, args: argparse.Namespace, policies: Path, out: Path, co
                 for name, h in handles.items():
                     if procs[name].poll() is not None:
                         raise LiraError(f"the {name} process exited early; see {out}/soak-{name}.log")
-                    rss = _sample(h).rss_mb
+                    rss = sample(h).rss_mb
                     watch.peak_rss_mb[name] = max(watch.peak_rss_mb.get(name, 0.0), rss)
                 last = watch.at_lap_end[-1] if watch.at_lap_end else None
                 memory = ", ".join(f"{n} {s.rss_mb:.0f} MB" for n, s in last.items()) if last else "-"
@@ -246,7 +244,7 @@ def soak(config: Config, args: argparse.Namespace, policies: Path, out: Path, co
             if name == "driver":
                 with contextlib.suppress(OSError):
                     procs[name].stdin.close()  # type: ignore[union-attr]
-            _stop(procs[name])
+            stop_process(procs[name])
             if name == "driver":
                 reader.join(10)
                 time.sleep(1.0)
@@ -315,60 +313,6 @@ def _result(
     }
 
 
-def after_warmup(at_s: list[float], minutes: float, what: str, advice: str) -> int:
-    """The first sample at or after the warm-up (``WARMUP`` of the run), refused with ``advice`` when
-    fewer than two samples follow it: growth needs two points to be measured between."""
-    warmup = WARMUP * minutes * 60.0
-    warm = next((i for i, at in enumerate(at_s) if at >= warmup), len(at_s))
-    if len(at_s) - warm < 2:
-        raise LiraError(
-            f"only {len(at_s)} {what} in {minutes} min, {len(at_s) - warm} after the warm-up "
-            f"({warmup:.0f} s): run longer or {advice}"
-        )
-    return warm
-
-
-def growth_figures(samples: list[dict[str, Sample]], warm: int, names: tuple[str, ...]) -> dict[str, Any]:
-    """Each process's growth from the first sample and from sample ``warm`` (after the warm-up) to the
-    last; the largest of each figure over the processes."""
-    last = samples[-1]
-    growth = {name: _growth(samples[0][name], last[name]) for name in names}
-    warmed = {name: _growth(samples[warm][name], last[name]) for name in names}
-    trends = {name: _trend([s[name].rss_mb for s in samples[warm:]]) for name in names}
-    return {
-        "rss_growth_mb": round(max(g["rss_mb"] for g in growth.values()), 2),
-        "fd_growth": max(g["fds"] for g in growth.values()),
-        "thread_growth": max(g["threads"] for g in growth.values()),
-        "rss_growth_mb_after_warmup": round(max(g["rss_mb"] for g in warmed.values()), 2),
-        "fd_growth_after_warmup": max(g["fds"] for g in warmed.values()),
-        "thread_growth_after_warmup": max(g["threads"] for g in warmed.values()),
-        "growth_by_process": growth,
-        "growth_by_process_after_warmup": warmed,
-        "rss_trend_mb_after_warmup": round(max(trends.values()), 2),
-        "rss_trend_by_process": {name: round(v, 2) for name, v in trends.items()},
-    }
-
-
-def _trend(rss_mb: list[float]) -> float:
-    """The rise of the least-squares line through ``rss_mb`` from its first sample to its last: a leak
-    rises, a sawtooth (a buffer that fills and is freed, as each split log file's MCAP index) moves the
-    last sample but not the line."""
-    if len(rss_mb) < 2:
-        return 0.0
-    return statistics.linear_regression(range(len(rss_mb)), rss_mb).slope * (len(rss_mb) - 1)
-
-
-def machine_figures(wall: float, load_start: tuple[float, ...], cpu_percent: float) -> dict[str, Any]:
-    """The run's wall time and how busy the machine was."""
-    return {
-        "wall_s": round(wall, 1),
-        "load_average_start": [round(v, 2) for v in load_start],
-        "load_average_end": [round(v, 2) for v in os.getloadavg()],
-        "machine_cpu_percent": cpu_percent,
-        "cpus": os.cpu_count(),
-    }
-
-
 def _series(watch: Watch, what: str, points: int = 12) -> dict[str, list[float]]:
     """``what`` of each process at (up to ``points``) evenly spaced lap ends: the trend, not just the ends."""
     n = len(watch.at_lap_end)
@@ -376,23 +320,10 @@ def _series(watch: Watch, what: str, points: int = 12) -> dict[str, list[float]]
     return {name: [round(getattr(watch.at_lap_end[i][name], what), 1) for i in laps] for name in PROCESSES}
 
 
-def _growth(first: Sample, last: Sample) -> dict[str, Any]:
-    return {
-        "rss_mb": round(last.rss_mb - first.rss_mb, 2),
-        "fds": last.fds - first.fds,
-        "threads": last.threads - first.threads,
-    }
-
-
-def _sample(process: Any) -> Sample:
-    with process.oneshot():
-        return Sample(process.memory_info().rss / 1e6, process.num_fds(), process.num_threads())
-
-
 def _spawn(
     module_args: list[str], common: list[str], out: Path, stdout: int | None = None, stdin: int | None = None
 ) -> subprocess.Popen[str]:
-    name = "driver" if module_args[0] == "tools.bench_soak" else module_args[1]
+    name = "driver" if module_args[0] == "tools.bench.soak" else module_args[1]
     errors = (out / f"soak-{name}.log").open("w")
     try:
         return subprocess.Popen(
@@ -418,22 +349,6 @@ def _await_presence(
         if time.monotonic() > deadline:
             raise LiraError(f"{', '.join(procs)} did not come up within {timeout:.0f} s")
         time.sleep(0.2)
-
-
-def _stop(proc: subprocess.Popen[str], timeout: float = 60.0) -> None:
-    proc.send_signal(signal.SIGTERM)
-    try:
-        proc.wait(timeout)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.wait()
-
-
-def _kill_all(procs: dict[str, subprocess.Popen[str]]) -> None:
-    for proc in procs.values():
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
 
 
 def _table(result: dict[str, Any], console: Any) -> None:

@@ -288,16 +288,16 @@ def judge_lap(
 
     The user takes the gamepad for safety or a stall as while teaching (it is never asked); while it
     holds blue its command is executed. The lap ends at the end of the course or after as many ticks
-    as a lap may take (``tools.laps.tick_limit``). With ``demonstrator`` (a sensor of
-    ``tools.expert_training.DEMONSTRATORS``) each tick is also judged against what that expert's
+    as a lap may take (``tools.teaching.laps.tick_limit``). With ``demonstrator`` (a sensor of
+    ``tools.teaching.experts.DEMONSTRATORS``) each tick is also judged against what that expert's
     demonstrator would do: the LiDAR expert learnt from a reactive avoider, not from the user. With
     ``pushes`` the user pushes the robot off its path now and then (``Pushes``); its safety takeover
     comes first.
     """
     from sim.gamepad import TeacherGamepad
     from sim.physics import SimWorld
-    from tools.expert_training import DEMONSTRATORS, views
-    from tools.laps import tick_limit
+    from tools.teaching.experts import DEMONSTRATORS, views
+    from tools.teaching.laps import tick_limit
 
     learning, teacher, base = config["learning"], config["teacher"], config["base"]
     agree_tol = float(learning["agree_tol"])

@@ -1,6 +1,6 @@
 """The experiment's runs: one (strategy, seed) run as a ``Job``, taught and driven in a worker process
 (or on a Dask worker), kept as JSON under the digest of the settings that shape it and resumed from
-there. ``tools.experiment`` schedules them; ``tools.reports`` writes what they found.
+there. ``tools.experiment.command`` schedules them; ``tools.experiment.reports`` writes what they found.
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ from rich.console import Console
 from lira_hw.config import Config
 from lira_hw.errors import ExperimentError, LiraError
 from sim.gamepad import UserParams
-from tools.reports import lap_to_json
+from tools.experiment.reports import lap_to_json
 
 # The scripted user's own keys (``[teacher]`` as ``sim.gamepad.UserParams`` reads it): what --sweep
 # varies; the experts' training never reads them, so every user is taught with the same experts.
@@ -106,7 +106,7 @@ def _run_job(job: Job) -> dict[str, Any]:
     """
     from lira_hw.learning.policy_set import load_policy_set
     from lira_hw.learning.strategy import NoviceAlone
-    from tools.laps import run_lap
+    from tools.teaching.laps import run_lap
 
     config = _private_bus(Config(job.sections)).with_overrides({"sim.seed": job.seed})
     run_dir = job.run_dir
@@ -138,8 +138,8 @@ def _run_job(job: Job) -> dict[str, Any]:
 def _teach_run(job: Job, config: Config, run_dir: Path, log: Any) -> dict[str, Any]:
     """The teaching part of a run: taught until the novice drives alone; kept, with the novice."""
     from lira_hw.learning.policy_set import load_policy_set, save_policy_set
-    from tools.effort import effort_curve
-    from tools.sim_teaching import TeachingRecord, teach
+    from tools.experiment.effort import effort_curve
+    from tools.teaching.session import TeachingRecord, teach
 
     started = time.monotonic()
     experts = load_policy_set(Path(job.out) / job.experts, config).experts

@@ -64,7 +64,7 @@ def _view_host(config_file: str | None, sets: list[str], port: int, conn: Any) -
 def _viewer(url: str, conn: Any) -> None:
     """A Foxglove client in its own process: on "read" or "stall" it connects, subscribes to every
     channel and reads all of it (or nothing at all) until "done"; then it says how many frames came."""
-    from tools.foxglove_client import FoxgloveClient
+    from tools.bench.foxglove_client import FoxgloveClient
 
     while (command := conn.recv()) != "quit":
         with FoxgloveClient(url) as client:

@@ -161,7 +161,7 @@ def load_or_train_experts(
     Demonstrations of a new training go to MCAP logs in ``log_dir`` (for ``lira-hw relearn``).
     """
     from lira_hw.learning.policy_set import load_policy_set
-    from tools.expert_training import train_and_store
+    from tools.teaching.experts import train_and_store
 
     if not retrain and (policies / "manifest.json").exists():
         try:
@@ -189,7 +189,7 @@ def teach(
     """Teaching laps, each followed by the novice alone, until it drives the course; (laps, strategy)."""
     from lira_hw.learning.policy import make_novice
     from lira_hw.learning.strategy import NoviceAlone, make_strategy
-    from tools.laps import run_lap
+    from tools.teaching.laps import run_lap
 
     strategy = make_strategy(strategy_name, experts, make_novice(experts, config), config)
     done: list[Any] = []
@@ -224,9 +224,9 @@ def teach(
 def run(args: argparse.Namespace, config: Config) -> int:
     """The whole session; 0 once it ran (whether the novice made it is in the summary and ``--json``)."""
     from lira_hw.learning.policy_set import save_policy_set
-    from tools.expert_training import experts_dir, table
-    from tools.laps import OFF_COURSE
     from tools.plots import plot_laps, plot_offsets
+    from tools.teaching.experts import experts_dir, table
+    from tools.teaching.laps import OFF_COURSE
 
     console = Console()
     started = time.monotonic()

@@ -14,8 +14,8 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from tools.effort import spread
-from tools.reports import PAPER_NAMES, by_strategy, markdown_table, report_files
+from tools.experiment.effort import spread
+from tools.experiment.reports import PAPER_NAMES, by_strategy, markdown_table, report_files
 
 SENS_HEADER = (
     "User",

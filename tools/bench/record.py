@@ -249,7 +249,7 @@ def _one_run(compression: str, duration: float, scale: float, tmp: Path) -> dict
         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
     publisher = subprocess.Popen(
-        [sys.executable, "-m", "tools.bench_record", "--port", str(port), "--robot", robot,
+        [sys.executable, "-m", "tools.bench.record", "--port", str(port), "--robot", robot,
          "--duration", str(duration), "--scale", str(scale)],
         stdout=subprocess.PIPE, text=True,
     )  # fmt: skip

@@ -1,8 +1,8 @@
 """``lira-hw bench drivers``: the driver node's CPU per device and memory; RPLiDAR decode beside PyPI's;
-the base's command latency, cmd_vel on the bus to the wheel frame on the wire (``tools.base_latency``).
+the base's command latency, cmd_vel on the bus to the wheel frame on the wire (``tools.bench.base_latency``).
 
 0. The driver node (``lira-hw up --backend hw``) as its own process, under each device's load alone
-   and all four together (``tools.node_load``: camera 640x480 MJPEG at 30 Hz from a generated video,
+   and all four together (``tools.bench.node_load``: camera 640x480 MJPEG at 30 Hz from a generated video,
    RPLiDAR at 10 Hz and the base at 20 Hz over ptys with the emulators, pygame's gamepad), and the
    teach node at 5 Hz with a 2000-point novice beside it. ``--baseline DIR`` measures the driver node
    of another checkout (say a worktree of an older commit) the same way in the same run.
@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 
 from lira_hw.config import Config
-from tools.base_latency import measure
+from tools.bench.base_latency import measure
 
 SPR = 360  # samples per revolution
 
@@ -171,7 +171,7 @@ def pty_pypi(blob: bytes, seconds: float) -> dict[str, float]:
 
 def node_runs(config: Config, seconds: float, baseline: Path | None, points: int, progress: Any) -> dict:
     """% of a core and resident MB of the driver node per device and with all four, and of the teach node."""
-    from tools.node_load import DEVICE_TOPICS, Rig
+    from tools.bench.node_load import DEVICE_TOPICS, Rig
 
     sources = {"ours": None, **({"baseline": baseline.resolve()} if baseline else {})}
     runs = [(who, kinds) for who in sources for kinds in [*((d,) for d in DEVICES), DEVICES]]
@@ -228,7 +228,7 @@ def _policy_set(config: Config, path: Path, points: int) -> Path:
 def _node_table(result: dict[str, Any], baseline: bool) -> Any:
     from rich.table import Table
 
-    from tools.node_load import DEVICE_TOPICS
+    from tools.bench.node_load import DEVICE_TOPICS
 
     table = Table(
         title=f"driver node: % of one core over {result['node_seconds']:g} s, resident MB, the device's "

@@ -33,14 +33,14 @@ from lira_hw import config as config_mod
 from lira_hw.config import Config
 from lira_hw.errors import LiraError
 from lira_hw.logs import Log
-from tools.bench_soak import (
+from tools.bench.soak_watch import (
     Sample,
-    _kill_all,
-    _sample,
-    _stop,
     after_warmup,
     growth_figures,
+    kill_all,
     machine_figures,
+    sample,
+    stop_process,
 )
 
 PROCESSES = ("driver", "recorder")  # the long-lived ones; the teach node is restarted on purpose
@@ -139,7 +139,7 @@ def soak(config: Config, args: argparse.Namespace, policies: Path, out: Path, co
             "gamepad.enabled": "false",
         }
         robot_args = robot + [a for k, v in devices.items() for a in ("--set", f"{k}={v}")]
-        stack.callback(_kill_all, procs)
+        stack.callback(kill_all, procs)
         procs["driver"] = _spawn("driver", ["up", "--backend", "hw"], robot_args, out)
         record = ["record", "-o", str(log_path), "--split-size", str(SPLIT_MB)]
         procs["recorder"] = _spawn("recorder", record, robot[:4], out)
@@ -159,7 +159,7 @@ def soak(config: Config, args: argparse.Namespace, policies: Path, out: Path, co
             watch.rejoin_s.append(round(time.monotonic() - joined, 2))
             stop.wait(QUIET)
             watch.at_s.append(time.monotonic() - started)
-            watch.at_rejoin.append({name: _sample(h) for name, h in handles.items()})
+            watch.at_rejoin.append({name: sample(h) for name, h in handles.items()})
             until = joined + args.leave_every
             while (now := time.monotonic()) < until and now - started < seconds:
                 if now - started >= next_reset:
@@ -167,7 +167,7 @@ def soak(config: Config, args: argparse.Namespace, policies: Path, out: Path, co
                     next_reset += args.reset_every
                 _check_alive(procs, out)
                 for name, h in handles.items():
-                    rss = _sample(h).rss_mb
+                    rss = sample(h).rss_mb
                     watch.peak_rss_mb[name] = max(watch.peak_rss_mb.get(name, 0.0), rss)
                 console.print(
                     f"soak hw: {now - started:5.0f} s, leave {leave}, {len(watch.decisions)} decisions, "
@@ -178,11 +178,11 @@ def soak(config: Config, args: argparse.Namespace, policies: Path, out: Path, co
             if time.monotonic() - started >= seconds:
                 break
             _leave(procs.pop("teach"), leave, watch, room)
-        _stop(procs.pop("teach"))
+        stop_process(procs.pop("teach"))
         stop.set()
         moving.join(2)
         for name in PROCESSES:
-            _stop(procs[name])
+            stop_process(procs[name])
     wall = time.monotonic() - started
     logs = sorted(out.glob(f"{log_path.stem}_*.mcap"), key=lambda p: int(p.stem.rsplit("_", 1)[1]))
     return _result(args, config, watch, _check_log(logs, watch), wall, load_start, psutil.cpu_percent())
@@ -225,7 +225,7 @@ def _leave(proc: subprocess.Popen[str], leave: int, watch: Watch, room: Any) -> 
         proc.kill()
         proc.wait()
     else:
-        _stop(proc)
+        stop_process(proc)
     deadline = left + 10.0
     while any(room.velocity()) and time.monotonic() < deadline:
         time.sleep(MOTION_POLL)

@@ -8,7 +8,7 @@ Sect. IV-A and IV-B, Tables I and II, Fig. 6, and how much their findings depend
    the empty corridor), and kept in ``OUT/experts`` (``OUT/experts-corridor``); their labels are Table I.
 2. For each strategy (no-expert, averaging, lira) and course seed, a new novice is taught in the world
    by the scripted teacher until it drives the course alone without a collision
-   (``tools.sim_teaching.teach``); labels by source are Fig. 6, the RMS distance to the centre line of its
+   (``tools.teaching.session.teach``); labels by source are Fig. 6, the RMS distance to the centre line of its
    final lap alone is Table II.
 3. Each learned novice then drives course layouts it was never taught on (held-out seeds).
 4. With ``--sweep teacher.KEY=VALUE`` (repeatable), the same runs again for each other scripted user,
@@ -17,8 +17,8 @@ Sect. IV-A and IV-B, Tables I and II, Fig. 6, and how much their findings depend
 Every finished (strategy, seed) run is kept as JSON in ``OUT/runs/KEY``, KEY a digest of the settings
 that shape it (the user among them), so an interrupted experiment resumes where it stopped and one
 user's runs are never taken for another's; runs are spread over worker processes, each with its own
-bus port, or over a Dask cluster. A run is ``tools.experiment_runs``; the report is written by
-``tools.reports``.
+bus port, or over a Dask cluster. A run is ``tools.experiment.runs``; the report is written by
+``tools.experiment.reports``.
 """
 
 from __future__ import annotations
@@ -43,7 +43,8 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from lira_hw.config import Config, choices, defaults, parse_override
 from lira_hw.errors import ConfigError, LiraError
 from sim.world import SENSOR_WORLDS, SENSORS
-from tools.experiment_runs import (
+from tools.experiment.reports import by_strategy, print_tables, write_results
+from tools.experiment.runs import (
     USER_KEYS,
     Job,
     experts_key,
@@ -53,7 +54,6 @@ from tools.experiment_runs import (
     settings_key,
     write_json,
 )
-from tools.reports import by_strategy, print_tables, write_results
 
 # The strategies in the order the reports show them: the baselines, then LIRA.
 STRATEGIES = tuple(sorted(choices("teach.strategy"), key=lambda s: s == "lira"))
@@ -137,7 +137,7 @@ def user_name(config: Config) -> str:
 
 def _train_expert_job(sensor: str, sections: dict[str, dict[str, Any]], where: str) -> Any:
     """Train one expert by demonstration into a policy set of its own (a worker's part of Table I)."""
-    from tools.expert_training import train_and_store
+    from tools.teaching.experts import train_and_store
 
     return in_worker(f"{sensor} expert", train_and_store, sensor, Config(sections), Path(where))
 
@@ -149,7 +149,7 @@ def experts_ready(
     or from other settings); Table I rows."""
     from lira_hw.learning.policy import make_novice
     from lira_hw.learning.policy_set import load_policy_set, save_policy_set
-    from tools.expert_training import experts_dir
+    from tools.teaching.experts import experts_dir
 
     world = config["sim"]["world"]
     where = experts_dir(out, world)
@@ -186,8 +186,8 @@ def experts_ready(
 
 def run(args: argparse.Namespace, config: Config) -> int:
     """The whole experiment (resuming kept runs); 0 once its results are written, whatever they show."""
-    from tools.expert_training import experts_dir
-    from tools.sensitivity import user_dir, write_sensitivity
+    from tools.experiment.sensitivity import user_dir, write_sensitivity
+    from tools.teaching.experts import experts_dir
 
     console = Console()
     started = time.monotonic()

@@ -2,7 +2,7 @@
 
 Codec: ``rosbags`` (what the bus uses) timed beside ``mcap_ros2``'s dynamic serializer on the same
 messages, with the ``ros2msg`` schema from ``msgs.msgdef``, as a reference. Latency: a peer process
-(``python -m tools.bench_bus --echo-peer``) subscribes through ``lira_hw.bus`` on a free loopback
+(``python -m tools.bench.bus --echo-peer``) subscribes through ``lira_hw.bus`` on a free loopback
 port; this process publishes 130-beam scans at 10 Hz, then 640x480 JPEG images at 30 Hz, each
 restamped with the wall clock just before ``put`` (CDR encode included, JPEG encode not); the peer
 records receive time minus stamp after decoding, so the figure is what a subscriber of the bus sees.
@@ -221,7 +221,7 @@ def bench_latency(config: Config, duration: float, pki: Path | None = None) -> d
         config = config.with_overrides(robot)
         overrides += peer_keys
     peer = subprocess.Popen(
-        [sys.executable, "-m", "tools.bench_bus", "--echo-peer", *overrides],
+        [sys.executable, "-m", "tools.bench.bus", "--echo-peer", *overrides],
         cwd=ROOT,
         stdin=subprocess.PIPE,
         stdout=subprocess.PIPE,
@@ -388,7 +388,7 @@ def run(args: argparse.Namespace, config: Config) -> int:
 
 
 def main() -> int:
-    """``python -m tools.bench_bus --echo-peer --set ...``: the peer side of the latency run."""
+    """``python -m tools.bench.bus --echo-peer --set ...``: the peer side of the latency run."""
     from lira_hw import config as config_mod
 
     parser = argparse.ArgumentParser(description="peer of lira-hw bench bus")

@@ -1,5 +1,5 @@
 """The experiment's report: Table I, Fig. 6, Table II, held-out layouts, the user's interventions and
-effort, as Markdown, CSV and plots, from the kept run records (``tools.experiment``).
+effort, as Markdown, CSV and plots, from the kept run records (``tools.experiment.command``).
 
 One report per teaching world: ``results.md`` for the paper-course (Sect. IV-A), ``corridor.md`` for
 the corridor (Sect. IV-B), each with the paper's figures beside ours where the paper has them.
@@ -19,7 +19,7 @@ from rich.console import Console
 from rich.table import Table
 
 from lira_hw.config import Config
-from tools.effort import EFFORT_HEADER, effort_table
+from tools.experiment.effort import EFFORT_HEADER, effort_table
 
 LABEL_SOURCES = ("human", "expert:lidar", "expert:camera", "average")
 REASONS = ("asked", "safety", "stall")  # why the scripted user stepped in (sim.gamepad)
@@ -35,7 +35,7 @@ EXPERT_NAMES = {"lidar": "LidExpert", "camera": "CamExpert"}
 
 def lap_to_json(lap: Any) -> dict[str, Any]:
     """A lap with its ticks, compactly, so the trajectory plot can be drawn from a kept run."""
-    from tools.laps import TickRecord
+    from tools.teaching.laps import TickRecord
 
     fields = [f.name for f in dataclasses.fields(TickRecord)]
     return {
@@ -51,8 +51,8 @@ def lap_to_json(lap: Any) -> dict[str, Any]:
 
 
 def lap_from_json(data: Mapping[str, Any]) -> Any:
-    """The ``tools.laps.Lap`` that ``lap_to_json`` kept."""
-    from tools.laps import Lap, TickRecord
+    """The ``tools.teaching.laps.Lap`` that ``lap_to_json`` kept."""
+    from tools.teaching.laps import Lap, TickRecord
 
     fields = data["fields"]
     return Lap(
@@ -211,9 +211,9 @@ def write_results(
     """The report of the world of ``config`` (Markdown, CSV, the Fig. 6 box plot, the effort, offset
     and trajectory plots); their paths."""
     from sim.world import world_from_config
-    from tools.effort import plot_effort
-    from tools.laps import OFF_COURSE
+    from tools.experiment.effort import plot_effort
     from tools.plots import plot_label_boxes, plot_laps, plot_offsets
+    from tools.teaching.laps import OFF_COURSE
 
     world = config["sim"]["world"]
     groups = by_strategy(runs, strategies)

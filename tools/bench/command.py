@@ -1,6 +1,6 @@
 """``lira-hw bench NAME``: benchmarks: bus, sim, learn, drivers, record, view, soak, calibration.
 
-Each is ``tools.bench_NAME``, imported only when chosen."""
+Each is a module of ``tools.bench`` (calibration: ``tools.calibration.bench``), imported only when chosen."""
 
 from __future__ import annotations
 
@@ -10,7 +10,10 @@ import importlib
 from lira_hw.command_line import subcommands
 from lira_hw.config import Config
 
-BENCHES = ("bus", "sim", "learn", "drivers", "record", "view", "soak", "calibration")
+BENCHES = {  # name: its module
+    **{name: f"tools.bench.{name}" for name in ("bus", "sim", "learn", "drivers", "record", "view", "soak")},
+    "calibration": "tools.calibration.bench",
+}
 JSON_FILE = ("calibration",)  # benches that may write their JSON to a file: --json [FILE]
 
 
@@ -30,9 +33,9 @@ def _prepare(name: str, parser: argparse.ArgumentParser) -> None:
         )
     else:
         parser.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
-    importlib.import_module(f"tools.bench_{name}").add_arguments(parser)
+    importlib.import_module(BENCHES[name]).add_arguments(parser)
 
 
 def run(args: argparse.Namespace, config: Config) -> int:
     """Run the chosen benchmark."""
-    return importlib.import_module(f"tools.bench_{args.bench}").run(args, config)
+    return importlib.import_module(BENCHES[args.bench]).run(args, config)

@@ -4,7 +4,8 @@ queries and human labels, per strategy, and how labels and hand-offs grow with t
 Labels are one measure of the effort; how often control changes hands is another (LazyDAgger's
 context switches, ThriftyDAgger's and Fleet-DAgger's human time): a person who takes the gamepad
 forty times for a few ticks each is worse off than one who takes it four times for the same labels.
-The per-lap figures are ``tools.laps.Lap``'s; a run's totals are ``tools.sim_teaching``'s summary.
+The per-lap figures are ``tools.teaching.laps.Lap``'s; a run's totals are ``tools.teaching.session``'s
+summary.
 """
 
 from __future__ import annotations
