@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import re
 from collections import Counter
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -91,7 +91,8 @@ class Recordings:
     @classmethod
     def of(cls, paths: Iterable[PathLike]) -> Recordings:
         """A file or a split recording's name is one recording; a directory holds one per file or
-        split set; ``LogNotFound`` or ``BadLog`` for a path that is none."""
+        split set, taken in the order they were recorded; ``LogNotFound`` or ``BadLog`` for a path
+        that is none."""
         groups: list[list[Path]] = []
         for path in map(Path, paths):
             files = log_files(path)
@@ -102,8 +103,14 @@ class Recordings:
             for f in files:
                 split = re.fullmatch(r"(.+)_\d+", f.stem)
                 by_name.setdefault(split.group(1) if split else f.stem, []).append(f)
-            groups.extend(by_name.values())
+            groups.extend(sorted(by_name.values(), key=_recorded_at))
         return cls(groups)
+
+
+def _recorded_at(files: list[Path]) -> float:
+    """When a recording's first message arrived (from its index; a file without one: its mtime)."""
+    start = Log(files).summary().start
+    return start * 1e-9 if start is not None else files[0].stat().st_mtime
 
 
 def read_episode(files: list[Path], config: Mapping[str, Any]) -> Episode:
@@ -229,22 +236,20 @@ def task_of(decisions: list[Any]) -> str:
     name = strategy[0][0] if strategy else ""
     if name == "demonstration":
         sensor = next((str(d.policy_names[0]) for d in decisions if len(d.policy_names)), "")
-        return f"demonstration by the {sensor} expert".replace("the  expert", "an expert")
+        return f"demonstration by the {sensor} expert" if sensor else "demonstration by an expert"
     if name == "novice-alone":
         return "the novice driving alone"
     return f"teaching ({name or 'unknown strategy'})"
 
 
-def read_episodes(
-    paths: Iterable[PathLike], config: Mapping[str, Any], advance: Callable[[], None] | None = None
-) -> list[Episode]:
-    """The episodes of every recording under ``paths``, in the order given (``advance`` after each)."""
-    episodes = []
-    for files in Recordings.of(paths).groups:
-        episodes.append(read_episode(files, config))
-        if advance is not None:
-            advance()
-    return episodes
+def tick_rate(episodes: Iterable[Episode], default: float) -> int:
+    """The laps' tick rate [Hz], one for all (a LeRobot dataset has one fps); ``default`` for laps of
+    a single tick; ``ExportError`` when they differ."""
+    rates = {e.log: round(1.0 / float(np.median(np.diff(e.stamps)))) for e in episodes if len(e) > 1}
+    if len(set(rates.values())) > 1:
+        listed = ", ".join(f"{log} {fps} Hz" for log, fps in rates.items())
+        raise ExportError(f"the laps tick at different rates ({listed}): export each rate on its own")
+    return next(iter(rates.values()), round(default))
 
 
 def policy_names(episodes: Iterable[Episode]) -> list[str]:

@@ -24,7 +24,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def _prepare(name: str, parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
-        "logs", nargs="+", metavar="LOG_OR_DIR", help="MCAP logs: files, split recordings or directories of them"
+        "logs",
+        nargs="+",
+        metavar="LOG_OR_DIR",
+        help="MCAP logs: files, split recordings, directories of them",
     )
     parser.add_argument("--out", required=True, metavar="DIR", help="the dataset's directory (its root)")
     parser.add_argument(
@@ -38,7 +41,7 @@ def run(args: argparse.Namespace, config: Config) -> int:
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-    from tools.logs.episodes import ExportError, Recordings, read_episode
+    from tools.logs.episodes import Recordings, read_episode, tick_rate
     from tools.logs.lerobot import check_out, write_dataset
 
     out = Path(args.out)
@@ -53,7 +56,7 @@ def run(args: argparse.Namespace, config: Config) -> int:
         for files in recordings:
             episodes.append(read_episode(files, config))
             bar.advance(reading)
-        fps = _fps(episodes, config)
+        fps = tick_rate(episodes, config["teach"]["rate"])
         frames = sum(len(e) for e in episodes)
         writing = bar.add_task("writing frames", total=frames)
         write_dataset(
@@ -76,22 +79,4 @@ def run(args: argparse.Namespace, config: Config) -> int:
     print("labels by source: " + (", ".join(f"{k} {v}" for k, v in sorted(labels.items())) or "none"))
     if skipped:
         print(f"skipped {skipped} ticks before the first /image and /scan of their lap")
-    if not frames:
-        raise ExportError("no frames to export")
     return 0
-
-
-def _fps(episodes: list, config: Config) -> int:
-    """The tick rate of the laps (one for all of them: LeRobot has one fps per dataset)."""
-    import numpy as np
-
-    from tools.logs.episodes import ExportError
-
-    rates = {
-        e.log: round(1.0 / float(np.median(np.diff(e.stamps)))) for e in episodes if len(e.stamps) > 1
-    }
-    found = set(rates.values())
-    if len(found) > 1:
-        listed = ", ".join(f"{log} {fps} Hz" for log, fps in rates.items())
-        raise ExportError(f"the laps tick at different rates ({listed}): export each rate on its own")
-    return found.pop() if found else round(float(config["teach"]["rate"]))

@@ -56,8 +56,16 @@ def features(episodes: Sequence[Episode], policies: list[str]) -> dict[str, dict
     flag: dict[str, Any] = {"dtype": "bool", "shape": [1], "names": None}
     text: dict[str, Any] = {"dtype": "string", "shape": [1], "names": None}
     return {
-        CAMERA: {"dtype": "video", "shape": [height, width, channels], "names": ["height", "width", "channels"]},
-        "observation.scan": {"dtype": "float32", "shape": [beams], "names": [f"beam_{k}" for k in range(beams)]},
+        CAMERA: {
+            "dtype": "video",
+            "shape": [height, width, channels],
+            "names": ["height", "width", "channels"],
+        },
+        "observation.scan": {
+            "dtype": "float32",
+            "shape": [beams],
+            "names": [f"beam_{k}" for k in range(beams)],
+        },
         "observation.state": {"dtype": "float32", "shape": [2], "names": TWIST},
         "action": {"dtype": "float32", "shape": [2], "names": TWIST},
         "lira.source": text,
@@ -90,7 +98,10 @@ def write_dataset(
     work = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".partial", dir=out.parent))
     try:
         built = work / "dataset"
-        _write(episodes, built, fps, repo_id, advance or (lambda n: None))
+        try:
+            _write(episodes, built, fps, repo_id, advance or (lambda n: None))
+        except OSError as exc:  # a full disk, a file size limit, a directory that cannot be written
+            raise ExportError(f"cannot write {out}: {exc.strerror or exc}; nothing written") from None
         if out.exists():
             out.rename(work / "replaced")
         built.rename(out)
@@ -164,7 +175,10 @@ def _write(
     _parquet(pq, root / DATA, pa.table({key: _arrow(pa, data[key], feats[key]) for key in data}))
     _parquet(pq, root / EPISODES, pa.Table.from_pylist(episode_rows))
     _parquet(pq, root / "meta/tasks.parquet", _tasks(pa, tasks))
-    _json(root / "meta/stats.json", {k: {s: v.tolist() for s, v in d.items()} for k, d in _aggregate(stats).items()})
+    _json(
+        root / "meta/stats.json",
+        {k: {s: v.tolist() for s, v in d.items()} for k, d in _aggregate(stats).items()},
+    )
     feats[CAMERA]["info"] = video.info()
     info = {
         "codebase_version": CODEBASE_VERSION,
@@ -218,8 +232,12 @@ def _stats(values: np.ndarray, feature: Mapping[str, Any]) -> dict[str, np.ndarr
         "mean": x.mean(axis=0),
         "std": x.std(axis=0),
         "count": np.array([len(x)]),
-        **{f"q{round(q * 100):02d}": np.quantile(x, q, axis=0) for q in QUANTILES},
+        **{name: np.quantile(x, q, axis=0) for name, q in zip(_quantile_names(), QUANTILES, strict=True)},
     }
+
+
+def _quantile_names() -> list[str]:
+    return [f"q{round(q * 100):02d}" for q in QUANTILES]
 
 
 def _image_stats(images: np.ndarray) -> dict[str, np.ndarray]:
@@ -233,12 +251,14 @@ def _image_stats(images: np.ndarray) -> dict[str, np.ndarray]:
         "max": x.max(axis=1),
         "mean": x.mean(axis=1),
         "std": x.std(axis=1),
-        **{f"q{round(q * 100):02d}": np.quantile(x, q, axis=1) for q in QUANTILES},
+        **{name: np.quantile(x, q, axis=1) for name, q in zip(_quantile_names(), QUANTILES, strict=True)},
     }
     return {**{k: v.reshape(3, 1, 1) for k, v in shaped.items()}, "count": np.array([len(picked)])}
 
 
-def _aggregate(per_episode: Sequence[Mapping[str, Mapping[str, np.ndarray]]]) -> dict[str, dict[str, np.ndarray]]:
+def _aggregate(
+    per_episode: Sequence[Mapping[str, Mapping[str, np.ndarray]]],
+) -> dict[str, dict[str, np.ndarray]]:
     """The dataset's statistics from its episodes': extremes, count-weighted means, pooled variance,
     count-weighted quantiles."""
     out: dict[str, dict[str, np.ndarray]] = {}
@@ -256,7 +276,9 @@ def _aggregate(per_episode: Sequence[Mapping[str, Mapping[str, np.ndarray]]]) ->
             "std": np.sqrt(variance),
             "count": np.array([int(counts.sum())]),
             **{
-                f"q{round(q * 100):02d}": (w * np.stack([s[f"q{round(q * 100):02d}"] for s in eps])).sum(axis=0)
+                f"q{round(q * 100):02d}": (w * np.stack([s[f"q{round(q * 100):02d}"] for s in eps])).sum(
+                    axis=0
+                )
                 for q in QUANTILES
             },
         }
@@ -343,8 +365,20 @@ def _tasks(pa: Any, tasks: list[str]) -> Any:
         "index_columns": ["__index_level_0__"],
         "column_indexes": [],
         "columns": [
-            {"name": "task_index", "field_name": "task_index", "pandas_type": "int64", "numpy_type": "int64", "metadata": None},
-            {"name": None, "field_name": "__index_level_0__", "pandas_type": "unicode", "numpy_type": "object", "metadata": None},
+            {
+                "name": "task_index",
+                "field_name": "task_index",
+                "pandas_type": "int64",
+                "numpy_type": "int64",
+                "metadata": None,
+            },
+            {
+                "name": None,
+                "field_name": "__index_level_0__",
+                "pandas_type": "unicode",
+                "numpy_type": "object",
+                "metadata": None,
+            },
         ],
         "pandas_version": "2.2.0",
     }
