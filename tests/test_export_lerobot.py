@@ -36,14 +36,20 @@ SOURCES = ("human", "expert:lidar", "expert:camera", "average")
 
 
 def write_lap(
-    path: Path, ticks: int, kind: str, seed: int = 0, gap_at: int | None = None, t0: float = 100.0
+    path: Path,
+    ticks: int,
+    kind: str,
+    seed: int = 0,
+    gap_at: int | None = None,
+    t0: float = 100.0,
+    chunk_size: int = 1 << 20,
 ) -> dict:
     """A lap as the teach node and the simulator record it: per tick a scan, a camera frame, odometry,
     the gamepad, /cmd_vel and the decision. ``kind``: "teach", "alone" or "demo" (no odometry, no
     gamepad, no /cmd_vel, as expert training writes). Returns what was logged, tick by tick."""
     rng = np.random.default_rng(seed)
     profile = get_profile(CONFIG["gamepad"]["profile"])
-    f = McapFile(path)
+    f = McapFile(path, chunk_size=chunk_size)
     logged: dict[str, list] = {"images": [], "cmd": [], "labels": Counter(), "blue": [], "stamps": []}
 
     def put(topic: str, msg, t: float) -> None:
@@ -213,7 +219,7 @@ def test_a_log_with_a_gap_is_refused(tmp_path, capsys):
 
 def test_a_log_cut_short_is_refused_with_how_to_recover_it(tmp_path, capsys):
     path = tmp_path / "lap.mcap"
-    write_lap(path, 40, "teach")
+    write_lap(path, 40, "teach", chunk_size=20_000)  # chunks of about four ticks
     data = path.read_bytes()
     path.write_bytes(data[: len(data) * 2 // 3])  # a recorder killed mid-run
     err = _refused(capsys, tmp_path, path)

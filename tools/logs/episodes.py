@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import re
 from collections import Counter
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -113,9 +113,17 @@ def _recorded_at(files: list[Path]) -> float:
     return start * 1e-9 if start is not None else files[0].stat().st_mtime
 
 
-def read_episode(files: list[Path], config: Mapping[str, Any]) -> Episode:
-    """The lap recorded in ``files``; ``ExportError`` for a log cut short, without decisions, with a
-    clock that goes back or with a gap between ticks."""
+def decision_count(files: list[Path]) -> int:
+    """How many decisions a recording holds, from its index (for progress)."""
+    topic = Log(files).summary().topics.get("decision")
+    return topic.count if topic is not None else 0
+
+
+def read_episode(
+    files: list[Path], config: Mapping[str, Any], advance: Callable[[int], None] | None = None
+) -> Episode:
+    """The lap recorded in ``files`` (``advance(n)`` as n more ticks are read); ``ExportError`` for a
+    log cut short, without decisions, with a clock that goes back or with a gap between ticks."""
     name = ", ".join(map(str, files))
     log = Log(files)
     decisions: list[Any] = []
@@ -145,7 +153,7 @@ def read_episode(files: list[Path], config: Mapping[str, Any]) -> Episode:
     streams = {topic: _Stream.of(found[topic]) for topic in SENSOR_TOPICS}
     stamps = np.array([msgs.seconds(d.stamp) for d in decisions])
     _check_ticks(name, stamps)
-    return _episode(name, decisions, stamps, streams, config)
+    return _episode(name, decisions, stamps, streams, config, advance or (lambda n: None))
 
 
 def _check_ticks(name: str, stamps: np.ndarray) -> None:
@@ -177,6 +185,7 @@ def _episode(
     stamps: np.ndarray,
     streams: Mapping[str, _Stream],
     config: Mapping[str, Any],
+    advance: Callable[[int], None],
 ) -> Episode:
     """Pair each decision with its sensors; the ticks before the first image and scan are skipped."""
     stale_after = float(config["teach"]["stale_after"])
@@ -185,6 +194,7 @@ def _episode(
     if not np.isfinite(first) or first > stamps[-1]:
         raise ExportError(f"{name} has decisions but no /image and /scan before the last of them")
     keep = np.flatnonzero(stamps >= first)
+    advance(len(decisions) - len(keep))
     images, scans, states, joys = [], [], [], []
     previous = np.zeros(2)
     for i in keep:
@@ -204,6 +214,7 @@ def _episode(
         else:
             pad = profile.decode(tuple(joy.axes), tuple(joy.buttons), t)
             joys.append((pad.deadman, pad.long_term))
+        advance(1)
     shapes = {im.shape for im in images}
     if len(shapes) > 1:
         raise ExportError(f"{name}: camera frames change size within the lap ({sorted(shapes)})")

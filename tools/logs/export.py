@@ -41,21 +41,20 @@ def run(args: argparse.Namespace, config: Config) -> int:
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-    from tools.logs.episodes import Recordings, read_episode, tick_rate
-    from tools.logs.lerobot import check_out, write_dataset
+    from tools.logs.episodes import Recordings, decision_count, read_episode, tick_rate
+    from tools.logs.lerobot import check_installed, check_out, write_dataset
 
     out = Path(args.out)
-    check_out(out, args.force)  # before reading anything
+    check_installed()  # before reading anything
+    check_out(out, args.force)
     started = time.monotonic()
     recordings = Recordings.of(args.logs).groups
     console = Console(stderr=True)
     columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
     with Progress(*columns, console=console) as bar:
-        reading = bar.add_task("reading laps", total=len(recordings))
-        episodes = []
-        for files in recordings:
-            episodes.append(read_episode(files, config))
-            bar.advance(reading)
+        ticks = sum(decision_count(files) for files in recordings)
+        reading = bar.add_task(f"reading {len(recordings)} laps", total=ticks)
+        episodes = [read_episode(files, config, lambda n: bar.advance(reading, n)) for files in recordings]
         fps = tick_rate(episodes, config["teach"]["rate"])
         frames = sum(len(e) for e in episodes)
         writing = bar.add_task("writing frames", total=frames)

@@ -110,6 +110,17 @@ def write_dataset(
     return out
 
 
+def check_installed() -> None:
+    """``ExportError`` naming the extra to install when pyarrow or PyAV is missing."""
+    import importlib.util
+
+    missing = [name for name in ("pyarrow", "av") if importlib.util.find_spec(name) is None]
+    if missing:
+        raise ExportError(
+            f"writing a LeRobot dataset needs {' and '.join(missing)}: pip install 'lira-hw[export]'"
+        )
+
+
 def check_out(out: Path, force: bool) -> None:
     """``ExportError`` unless ``out`` is free, or (with ``force``) a dataset or an empty directory."""
     if not out.exists():
