@@ -128,9 +128,7 @@ def read_episode(
     log = Log(files)
     decisions: list[Any] = []
     found: dict[str, list[tuple[float, Any]]] = {topic: [] for topic in SENSOR_TOPICS}
-    topics: set[str] = set()
     for record, msg in log.messages(["decision", *SENSOR_TOPICS]):
-        topics.add(record.topic)
         stamp = msgs.stamp_of(msg)
         if stamp is None:
             continue

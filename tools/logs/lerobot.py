@@ -1,13 +1,13 @@
 """A LeRobotDataset (codebase v3.0) of lira-hw episodes: parquet frames, an MP4 camera video, JSON metadata.
 
-LeRobot's own writer (``lerobot`` or the standalone ``lerobot-dataset``) needs torchvision, which
-does not load beside the torch that lira-hw learns with, and numpy 2, which lira-hw does not use. So
-the same layout is written here with pyarrow and PyAV, as LeRobot's writer lays it out: one data
-file, one episodes file and one video file for the whole dataset (chunk 000, file 000), the
-statistics LeRobot computes (min, max, mean, std, count and the 1/10/50/90/99 % quantiles of every
-column, per episode and over the dataset; the camera's per channel in [0, 1]), and ``info.json``
-with the fps, the features, the robot type and the lira-hw version. LeRobot's own loader,
-``LeRobotDataset(repo_id, root=DIR)``, reads it (tests/test_export_lerobot.py).
+LeRobot's own writer (``lerobot``, or the standalone ``lerobot-dataset``) needs torchvision, which
+does not load beside the torch that lira-hw learns with, and its dependencies want numpy 2 where
+lira-hw pins numpy 1. So the same layout is written here with pyarrow and PyAV, as LeRobot's writer
+lays it out: one data file, one episodes file and one video file for the whole dataset (chunk 000,
+file 000), the statistics LeRobot computes (min, max, mean, std, count and the 1/10/50/90/99 %
+quantiles of every column but text, per episode and over the dataset; the camera's per channel in
+[0, 1]), and ``info.json`` with the fps, the features, the robot type and the lira-hw version.
+LeRobot's own loader, ``LeRobotDataset(repo_id, root=DIR)``, reads it (tests/test_export_lerobot.py).
 
 The dataset is written beside ``out`` and moved into place only once complete, so a failed export
 leaves nothing half-written; an existing dataset is replaced only when asked to.
