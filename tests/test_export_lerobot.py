@@ -41,7 +41,6 @@ def write_lap(
     kind: str,
     seed: int = 0,
     gap_at: int | None = None,
-    t0: float = 100.0,
     chunk_size: int = 1 << 20,
 ) -> dict:
     """A lap as the teach node and the simulator record it: per tick a scan, a camera frame, odometry,
@@ -57,7 +56,7 @@ def write_lap(
         f.write(topic, msg.__msgtype__, ns, ns, msgs.encode(msg))
 
     for k in range(ticks):
-        t = t0 + (k + (3 if gap_at is not None and k >= gap_at else 0)) * PERIOD
+        t = 100.0 + (k + (3 if gap_at is not None and k >= gap_at else 0)) * PERIOD
         ranges = rng.uniform(0.3, 3.0, 360)
         put("scan", msgs.scan_to_msg(Scan(t, -math.pi, 2 * math.pi / 360, ranges)), t)
         image = np.clip(rng.normal(120, 50, (32, 32)), 0, 255).astype(np.uint8)
@@ -108,9 +107,9 @@ def exported(tmp_path_factory):
     """A teaching lap, a lap alone and a demonstration round, exported from their directory."""
     logs = tmp_path_factory.mktemp("logs")
     laps = {
-        "lap1_teach": write_lap(logs / "lap1_teach.mcap", 30, "teach", seed=1, t0=100.0),
-        "lap1_alone": write_lap(logs / "lap1_alone.mcap", 20, "alone", seed=2, t0=200.0),
-        "lidar_round0": write_lap(logs / "lidar_round0.mcap", 12, "demo", seed=3, t0=10.0),
+        "lap1_teach": write_lap(logs / "lap1_teach.mcap", 30, "teach", seed=1),
+        "lap1_alone": write_lap(logs / "lap1_alone.mcap", 20, "alone", seed=2),
+        "lidar_round0": write_lap(logs / "lidar_round0.mcap", 12, "demo", seed=3),
     }
     out = tmp_path_factory.mktemp("export") / "dataset"
     assert export(logs, "--out", out, "--repo-id", "lira-hw/test") == 0
@@ -131,8 +130,8 @@ def test_every_decision_is_a_frame_with_the_logged_command_and_labels(exported):
     )
     episodes = _table(out, "meta/episodes/chunk-000/file-000.parquet")
     data = _table(out, "data/chunk-000/file-000.parquet")
-    order = ["lidar_round0", "lap1_teach", "lap1_alone"]  # the directory's laps in the order recorded
-    tasks = ["demonstration by the lidar expert", "teaching (lira)", "the novice driving alone"]
+    order = ["lap1_alone", "lap1_teach", "lidar_round0"]  # the directory's laps in name order
+    tasks = ["the novice driving alone", "teaching (lira)", "demonstration by the lidar expert"]
     assert episodes["tasks"] == [[task] for task in tasks]
     for e, name in enumerate(order):
         rows = [i for i, ep in enumerate(data["episode_index"]) if ep == e]
@@ -146,7 +145,7 @@ def test_every_decision_is_a_frame_with_the_logged_command_and_labels(exported):
     teach = [i for i, ep in enumerate(data["episode_index"]) if ep == 1]
     assert [data["lira.blue"][i] for i in teach] == laps["lap1_teach"]["blue"]
     assert [data["observation.state"][i] for i in teach] == [pytest.approx([0.3, -0.2])] * len(teach)
-    demo = [i for i, ep in enumerate(data["episode_index"]) if ep == 0]
+    demo = [i for i, ep in enumerate(data["episode_index"]) if ep == 2]
     names = info["features"]["lira.variance"]["names"]
     assert names == ["novice", "camera", "lidar"]
     assert all(data["lira.variance"][i][:2] == [-1.0, -1.0] for i in demo)  # not consulted
@@ -167,7 +166,7 @@ ds = LeRobotDataset("lira-hw/test", root={str(out)!r})
 frames = 0
 for batch in torch.utils.data.DataLoader(ds, batch_size=16):
     frames += len(batch["index"])
-item = ds[12 + 30 + 5]  # the sixth frame of the third episode: lap1_alone
+item = ds[5]  # the sixth frame of the first episode: lap1_alone
 print(json.dumps({{
     "episodes": ds.num_episodes, "frames": ds.num_frames, "loaded": frames,
     "image": (item["observation.images.camera"] * 255).tolist(), "task": item["task"],

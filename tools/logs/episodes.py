@@ -91,8 +91,8 @@ class Recordings:
     @classmethod
     def of(cls, paths: Iterable[PathLike]) -> Recordings:
         """A file or a split recording's name is one recording; a directory holds one per file or
-        split set, taken in the order they were recorded; ``LogNotFound`` or ``BadLog`` for a path
-        that is none."""
+        split set, in name order (a simulation's log times restart at zero with every lap, and a
+        copy's file times are the copy's); ``LogNotFound`` or ``BadLog`` for a path that is none."""
         groups: list[list[Path]] = []
         for path in map(Path, paths):
             files = log_files(path)
@@ -103,14 +103,8 @@ class Recordings:
             for f in files:
                 split = re.fullmatch(r"(.+)_\d+", f.stem)
                 by_name.setdefault(split.group(1) if split else f.stem, []).append(f)
-            groups.extend(sorted(by_name.values(), key=_recorded_at))
+            groups.extend(by_name.values())
         return cls(groups)
-
-
-def _recorded_at(files: list[Path]) -> float:
-    """When a recording's first message arrived (from its index; a file without one: its mtime)."""
-    start = Log(files).summary().start
-    return start * 1e-9 if start is not None else files[0].stat().st_mtime
 
 
 def decision_count(files: list[Path]) -> int:
