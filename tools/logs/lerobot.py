@@ -94,6 +94,10 @@ def write_dataset(
     check_out(out, force)
     if not episodes:
         raise ExportError("no episodes to export")
+    sizes = {e.log: e.images.shape[1:] for e in episodes}
+    if len(set(sizes.values())) > 1:  # one video stream, one feature shape
+        listed = ", ".join(f"{log} {h}x{w}" for log, (h, w, _) in sizes.items())
+        raise ExportError(f"the laps' camera frames differ in size ({listed}): export each size on its own")
     out.parent.mkdir(parents=True, exist_ok=True)
     work = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".partial", dir=out.parent))
     try:
