@@ -32,7 +32,7 @@ from lira_hw.threads import pin_numeric_threads
 pin_numeric_threads()  # before lira_hw.config imports numpy: BLAS reads its thread count once, at load
 
 from lira_hw import config as config_mod  # noqa: E402
-from lira_hw import heap  # noqa: E402
+from lira_hw import heap, library_noise  # noqa: E402
 from lira_hw.command_line import add_common, merge_common, subcommands  # noqa: E402
 from lira_hw.errors import LiraError  # noqa: E402
 
@@ -79,15 +79,25 @@ def _terminate(signum: int, frame: FrameType | None) -> None:
     raise KeyboardInterrupt(f"signal {signum}")
 
 
+def library_logs(verbose: int) -> None:
+    """Quiet TensorFlow and PyBullet (read when they load, in this process and its children): their
+    info and warnings, and their start-up noise (``lira_hw.library_noise``); errors still show.
+    ``-v`` shows all of it."""
+    if verbose:
+        os.environ.setdefault(library_noise.SHOW, "1")
+    else:
+        os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the console script."""
-    os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "3")  # TensorFlow's start-up chatter is not for users
     os.environ.setdefault("CUDA_VISIBLE_DEVICES", "")  # fitting runs on the CPU; skip the CUDA probe
     argv = sys.argv[1:] if argv is None else argv
     signal.signal(signal.SIGTERM, _terminate)
     trimming = heap.trim_every()
     try:
         args = merge_common(build_parser().parse_args(argv))
+        library_logs(args.verbose)
         logging.basicConfig(
             level=logging.WARNING - 10 * min(args.verbose, 2),
             format="%(asctime)s %(levelname)s %(name)s: %(message)s",

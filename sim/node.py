@@ -1,5 +1,8 @@
 """The simulation as a node on the bus: sensors, joy, odometry, ground truth and clock out; cmd_vel in.
 
+The camera goes out as a driver's does, as ``image/compressed`` (JPEG) and as the policy's ``image``;
+the simulated camera renders at the policy's size, so both carry the same small picture.
+
 Lockstep (``sim.lockstep``): per control period it publishes every sensor, then ``clock``, waits for
 the first ``cmd_vel`` after that clock (and, once a teach node publishes decisions, for its decision
 too, so the teacher's next move never depends on which message won a race), then steps one period.
@@ -155,7 +158,8 @@ class SimNode:
         return thread
 
     def _loop(self, session: bus.Session, max_ticks: int | None) -> None:
-        topics = ("scan", "image", "odom", "tf", "ground_truth", "clock", "course")
+        topics = ("scan", "image/compressed", "image", "odom", "tf", "ground_truth", "clock", "course")
+        quality = self.config["camera"]["jpeg_quality"]
         pubs = {name: session.publisher(name) for name in topics}
         course = course_markers(self.world.spec)
         static = session.publisher("tf_static")  # latched: kept for late subscribers
@@ -174,7 +178,9 @@ class SimNode:
             t = self.world.clock()
             self.truth = self.world.ground_truth()
             pubs["scan"].put(msgs.scan_to_msg(self.lidar.read()))
-            pubs["image"].put(msgs.frame_to_image(self.camera.read()))
+            frame = self.camera.read()  # the policy's view already: the camera renders at its size
+            pubs["image/compressed"].put(msgs.frame_to_compressed(frame, quality))  # as a driver does
+            pubs["image"].put(msgs.frame_to_image(frame))
             odom = self.base.odometry()
             pubs["odom"].put(msgs.odometry_to_msg(odom))
             pubs["tf"].put(msgs.odometry_to_tf(odom))

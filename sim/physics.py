@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from lira_hw import library_noise
 from lira_hw.config import Config
 from lira_hw.errors import DeviceError, DriverNotAvailable
 from lira_hw.geometry import unicycle, wrap_angle
@@ -107,9 +108,11 @@ def _serialised(method: Callable[..., Any]) -> Callable[..., Any]:
 
 
 def import_pybullet() -> ModuleType:
-    """``pybullet``, or ``DriverNotAvailable`` naming the extra that brings it."""
+    """``pybullet`` (loaded without its build-time line on stderr), or ``DriverNotAvailable`` naming
+    the extra that brings it."""
     try:
-        import pybullet
+        with library_noise.filtered():
+            import pybullet
     except ImportError as exc:
         raise DriverNotAvailable(
             f"the simulation needs {exc.name}; install it with: pip install 'lira-hw[sim]'"

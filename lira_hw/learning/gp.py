@@ -2,17 +2,20 @@
 
 The outputs of one policy (linear and angular velocity, in units of their limits) share one kernel
 (ARD squared exponential) and one noise variance, so one Cholesky factor serves both: the posterior
-variance, and with it the confidence, is the same for every output. GPflow is imported only inside
-``fit_hyperparameters`` and ``to_gpflow``; the online posterior needs numpy and scipy alone.
+variance, and with it the confidence, is the same for every output. GPflow is imported only by
+``fit_hyperparameters`` and ``to_gpflow`` (``import_gpflow``); the online posterior needs numpy and
+scipy alone.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from types import ModuleType
 
 import numpy as np
 
+from lira_hw import library_noise
 from lira_hw.learning._blas import forward_solve
 
 D2_NEGLIGIBLE = 2 * 150 * math.log(10)  # squared scaled distance where k falls below 1e-150 of its peak
@@ -56,6 +59,16 @@ class Hyperparameters:
         )
 
 
+def import_gpflow() -> ModuleType:
+    """GPflow, with TensorFlow under it loaded and its devices probed without their noise on stderr."""
+    with library_noise.filtered():
+        import gpflow
+        import tensorflow as tf
+
+        tf.config.list_physical_devices()  # the CUDA probe logs its failure here, inside the filter
+    return gpflow
+
+
 def fit_hyperparameters(
     X: np.ndarray, Y: np.ndarray, *, seed: int = 0, max_points: int = 500, maxiter: int = 300
 ) -> Hyperparameters:
@@ -63,7 +76,7 @@ def fit_hyperparameters(
 
     At most ``max_points`` rows (a seeded random subset) enter the fit: the fit is O(N^3) per step.
     """
-    import gpflow  # heavy: only where fitting happens
+    gpflow = import_gpflow()  # heavy: only where fitting happens
     import tensorflow as tf
 
     X, Y = _as_data(X, Y)
@@ -91,8 +104,7 @@ def fit_hyperparameters(
 
 def to_gpflow(gp: OnlineGP):  # -> gpflow.models.GPR
     """A GPflow GPR holding the same data and hyperparameters (for checks and benchmarks)."""
-    import gpflow
-
+    gpflow = import_gpflow()
     h = gp.hyper
     kernel = gpflow.kernels.SquaredExponential(variance=h.signal_variance, lengthscales=h.lengthscales)
     # A fitted noise can sit on GPflow's default lower bound, which a parameter may not equal.
