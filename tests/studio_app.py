@@ -5,8 +5,8 @@ headless by Playwright.
 The bundle is fetched once with npm into ``~/.cache/lira-hw/`` (``$XDG_CACHE_HOME`` if set), never into
 the repository; the page, the bundle and the layout are served from loopback by a small HTTP server.
 The layout is docs/foxglove-layout.json, made for the Foxglove app; Studio 1.x opens it as it is but for
-one panel: its camera panel is ``ImageViewPanel`` (the app's ``Image`` came later), so that one is
-renamed for it.
+its image panels (the camera, the policy's view): Studio's is ``ImageViewPanel`` (the app's ``Image``
+came later), so those are renamed for it.
 What cannot be had here (Chromium, npm, Playwright, the registry) is a ``pytest.skip`` naming it.
 """
 
@@ -41,8 +41,7 @@ FLAGS = (
 )
 PAGE = Path(__file__).parent / "studio"
 LAYOUT = Path(__file__).parents[1] / "docs" / "foxglove-layout.json"
-CAMERA = "Image!camera"  # the layout's camera panel, the Foxglove app's Image panel
-STUDIO_CAMERA = "ImageViewPanel!camera"  # the same in Studio 1.x
+IMAGE, STUDIO_IMAGE = "Image!", "ImageViewPanel!"  # the Foxglove app's image panel, and Studio 1.x's
 
 
 def cache_dir() -> Path:
@@ -100,12 +99,13 @@ class _Files(http.server.SimpleHTTPRequestHandler):
 
 
 def studio_layout() -> dict[str, Any]:
-    """docs/foxglove-layout.json for Studio 1.x: the camera panel as its ``ImageViewPanel``."""
+    """docs/foxglove-layout.json for Studio 1.x: each image panel as its ``ImageViewPanel``."""
     layout = json.loads(LAYOUT.read_text())
-    camera = layout["configById"].pop(CAMERA)
-    layout["configById"][STUDIO_CAMERA] = {"cameraTopic": camera["imageMode"]["imageTopic"]}
-    tree = json.dumps(layout["layout"]).replace(f'"{CAMERA}"', f'"{STUDIO_CAMERA}"')
-    layout["layout"] = json.loads(tree)
+    panels = layout["configById"]
+    for name in [name for name in panels if name.startswith(IMAGE)]:
+        image = panels.pop(name)
+        panels[name.replace(IMAGE, STUDIO_IMAGE)] = {"cameraTopic": image["imageMode"]["imageTopic"]}
+    layout["layout"] = json.loads(json.dumps(layout["layout"]).replace(f'"{IMAGE}', f'"{STUDIO_IMAGE}'))
     return layout
 
 

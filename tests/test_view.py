@@ -272,11 +272,11 @@ def test_the_layout_shows_only_channels_the_view_advertises(bus_config) -> None:
     layout = json.loads((Path(__file__).parents[1] / "docs" / "foxglove-layout.json").read_text())
     panels = layout["configById"]
     used: set[str] = set(panels["3D!lira"]["topics"])
-    used.add(panels["Image!camera"]["imageMode"]["imageTopic"])
     for panel in panels.values():
         for path in [p["value"] for p in panel.get("paths", [])] + [
             panel.get("path"),
             panel.get("topicPath"),
+            panel.get("imageMode", {}).get("imageTopic"),
         ]:
             if path:
                 used.add(path.split(".")[0])
@@ -287,7 +287,7 @@ def test_the_layout_shows_only_channels_the_view_advertises(bus_config) -> None:
     ):
         assert client.until(lambda: len(client.channels) == len(bus.TOPICS) + len(DERIVED) + 1)
     assert used <= set(client.channels), used - set(client.channels)
-    assert {"/scan", "/path", "/course", "/robot", "/image/compressed", "/lira/decision"} <= used
+    assert {"/scan", "/path", "/course", "/robot", "/image/compressed", "/image", "/lira/decision"} <= used
     fields = {p["value"].split(".", 1)[1] for p in panels["Plot!confidence"]["paths"]}
     assert fields == {"variance.novice", "variance.lidar", "variance.camera", "theta"}
 
