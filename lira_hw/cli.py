@@ -10,7 +10,8 @@ configured bus. ``--config`` and ``--set`` work before and after every command a
 block (zenoh sessions, devices) closes and the robot is left stopped. Every command runs its numeric
 libraries on one thread (``lira_hw.threads``), set before numpy loads, so a run repeats bit for bit,
 and hands its freed heap back to the OS every few seconds (``lira_hw.heap``), so a node that runs for
-hours holds what it uses, not its busiest minute.
+hours holds what it uses, not its busiest minute. TensorFlow and PyBullet load without their
+start-up noise on stderr unless ``-v`` (``prepare_libraries``).
 """
 
 from __future__ import annotations
@@ -79,10 +80,11 @@ def _terminate(signum: int, frame: FrameType | None) -> None:
     raise KeyboardInterrupt(f"signal {signum}")
 
 
-def library_logs(verbose: int) -> None:
-    """Quiet TensorFlow and PyBullet (read when they load, in this process and its children): their
-    info and warnings, and their start-up noise (``lira_hw.library_noise``); errors still show.
-    ``-v`` shows all of it."""
+def prepare_libraries(verbose: int) -> None:
+    """How TensorFlow and PyBullet load, here and in worker processes: TensorFlow on the CPU and
+    without its info and warnings, both without their start-up noise (``lira_hw.library_noise``);
+    their errors still show. ``-v`` shows all of it."""
+    os.environ.setdefault("CUDA_VISIBLE_DEVICES", "")  # fitting runs on the CPU
     if verbose:
         os.environ.setdefault(library_noise.SHOW, "1")
     else:
@@ -91,13 +93,12 @@ def library_logs(verbose: int) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the console script."""
-    os.environ.setdefault("CUDA_VISIBLE_DEVICES", "")  # fitting runs on the CPU; skip the CUDA probe
     argv = sys.argv[1:] if argv is None else argv
     signal.signal(signal.SIGTERM, _terminate)
     trimming = heap.trim_every()
     try:
         args = merge_common(build_parser().parse_args(argv))
-        library_logs(args.verbose)
+        prepare_libraries(args.verbose)
         logging.basicConfig(
             level=logging.WARNING - 10 * min(args.verbose, 2),
             format="%(asctime)s %(levelname)s %(name)s: %(message)s",
