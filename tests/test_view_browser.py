@@ -2,8 +2,9 @@
 one, which offers only ``foxglove.websocket.v1``, as Lichtblick does) in headless Chromium, with the
 project's layout, on a mock robot and on a replayed sim log. It checks what a person would look at:
 connected, ``/scan`` listed with a rate, no problem with any schema, the scan drawn in the 3D panel
-(which follows ``base_link``), the camera image shown; from the sim log also the course and the path.
-The screenshots stay in the test's tmp dir. Skipped, with the reason, where Chromium or npm is missing.
+(which follows ``base_link``), the camera image and the policy's view shown; from the sim log also the
+course and the path. The screenshots stay in the test's tmp dir (the sim lap's studio.png is
+docs/foxglove-studio.png). Skipped, with the reason, where Chromium or npm is missing.
 """
 
 from __future__ import annotations
@@ -105,6 +106,15 @@ def _blue(r: np.ndarray, g: np.ndarray, b: np.ndarray) -> np.ndarray:
     return (r > 40) & (r < 110) & (g > 130) & (g < 180) & (b > 220)
 
 
+def _images_shown(page: Any, tmp_path: Path) -> None:
+    """The camera panel and the policy's view each draw an image (not the grey of a panel waiting)."""
+    for topic, name in (("/image/compressed", "camera.png"), ("/image", "policy_view.png")):
+        panel, shot = _panel(page, topic), tmp_path / name
+        _until(
+            lambda p=panel, f=shot: ImageStat.Stat(_shot(p, f)).stddev[0] > 10, SHOWN, f"an image on {topic}"
+        )
+
+
 def _no_schema_problem(page: Any) -> None:
     page.get_by_text("Problems", exact=True).click()
     text = page.inner_text("body")
@@ -122,9 +132,7 @@ def test_a_mock_robot_in_foxglove_studio(studio, bus_config, tmp_path) -> None:
         _connected(page, bus_config["robot"]["name"])
         three_d = _panel(page, "3D")
         _until(lambda: _pixels(_shot(three_d, tmp_path / "3d.png"), _scan) > SCAN_PIXELS, SHOWN, "the scan")
-        camera = _panel(page, "/image/compressed")
-        shown = lambda: ImageStat.Stat(_shot(camera, tmp_path / "camera.png")).stddev[0] > 10  # noqa: E731
-        _until(shown, SHOWN, "the camera's image")
+        _images_shown(page, tmp_path)
         rate = _until(lambda: _rate(page, "/scan"), SHOWN, "a rate for /scan")
         _no_schema_problem(page)
         page.screenshot(path=str(tmp_path / "studio.png"))
@@ -172,6 +180,7 @@ def test_a_replayed_sim_lap_in_foxglove_studio(studio, sim_log, tmp_path) -> Non
             )
 
         _until(drawn, SHOWN, "the scan, the course and the path")
+        _images_shown(page, tmp_path)
         _until(lambda: _rate(page, "/scan"), SHOWN, "a rate for /scan")
         _no_schema_problem(page)
         page.screenshot(path=str(tmp_path / "studio.png"))
