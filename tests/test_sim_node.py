@@ -9,6 +9,7 @@ import time
 from collections import defaultdict
 from typing import Any
 
+import numpy as np
 import pytest
 from conftest import wait_for
 
@@ -20,7 +21,7 @@ from sim.physics import GroundTruth
 from sim.planner import Planner, PlannerParams
 from sim.world import world_from_config
 
-TOPICS = ("scan", "image", "joy", "odom", "ground_truth", "clock")
+TOPICS = ("scan", "image/compressed", "image", "joy", "odom", "ground_truth", "clock")
 
 
 def truth_of(msg: Any) -> GroundTruth:
@@ -98,6 +99,12 @@ def test_lockstep_publishes_every_sensor_then_the_clock_and_steps_on_cmd_vel(cou
     scan, image = seen["scan"][-1], seen["image"][-1]
     assert len(scan.ranges) == 130 and msgs.stamp_of(scan) == pytest.approx(4.0)
     assert (image.height, image.width, image.encoding) == (32, 32, "mono8")
+    # the camera also as a driver sends it, a JPEG (what Foxglove's camera panel shows): each the same
+    # picture as the policy's image of its tick, within JPEG's error (~2 grey levels; another view ~70)
+    views = {msgs.stamp_of(m): msgs.image_to_frame(m).image.astype(int) for m in seen["image"]}
+    shown = [msgs.compressed_to_frame(m) for m in seen["image/compressed"]]
+    assert len(shown) == len(seen["image"]) and shown[-1].stamp == pytest.approx(4.0)
+    assert all(np.abs(frame.image - views[frame.stamp]).mean() < 4 for frame in shown)
     for name in ("odom", "ground_truth", "joy"):
         assert msgs.stamp_of(seen[name][-1]) == pytest.approx(4.0)
     # the wheels did what cmd_vel said: odometry integrates sin(t) turning at 0.15 m/s
