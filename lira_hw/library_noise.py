@@ -15,6 +15,7 @@ with ``python -I -S``).
 from __future__ import annotations
 
 import contextlib
+import importlib
 import os
 import re
 import signal
@@ -22,6 +23,7 @@ import subprocess
 import sys
 import threading
 from collections.abc import Iterator
+from types import ModuleType
 
 SHOW = "LIRA_HW_LIBRARY_LOGS"  # "1": the libraries' start-up logs are shown, not filtered
 _TF_HEADER = rb"(?:\d{4}-\d\d-\d\d \d\d:\d\d:\d\d\.\d+: [IWE] \S+/|[IWE]\d{4} \d\d:\d\d:\S+ +\d+ )"
@@ -40,6 +42,15 @@ _depth = 0  # filtered() blocks open (in the thread holding _lock)
 def is_noise(line: bytes) -> bool:
     """True for a line (with or without its newline) that ``filtered()`` drops."""
     return NOISE.fullmatch(line.rstrip(b"\r\n")) is not None
+
+
+def quiet_import(name: str) -> ModuleType:
+    """``importlib.import_module(name)``, through the filter when it loads (not once it is loaded)."""
+    module = sys.modules.get(name)
+    if module is not None:
+        return module
+    with filtered():
+        return importlib.import_module(name)
 
 
 @contextlib.contextmanager
@@ -63,7 +74,7 @@ def filtered() -> Iterator[None]:
 
 def _start_filter() -> tuple[subprocess.Popen[bytes], int] | None:
     """The filter process with fd 2 now writing to it, and the saved fd of the real stderr; or None."""
-    if not os.path.isfile(__file__):  # not a plain file (a zipped install): no script to run
+    if not sys.executable or not os.path.isfile(__file__):  # no interpreter or no script to run
         return None
     sys.stderr.flush()
     try:
@@ -98,7 +109,7 @@ def _stop_filter(child: subprocess.Popen[bytes], saved: int) -> None:
 
 
 def _filter() -> None:
-    """stdin to stdout, a line at a time, without the noise; to the end of stdin, whatever happens."""
+    """stdin to stdout, a line at a time, without the noise, to the end of stdin."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     source, sink = sys.stdin.buffer, sys.stdout.buffer
     for line in iter(source.readline, b""):

@@ -111,13 +111,11 @@ def import_pybullet() -> ModuleType:
     """``pybullet`` (loaded without its build-time line on stderr), or ``DriverNotAvailable`` naming
     the extra that brings it."""
     try:
-        with library_noise.filtered():
-            import pybullet
+        return library_noise.quiet_import("pybullet")
     except ImportError as exc:
         raise DriverNotAvailable(
             f"the simulation needs {exc.name}; install it with: pip install 'lira-hw[sim]'"
         ) from None
-    return pybullet
 
 
 class SimWorld:

@@ -10,6 +10,7 @@ scipy alone.
 from __future__ import annotations
 
 import math
+import sys
 from dataclasses import dataclass
 from types import ModuleType
 
@@ -61,6 +62,8 @@ class Hyperparameters:
 
 def import_gpflow() -> ModuleType:
     """GPflow, with TensorFlow under it loaded and its devices probed without their noise on stderr."""
+    if "gpflow" in sys.modules:
+        return sys.modules["gpflow"]
     with library_noise.filtered():
         import gpflow
         import tensorflow as tf
