@@ -28,6 +28,7 @@ SHOWN = 60.0  # [s] for a panel to show what it should once connected
 SCAN_PIXELS = 300  # of the scan's points in the 3D panel (the mock's ~400 points draw thousands)
 SIM_SCAN_PIXELS = 25  # the simulated lidar sees only the obstacles: here ~10 points on the first one
 COURSE_PIXELS = 300  # of the course's line, and of the path, in the 3D panel
+IMAGE_SPREAD = 40  # standard deviation of an image panel's red channel that only a drawn image reaches
 LAP_TICKS = 100  # 20 s of simulated time: the robot comes within 2 m of the first obstacle
 QUIET = {"stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL}
 
@@ -107,12 +108,12 @@ def _blue(r: np.ndarray, g: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def _images_shown(page: Any, tmp_path: Path) -> None:
-    """The camera panel and the policy's view each draw an image (not the grey of a panel waiting)."""
+    """The camera panel and the policy's view each draw an image: the spread of its grey levels is far
+    above a panel's "Waiting for images" (seen: 27 waiting under Studio's tooltip, 50-80 drawn)."""
     for topic, name in (("/image/compressed", "camera.png"), ("/image", "policy_view.png")):
         panel, shot = _panel(page, topic), tmp_path / name
-        _until(
-            lambda p=panel, f=shot: ImageStat.Stat(_shot(p, f)).stddev[0] > 10, SHOWN, f"an image on {topic}"
-        )
+        drawn = lambda p=panel, f=shot: ImageStat.Stat(_shot(p, f)).stddev[0] > IMAGE_SPREAD  # noqa: E731
+        _until(drawn, SHOWN, f"an image on {topic}")
 
 
 def _no_schema_problem(page: Any) -> None:
