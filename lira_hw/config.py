@@ -178,6 +178,11 @@ CORE: dict[str, dict[str, Key]] = {
         "novice_lengthscale_cap": Key(
             3.0, "cap on the novice's lengthscales, in units of each latent's spread (0: none)", non_negative
         ),
+        "expert_lengthscale_cap": Key(
+            2.0,
+            "cap on each expert's fitted lengthscales, in units of each latent's spread (0: none)",
+            non_negative,
+        ),
         "novice_confidence_cap": Key(
             0.0,
             "above 0: the novice's confidence is the variance of a second GP whose lengthscales are "
@@ -199,6 +204,12 @@ CORE: dict[str, dict[str, Key]] = {
             "one expert is 'far more confident' when its s is below this times the others' "
             "(and theirs are above this times theta)",
             unit_interval,
+        ),
+        "encoder_epochs": Key(
+            150, "passes over the demonstrations when an expert's autoencoder is trained", positive
+        ),
+        "latent_squash": Key(
+            True, "end each encoder in tanh, so latents stay in [-1, 1] (false: unbounded, never saturated)"
         ),
         "lidar_latent": Key(8, "latent size of the LiDAR autoencoder", positive),
         "camera_latent": Key(8, "latent size of the camera autoencoder", positive),

@@ -2,7 +2,8 @@
 
 Both are small MLPs on the flattened view (64-32 hidden units for the 130-beam scan, 256-64 for the
 32x32 image): on a CPU they train on a few thousand views in seconds, where a convolutional one took
-20 s and more. The latent layer ends in tanh, so GP inputs stay in [-1, 1] whatever the sensor.
+20 s and more. The latent layer ends in tanh, so GP inputs stay in [-1, 1] whatever the sensor
+(``learning.latent_squash``; an encoder file says whether it does).
 Training is seeded and single-threaded, so the same data and seed give the same weights.
 """
 
@@ -35,7 +36,7 @@ class _Autoencoder(nn.Module):
 
     HIDDEN: ClassVar[dict[str, tuple[int, ...]]] = {"lidar": (64, 32), "camera": (256, 64)}
 
-    def __init__(self, sensor: str, input_shape: tuple[int, ...], latent: int) -> None:
+    def __init__(self, sensor: str, input_shape: tuple[int, ...], latent: int, squash: bool = True) -> None:
         super().__init__()
         if sensor not in self.HIDDEN:
             raise ValueError(f"unknown sensor {sensor!r}; known: {', '.join(SENSORS)}")
@@ -44,7 +45,7 @@ class _Autoencoder(nn.Module):
         down = (size, *self.HIDDEN[sensor], latent)
         self.register_buffer("offset", torch.zeros(size))
         self.register_buffer("scale", torch.ones(size))
-        self.encoder = nn.Sequential(*_layers(down), nn.Tanh())
+        self.encoder = nn.Sequential(*_layers(down), *([nn.Tanh()] if squash else []))
         self.decoder = nn.Sequential(*_layers(down[::-1]))
 
     def standardise_by(self, views: torch.Tensor) -> None:
@@ -80,11 +81,12 @@ class TrainReport:
 class Encoder:
     """A trained autoencoder for one sensor: ``encode`` maps a batch of views to latent codes."""
 
-    def __init__(self, sensor: str, input_shape: tuple[int, ...], latent: int) -> None:
+    def __init__(self, sensor: str, input_shape: tuple[int, ...], latent: int, squash: bool = True) -> None:
         self.sensor = sensor
         self.input_shape = tuple(int(v) for v in input_shape)
         self.latent = int(latent)
-        self.net = _Autoencoder(sensor, self.input_shape, self.latent).eval()
+        self.squash = bool(squash)
+        self.net = _Autoencoder(sensor, self.input_shape, self.latent, self.squash).eval()
         self.report: TrainReport | None = None
 
     def encode(self, views: np.ndarray) -> np.ndarray:
@@ -104,7 +106,8 @@ class Encoder:
     def save(self, path: str | Path) -> None:
         """Weights and shape metadata in one torch file."""
         meta = {"format": FORMAT, "sensor": self.sensor, "input_shape": list(self.input_shape)}
-        torch.save({**meta, "latent": self.latent, "state_dict": self.net.state_dict()}, Path(path))
+        meta |= {"latent": self.latent, "squash": self.squash}
+        torch.save({**meta, "state_dict": self.net.state_dict()}, Path(path))
 
     @classmethod
     def load(cls, path: str | Path) -> Encoder:
@@ -119,7 +122,8 @@ class Encoder:
             got = data.get("format") if isinstance(data, dict) else type(data).__name__
             raise PolicyError(f"encoder file {path}: format {got!r}, this version reads {FORMAT}")
         try:
-            encoder = cls(data["sensor"], tuple(data["input_shape"]), int(data["latent"]))
+            shape, squash = tuple(data["input_shape"]), bool(data.get("squash", True))  # older files: tanh
+            encoder = cls(data["sensor"], shape, int(data["latent"]), squash)
             encoder.net.load_state_dict(data["state_dict"])
         except (KeyError, ValueError, RuntimeError) as exc:
             raise PolicyError(f"encoder file {path} does not match its metadata: {exc}") from None
@@ -141,6 +145,7 @@ def train_encoder(
     epochs: int = 20,
     batch_size: int = 64,
     lr: float = 1e-3,
+    squash: bool = True,
 ) -> Encoder:
     """Train a ``sensor`` autoencoder on ``views`` (N x shape, in [0, 1]) with MSE and Adam.
 
@@ -151,7 +156,7 @@ def train_encoder(
         raise ValueError(f"need a batch of at least 2 views, got shape {views.shape}")
     start = time.perf_counter()
     with _deterministic(seed):
-        encoder = Encoder(sensor, views.shape[1:], latent)
+        encoder = Encoder(sensor, views.shape[1:], latent, squash)
         net = encoder.net.train()
         data = torch.from_numpy(views)
         net.standardise_by(data)

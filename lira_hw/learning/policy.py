@@ -151,11 +151,22 @@ def action_scale(config: Mapping[str, Any]) -> np.ndarray:
     return np.array([config["base"]["max_linear"], config["base"]["max_angular"]], dtype=np.float64)
 
 
-def train_expert(sensor: str, views: np.ndarray, actions: np.ndarray, config: Mapping[str, Any]) -> GPPolicy:
+def train_expert(
+    sensor: str,
+    views: np.ndarray,
+    actions: np.ndarray,
+    config: Mapping[str, Any],
+    unlabelled: np.ndarray | None = None,
+) -> GPPolicy:
     """Behavioural cloning: an autoencoder on the views, then a GP from latents to actions [m/s, rad/s].
 
     The latent size is ``learning.<sensor>_latent``; with more than ``learning.max_points``
-    demonstrations a seeded random subset is kept in the GP (all of them train the encoder).
+    demonstrations a seeded random subset is kept in the GP (all of them train the encoder). The
+    ``unlabelled`` views (seen while demonstrating, with no label: the camera's with no line in view)
+    train the encoder too, so that they get latents of their own instead of sharing a taught view's;
+    the GP holds only labelled views, so it is unsure there. With ``learning.expert_lengthscale_cap``
+    each fitted lengthscale is capped at that many spreads of its latent in the taught data, so that
+    a latent the action does not depend on still counts for the confidence.
     """
     from lira_hw.learning.encoders import train_encoder  # torch only where encoders are trained
 
@@ -165,10 +176,13 @@ def train_expert(sensor: str, views: np.ndarray, actions: np.ndarray, config: Ma
     if len(views) != len(actions) or actions.shape[1:] != (len(ACTIONS),):
         raise ValueError(f"need N views and N x 2 actions, got {views.shape} and {actions.shape}")
     seed = int(learning["seed"])
-    encoder = train_encoder(sensor, views, int(learning[f"{sensor}_latent"]), seed=seed)
+    seen = views if unlabelled is None or not len(unlabelled) else np.concatenate([views, unlabelled])
+    latent, squash = int(learning[f"{sensor}_latent"]), bool(learning["latent_squash"])
+    epochs = int(learning["encoder_epochs"])
+    encoder = train_encoder(sensor, seen, latent, seed=seed, squash=squash, epochs=epochs)
     X = encoder.encode(views)
     Y = actions / action_scale(config)
-    hyper = fit_hyperparameters(X, Y, seed=seed)
+    hyper = capped(fit_hyperparameters(X, Y, seed=seed), X, float(learning["expert_lengthscale_cap"]))
     cap = int(learning["max_points"])
     if len(X) > cap:
         rows = np.sort(np.random.default_rng(seed).choice(len(X), cap, replace=False))
@@ -243,14 +257,17 @@ def teach_doubts(
         policy.judge_latents(latents, action, theta, agree_tol)
 
 
+def capped(hyper: Hyperparameters, X: np.ndarray, cap: float) -> Hyperparameters:
+    """``hyper`` with each lengthscale capped at ``cap`` spreads of its column of ``X`` (0: as it is)."""
+    if cap <= 0 or len(X) < 2:
+        return hyper
+    ls = np.minimum(hyper.lengthscales, cap * np.maximum(np.asarray(X).std(axis=0), 1e-3))
+    return Hyperparameters(ls, hyper.signal_variance, hyper.noise_variance)
+
+
 def _capped_hyperparameters(experts: Sequence[GPPolicy], cap: float) -> Hyperparameters:
     """The experts' lengthscales concatenated, each capped at ``cap`` spreads of its latent (0: none)."""
-    lengthscales = []
-    for e in experts:
-        ls = np.array(e.gp.hyper.lengthscales, dtype=np.float64)
-        if cap > 0 and e.gp.n > 1:
-            ls = np.minimum(ls, cap * np.maximum(e.gp.inputs.std(axis=0), 1e-3))
-        lengthscales.append(ls)
+    lengthscales = [capped(e.gp.hyper, e.gp.inputs, cap).lengthscales for e in experts]
     return Hyperparameters(
         np.concatenate(lengthscales),
         float(np.mean([e.gp.hyper.signal_variance for e in experts])),
