@@ -47,6 +47,12 @@ TEACHER: dict[str, Key] = {
         "an expert's first demonstration covers this much of its world [m] (0: all of it)",
         non_negative,
     ),
+    "demo_push_every": Key(
+        8.0,
+        "experts' first demonstrations: push the robot off its path this often (seeded; 0: never), so "
+        "that they show views away from it and the way back [s]",
+        non_negative,
+    ),
     "speed": Key(0.2, "the scripted teacher's cruise speed [m/s]", positive),
     "lookahead": Key(0.45, "pure-pursuit lookahead along the planned path [m]", positive),
     "clearance": Key(0.2, "gap the teacher keeps between the robot's side and an obstacle [m]", positive),

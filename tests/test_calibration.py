@@ -19,15 +19,18 @@ from sim.physics import SimWorld
 from sim.world import make_world
 from tools.calibration.judge import (
     PUSH,
-    Pushes,
+    USER,
     TickSample,
+    _with_takeovers,
     auroc,
     figures,
     judge_lap,
     line_in_view,
     taught_label_off,
     view_ceiling,
+    warning_auroc,
 )
+from tools.teaching.pushes import Pushes
 
 
 def _pairwise_auroc(scores, positives) -> float:
@@ -111,9 +114,10 @@ def _fractions(entry: dict) -> None:
         assert key in entry
         assert entry[key] is None or 0.0 <= entry[key] <= 1.0, (key, entry[key])
     assert entry["ticks"] == entry["wrong_ticks"] + entry["right_ticks"] > 0
-    if "steering" in entry:  # a wrong speed alone not counted: fewer or as many wrong ticks
-        _fractions(entry["steering"])
-        assert entry["steering"]["wrong_ticks"] <= entry["wrong_ticks"]
+    for part in ("steering", "speed"):  # the other part not counted: fewer or as many wrong ticks
+        if part in entry:
+            _fractions(entry[part])
+            assert entry[part]["wrong_ticks"] <= entry["wrong_ticks"]
 
 
 def test_bench_calibration_teaches_a_novice_and_writes_each_policys_figures(tmp_path, bus_config, policy_dir):
@@ -130,11 +134,14 @@ def test_bench_calibration_teaches_a_novice_and_writes_each_policys_figures(tmp_
         assert entry["world"] == world
         _fractions(entry)
         _fractions(entry["paper_course"])
-        _fractions(entry["vs_demonstrator"])  # against the demonstrator it learnt from, as well
+        # judged against the demonstrator it learnt from, and against the user as well
+        assert entry["judged_against"] == "demonstrator" and entry["paper_course"]["judged_against"] == "user"
+        assert entry["vs_demonstrator"]["wrong_ticks"] == entry["wrong_ticks"]
+        _fractions(entry["vs_user"])
         # its own world with the user's pushes, undisturbed beside it; pushes only counted, not judged
         assert entry["laps"] == "pushed" and entry["push_ticks"] > 0
         _fractions(entry["undisturbed"])
-        _fractions(entry["undisturbed"]["vs_demonstrator"])
+        _fractions(entry["undisturbed"]["vs_user"])
         assert entry["undisturbed"]["push_ticks"] == entry["paper_course"]["push_ticks"] == 0
     assert result["policies"]["camera"]["wrong_ticks"] > 0  # pushed off its line, it goes wrong
     assert result["policies"]["camera"]["auroc"] is not None
@@ -215,3 +222,19 @@ def test_the_view_ceiling_tells_mistakes_the_view_shows_from_mistakes_it_does_no
     # a push's ticks are not judged: wrong everywhere, they change nothing
     pushed = [[replace(t, wrong=True) if t.driver == PUSH else t for t in lap] for lap in visible]
     assert view_ceiling(pushed) == view_ceiling(visible)
+
+
+def test_s_as_a_warning_counts_the_ticks_within_a_second_before_the_user_steps_in_unasked():
+    # the policy drives; the user steps in (safety) at ticks 10 and 30, a push at 20 is not stepping in
+    drivers = ["p"] * 40
+    drivers[10:13] = [f"{USER}:safety"] * 3
+    drivers[20:23] = [PUSH] * 3
+    drivers[30:32] = [f"{USER}:stall"] * 2
+    s = [0.9 if i in (5, 6, 7, 8, 9, 25, 26, 27, 28, 29) else 0.01 for i in range(40)]
+    ticks = _with_takeovers([TickSample(v, False, d, True) for v, d in zip(s, drivers, strict=True)], 5)
+    soon = [i for i, t in enumerate(ticks) if t.takeover_soon]
+    assert soon == [5, 6, 7, 8, 9, 25, 26, 27, 28, 29]  # 5 ticks (1 s at 5 Hz) before each onset
+    assert warning_auroc(ticks) == 1.0  # s rose exactly there
+    flat = [replace(t, s=0.1) for t in ticks]
+    assert warning_auroc(flat) == 0.5
+    assert warning_auroc([replace(t, takeover_soon=False) for t in ticks]) is None

@@ -4,7 +4,10 @@
    paper-course (as ``lira-hw sim`` does it, seed ``sim.seed``), or an existing set with ``--policies``.
 2. Each policy drives held-out layouts (default seeds 1000 on, never 0-9, which the experiment
    teaches on) in-process with the scripted user watching: each expert its own training world and
-   the paper-course, the novice the paper-course. Every tick is judged against the user's command.
+   the paper-course, the novice the paper-course. An expert in its own world is judged against its
+   own demonstrator, which acts on that expert's view alone (and against the user beside it,
+   ``vs_user``); every other lap against the user's command. Speed and steering each have their own
+   tolerance (``--speed-tol``, ``--steer-tol``) and their own figures (``speed``, ``steering``).
    Each expert in its own world and the novice also drive each layout pushed: every 8 s the user
    pushes the robot off its path for 0.6-1.6 s (seeded), and the ticks after are judged (an expert
    that drives its own world well is never wrong there undisturbed). An expert's main own-world
@@ -13,11 +16,13 @@
 3. Per policy: AUROC of s as a predictor of "wrong", the share of wrong ticks it was confident at,
    of right ticks it was unsure at (for the camera expert also of no-line ticks it was unsure at); for
    the novice also the share of the user's unasked interventions while teaching that came while it was
-   confident; and the view ceiling (``tools.calibration.judge.view_ceiling``): how well a function of the
-   policy's view fitted to its mistakes on the other layouts tells them on each, the most any
-   confidence of the view could show. A table, a reliability plot (PNG) and, with ``--json``, one JSON
-   object. With doubts (``learning.doubt_lengthscale_cap``) every policy is judged with the doubt it
-   learnt while the novice was taught (``doubt_outcomes``: how many outcomes each holds).
+   confident; the AUROC of s as a warning that the user steps in unasked within 1 s
+   (``warning_auroc``, what the person feels); and the view ceiling
+   (``tools.calibration.judge.view_ceiling``): how well a function of the policy's view fitted to its
+   mistakes on the other layouts tells them on each, the most any confidence of the view could show.
+   A table, a reliability plot (PNG) and, with ``--json``, one JSON object. With doubts
+   (``learning.doubt_lengthscale_cap``) every policy is judged with the doubt it learnt while the
+   novice was taught (``doubt_outcomes``: how many outcomes each holds).
 """
 
 from __future__ import annotations
@@ -69,6 +74,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--strategy", choices=choices("teach.strategy"), help="teaching strategy (teach.strategy)"
     )
+    for what in ("speed", "steer"):
+        parser.add_argument(
+            f"--{what}-tol",
+            type=float,
+            metavar="TOL",
+            help=f"a tick's {what} is wrong this far off (of the limit; default learning.agree_tol)",
+        )
 
 
 def held_out_seeds(args: argparse.Namespace, config: Config) -> list[int]:
@@ -144,13 +156,18 @@ def unasked_while_confident(teaching: dict[str, Any] | None) -> float | None:
 
 
 def judged(
-    runs: Sequence[tuple[str, Any, str, bool]], seeds: Sequence[int], config: Config, console: Console
+    runs: Sequence[tuple[str, Any, str, bool]],
+    seeds: Sequence[int],
+    config: Config,
+    console: Console,
+    tols: dict[str, float | None],
 ) -> dict[tuple[str, str, int, bool], list[Any]]:
     """Every (label, policy, world, pushed) of ``runs`` driven on each seed (pushed with that seed's
-    pushes); the ticks by (label, world, seed, pushed). An expert in its own world is also judged
-    against its demonstrator."""
+    pushes); the ticks by (label, world, seed, pushed). An expert in its own world is judged against
+    its demonstrator."""
     from sim.world import world_from_config
-    from tools.calibration.judge import Pushes, judge_lap
+    from tools.calibration.judge import judge_lap
+    from tools.teaching.pushes import Pushes
 
     laps: dict[tuple[str, str, int, bool], list[Any]] = {}
     columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
@@ -168,6 +185,7 @@ def judged(
                     progress=lambda done, total, t=lap: bar.update(t, completed=round(done)),
                     demonstrator=label if TRAINED_IN.get(label) == world else None,
                     pushes=Pushes(seed) if pushed else None,
+                    **tols,
                 )
                 bar.remove_task(lap)
                 bar.advance(overall)
@@ -179,8 +197,9 @@ def run(args: argparse.Namespace, config: Config) -> int:
     from tools.calibration.judge import (
         PUSH,
         figures,
-        judged_by_demonstrator,
+        judged_by_user,
         judged_ticks,
+        speed_only,
         steering_only,
         view_ceiling,
         write_ticks,
@@ -211,7 +230,8 @@ def run(args: argparse.Namespace, config: Config) -> int:
     runs = [*((*r, False) for r in own), *paper, *((*r, True) for r in own)]  # pushed in its own world too
     console.rule(f"judging on held-out layouts {', '.join(map(str, seeds))}")
     judge_started = time.monotonic()
-    laps = judged(runs, seeds, config, console)
+    tols = {"speed_tol": args.speed_tol, "steer_tol": args.steer_tol}
+    laps = judged(runs, seeds, config, console, tols)
     layouts: dict[tuple[str, str, bool], list[Any]] = {}
     for (label, world, _, pushed), samples in laps.items():
         layouts.setdefault((label, world, pushed), []).append(samples)
@@ -224,6 +244,9 @@ def run(args: argparse.Namespace, config: Config) -> int:
             "view_ceiling_auroc": view_ceiling(layouts[key]),
             "steering": _headline(figures(steering_only(samples), theta))
             | {"view_ceiling_auroc": view_ceiling([steering_only(lap) for lap in layouts[key]])},
+            "speed": _headline(figures(speed_only(samples), theta))
+            | {"view_ceiling_auroc": view_ceiling([speed_only(lap) for lap in layouts[key]])},
+            "judged_against": "demonstrator" if TRAINED_IN.get(key[0]) == key[1] else "user",
         }
         for key, samples in ticks.items()
     }
@@ -237,16 +260,19 @@ def run(args: argparse.Namespace, config: Config) -> int:
         }
     }
     for name, world in TRAINED_IN.items():
-        demonstrated = {
-            pushed: _headline(figures(judged_by_demonstrator(ticks[(name, world, pushed)]), theta))
+        by_user = {
+            pushed: _headline(figures(judged_by_user(ticks[(name, world, pushed)]), theta))
             for pushed in (False, True)
         }
-        policies[name] = {
+        own_world = {pushed: measured[(name, world, pushed)] for pushed in (False, True)}
+        policies[name] = {  # vs_demonstrator: the main figures' headline, as earlier reports had it
             "world": world,
             "laps": "pushed",
-            **measured[(name, world, True)],
-            "vs_demonstrator": demonstrated[True],
-            "undisturbed": measured[(name, world, False)] | {"vs_demonstrator": demonstrated[False]},
+            **own_world[True],
+            "vs_demonstrator": _headline(own_world[True]),
+            "vs_user": by_user[True],
+            "undisturbed": own_world[False]
+            | {"vs_demonstrator": _headline(own_world[False]), "vs_user": by_user[False]},
             "paper_course": measured[(name, PAPER, False)],
         }
     png = plot_reliability(
@@ -300,7 +326,8 @@ def run(args: argparse.Namespace, config: Config) -> int:
 
 def _headline(f: dict[str, Any]) -> dict[str, Any]:
     """The figures that change with what counts as wrong (the breakdown of "wrong" is the user's)."""
-    keys = ("auroc", "confident_when_wrong", "unsure_when_right", "wrong_rate", "ticks", "wrong_ticks")
+    keys = ("auroc", "warning_auroc", "confident_when_wrong", "unsure_when_right", "wrong_rate", "ticks")
+    keys += ("wrong_ticks", "unsure_when_no_line")
     return {k: f[k] for k in (*keys, "right_ticks", "s_median", "s_p95")}
 
 
@@ -319,10 +346,12 @@ def _why(f: dict[str, Any]) -> str:
 
 
 def _rows(world: str, laps: str, f: dict[str, Any]) -> list[tuple[str, str, str, dict[str, Any]]]:
-    """Table rows of one set of figures: wrong against the user, steering only, the demonstrator."""
-    rows = [(world, laps, "user", f), (world, laps, "steering", f["steering"])]
-    if "vs_demonstrator" in f:
-        rows.append((world, laps, "demonstrator", f["vs_demonstrator"]))
+    """Table rows of one set of figures: wrong against its reference, steering only, speed only, and for
+    a lap judged against a demonstrator wrong against the user."""
+    rows = [(world, laps, f["judged_against"], f), (world, laps, "steering", f["steering"])]
+    rows.append((world, laps, "speed", f["speed"]))
+    if "vs_user" in f:
+        rows.append((world, laps, "user", f["vs_user"]))
     return rows
 
 
@@ -332,7 +361,8 @@ def _table(result: dict[str, Any]) -> Table:
     t.add_column("world")
     t.add_column("laps")
     t.add_column("wrong against")
-    columns = ("ticks", "wrong", "lin/ang/hit", "AUROC", "view ceiling", "conf.|wrong", "unsure|right")
+    columns = ("ticks", "wrong", "lin/ang/hit", "AUROC", "warn AUROC", "view ceiling", "conf.|wrong")
+    columns += ("unsure|right",)
     columns += ("unsure|no line", "taught wrong|wrong")
     for col in (*columns, "s p50 / p95"):
         t.add_column(col, justify="right")
@@ -352,6 +382,7 @@ def _table(result: dict[str, Any]) -> Table:
                 _fraction(f["wrong_rate"]),
                 _why(f),
                 _fraction(f["auroc"]),
+                _fraction(f.get("warning_auroc")),
                 _fraction(f.get("view_ceiling_auroc")),
                 _fraction(f["confident_when_wrong"]),
                 _fraction(f["unsure_when_right"]),

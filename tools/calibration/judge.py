@@ -2,12 +2,17 @@
 
 The policy drives the world in-process (no bus), and the scripted user (``sim.gamepad``) watches: it
 steps in for safety or a stall exactly as while teaching, so the lap goes on through the off-course
-states the policy gets itself into. At every tick the reference is the user's own command
-(``Planner.desired_action``); the policy is *wrong* where its action is more than
-``learning.agree_tol`` from it (the larger component difference in units of the base's limits, as
-LIRA compares actions) or where keeping its action would bring the body within
-``teacher.collision_margin`` of an obstacle within ``teacher.horizon``. A calibrated policy is
-unsure (s >= ``learning.theta``) where it is wrong and confident where it is right.
+states the policy gets itself into. Each policy is judged against what it could know: an expert in
+its own world against its own demonstrator (``tools.teaching.demonstrators``, which acts on that
+expert's view alone), any other lap against the user's own command (``Planner.desired_action``; the
+user sees the whole world, as the paper's human). The policy is *wrong* where its speed or its
+steering is off the reference by more than its own tolerance (``speed_tol``, ``steer_tol``, in
+units of the base's limits; ``learning.agree_tol`` unless given), where keeping its action would
+bring the body within ``teacher.collision_margin`` of an obstacle within ``teacher.horizon``, or where the
+demonstrator has no label for its view (the camera's with no line in view: no action there can be
+known right). A calibrated policy is unsure (s >= ``learning.theta``) where it is wrong and confident
+where it is right; ``takeover_soon`` says the user stepped in unasked within ``WARNING`` s, the moment
+the person feels.
 
 A policy that drives its own world well is never wrong there, which says nothing about whether it
 knows when it would be. So a lap may be *pushed*: every ``Pushes.every`` seconds of sim time the user
@@ -30,25 +35,28 @@ import numpy as np
 from lira_hw.config import Config
 from lira_hw.interfaces import Twist
 from lira_hw.learning.policy import GPPolicy, encode_views
+from sim.sight import line_in_view
 from sim.world import WorldSpec
+from tools.teaching.pushes import Pushes
 
-NEAR, FAR = 0.02, 3.0  # [m] the camera renderer's clipping planes (sim.physics)
 USER = "user"  # who drove a tick the scripted user held the gamepad (its reason follows, "user:safety")
 PUSH = f"{USER}:push"  # who drove a tick of a push: recorded, never judged
-PUSH_SALT = 24  # keeps a layout's pushes apart from its world's own draws of the same seed
 CEILING_K = 25  # the view ceiling's vote: this many nearest ticks of the other layouts
+WARNING = 1.0  # [s] s as a warning: the user steps in unasked within this long after a tick
 
 
 @dataclass(frozen=True)
 class TickSample:
     """One tick of a judged lap: the policy's normalised variance, whether its action was wrong, who
     drove (the policy's name, ``user:<reason>``, or ``user:push`` for a push's ticks, never judged),
-    whether the painted line was in the camera's view, why it was wrong (its linear or its angular
-    velocity off by more than the tolerance, its action leading into a collision), and whether it was
-    wrong against the demonstrator that trained it (None when not judged so); where it was: along the
-    course and off its centre line [m]; whether the label taught at its nearest stored point was
-    wrong here too (``taught_label_off``, None for a policy without data); and the policy's input (its
-    latents as its GP takes them), for ``view_ceiling``."""
+    whether the painted line was in the camera's view, why it was wrong (its speed or its steering off
+    the reference by more than its tolerance, its action leading into a collision, no label for its
+    view), and whether it was wrong against the user (``wrong_vs_user``: for a lap judged against a
+    demonstrator, None otherwise); where it was: along the course and off its centre line [m]; whether
+    the label taught at its nearest stored point was wrong here too (``taught_label_off``, None for a
+    policy without data or a tick with no reference); whether the user stepped in unasked within
+    ``WARNING`` s (``takeover_soon``); and the policy's input (its latents as its GP takes them), for
+    ``view_ceiling``."""
 
     s: float
     wrong: bool
@@ -57,33 +65,13 @@ class TickSample:
     linear_off: bool = False
     angular_off: bool = False
     collision: bool = False
-    wrong_vs_demonstrator: bool | None = None
+    wrong_vs_user: bool | None = None
     progress: float = 0.0
     distance: float = 0.0
     taught_label_off: bool | None = None
+    unlabelled: bool = False
+    takeover_soon: bool = False
     view: tuple[float, ...] = field(default=(), repr=False, compare=False)
-
-
-@dataclass(frozen=True)
-class Pushes:
-    """The user's pushes off the path in a lap: the k-th (k >= 1) starts at ``k * every`` s of sim time
-    and lasts a random time in [``shortest``, ``longest``] s; each drawn from ``seed`` and k alone, so
-    the same seed gives the same pushes however the lap went."""
-
-    seed: int
-    every: float = 8.0
-    shortest: float = 0.6
-    longest: float = 1.6
-
-    def command(self, stamp: float, limits: np.ndarray) -> Twist | None:
-        """The push's command at sim time ``stamp`` (within the base's ``limits``), None between pushes."""
-        k = int(stamp // self.every)
-        if k < 1:
-            return None
-        rng = np.random.default_rng([self.seed, PUSH_SALT, k])
-        duration = rng.uniform(self.shortest, self.longest)
-        linear, rate, side = rng.uniform(0.0, limits[0]), rng.uniform(0.0, limits[1]), rng.choice((-1.0, 1.0))
-        return Twist(float(linear), float(side * rate)) if stamp - k * self.every < duration else None
 
 
 def taught_label_off(policy: GPPolicy, x: np.ndarray, desired: np.ndarray, agree_tol: float) -> bool | None:
@@ -104,16 +92,31 @@ def judged_ticks(samples: Sequence[TickSample]) -> list[TickSample]:
 
 
 def steering_only(samples: Sequence[TickSample]) -> list[TickSample]:
-    """The ticks with "wrong" only where the policy steered wrong or into a collision: the speed it
-    chose, however far from the user's, does not count."""
-    return [replace(t, wrong=t.angular_off or t.collision) for t in samples]
+    """The ticks with "wrong" only where the policy steered wrong, into a collision or without a label:
+    its speed, however far off, does not count."""
+    return [replace(t, wrong=t.angular_off or t.collision or t.unlabelled) for t in samples]
 
 
-def judged_by_demonstrator(samples: Sequence[TickSample]) -> list[TickSample]:
-    """The ticks with "wrong" taken against the expert's own demonstrator instead of the user."""
-    if any(t.wrong_vs_demonstrator is None for t in samples):
-        raise ValueError("these ticks were not judged against a demonstrator")
-    return [replace(t, wrong=bool(t.wrong_vs_demonstrator)) for t in samples]
+def speed_only(samples: Sequence[TickSample]) -> list[TickSample]:
+    """The ticks with "wrong" only where the policy's speed was off (or it had no label)."""
+    return [replace(t, wrong=t.linear_off or t.unlabelled) for t in samples]
+
+
+def judged_by_user(samples: Sequence[TickSample]) -> list[TickSample]:
+    """The ticks of a lap judged against a demonstrator, with "wrong" taken against the user instead."""
+    if any(t.wrong_vs_user is None for t in samples):
+        raise ValueError("these ticks were judged against the user already")
+    return [replace(t, wrong=bool(t.wrong_vs_user)) for t in samples]
+
+
+def warning_auroc(samples: Sequence[TickSample]) -> float | None:
+    """The AUROC of s, over the ticks the policy drove, as a warning that the user steps in unasked
+    within ``WARNING`` s: what the person feels. None with one class only."""
+    driven = [t for t in samples if not t.driver.startswith(USER)]
+    if not driven:
+        return None
+    value = auroc([t.s for t in driven], [t.takeover_soon for t in driven])
+    return None if math.isnan(value) else value
 
 
 def auroc(scores: Sequence[float] | np.ndarray, positives: Sequence[bool] | np.ndarray) -> float:
@@ -166,11 +169,13 @@ def figures(samples: Sequence[TickSample], theta: float, *, bins: int = 10) -> d
         "taught_wrong_when_wrong": _share(taught_off, wrong & taught_known),
         "taught_wrong_when_right": _share(taught_off, ~wrong & taught_known),
         "wrong_rate": _share(wrong, np.ones_like(wrong)),
+        "warning_auroc": warning_auroc(samples),
         "ticks": len(s),
         "wrong_ticks": int(wrong.sum()),
         "wrong_linear_ticks": int(sum(t.linear_off for t in samples)),
         "wrong_angular_ticks": int(sum(t.angular_off for t in samples)),
         "collision_ticks": int(sum(t.collision for t in samples)),
+        "unlabelled_ticks": int(sum(t.unlabelled for t in samples)),
         "right_ticks": int((~wrong).sum()),
         "no_line_ticks": int(no_line.sum()),
         "user_drove_ticks": int(by_user.sum()),
@@ -231,35 +236,6 @@ def reliability(s: np.ndarray, wrong: np.ndarray, bins: int) -> list[dict[str, f
     return out
 
 
-def line_in_view(spec: WorldSpec, pose: tuple[float, float, float], camera: Any) -> bool:
-    """True when a point of the painted line (its middle or an edge) is in the floor camera's view frustum.
-
-    Ground truth, not the image: the line's points within reach are put in the camera's frame (as the
-    simulator places it: ``forward`` ahead of the body's centre, ``height`` up, pitched ``pitch`` down,
-    square field of ``fov_deg``, depth up to the renderer's far plane of 3 m).
-    """
-    if not spec.painted:
-        return False
-    x, y, yaw = pose
-    c, s = math.cos(yaw), math.sin(yaw)
-    eye = np.array([x + camera.forward * c, y + camera.forward * s, camera.height])
-    centre, normals = spec.line.points, spec.line.normals()
-    pts = np.concatenate([centre + k * spec.line_width / 2 * normals for k in (-1, 0, 1)])
-    near = np.hypot(pts[:, 0] - eye[0], pts[:, 1] - eye[1]) < FAR
-    if not near.any():
-        return False
-    line = pts[near]
-    d = np.column_stack([line - eye[:2], np.full(len(line), -camera.height)])
-    cp, sp = math.cos(camera.pitch), math.sin(camera.pitch)
-    axis = np.array([cp * c, cp * s, -sp])
-    right = np.array([s, -c, 0.0])
-    up = np.cross(right, axis)
-    depth, across, above = d @ axis, d @ right, d @ up
-    half = math.tan(math.radians(camera.fov_deg) / 2)
-    inside = (depth > NEAR) & (depth < FAR) & (np.abs(across) < half * depth) & (np.abs(above) < half * depth)
-    return bool(inside.any())
-
-
 def write_ticks(path: Path, laps: Mapping[tuple[str, str, int, bool], Sequence[TickSample]]) -> Path:
     """Every tick as a CSV row, by (policy, world, seed, pushed lap), for a closer look than the figures
     (without the policy's input, which would make a row as long as its latents)."""
@@ -283,24 +259,30 @@ def judge_lap(
     max_ticks: int | None = None,
     demonstrator: str | None = None,
     pushes: Pushes | None = None,
+    speed_tol: float | None = None,
+    steer_tol: float | None = None,
 ) -> list[TickSample]:
     """``policy`` drives ``spec`` once in-process with the scripted user watching; every tick judged.
 
     The user takes the gamepad for safety or a stall as while teaching (it is never asked); while it
     holds blue its command is executed. The lap ends at the end of the course or after as many ticks
     as a lap may take (``tools.teaching.laps.tick_limit``). With ``demonstrator`` (a sensor of
-    ``tools.teaching.experts.DEMONSTRATORS``) each tick is also judged against what that expert's
-    demonstrator would do: the LiDAR expert learnt from a reactive avoider, not from the user. With
-    ``pushes`` the user pushes the robot off its path now and then (``Pushes``); its safety takeover
-    comes first.
+    ``tools.teaching.demonstrators.DEMONSTRATORS``) each tick is judged against what that expert's
+    demonstrator does for the expert's view, and against the user as well (``wrong_vs_user``); else
+    against the user. With ``pushes`` the user pushes the robot off its path now and then
+    (``Pushes``); its safety takeover comes first.
     """
     from sim.gamepad import TeacherGamepad
     from sim.physics import SimWorld
-    from tools.teaching.experts import DEMONSTRATORS, views
+    from tools.teaching.demonstrators import DEMONSTRATORS
+    from tools.teaching.experts import views
     from tools.teaching.laps import tick_limit
 
     learning, teacher, base = config["learning"], config["teacher"], config["base"]
     agree_tol = float(learning["agree_tol"])
+    tols = np.array(
+        [agree_tol if speed_tol is None else speed_tol, agree_tol if steer_tol is None else steer_tol]
+    )
     margin, horizon = float(teacher["collision_margin"]), float(teacher["horizon"])
     limits = np.array([base["max_linear"], base["max_angular"]], dtype=np.float64)
     samples: list[TickSample] = []
@@ -309,13 +291,14 @@ def judge_lap(
         TeacherGamepad.from_config(config, world=world) as user,
     ):
         demo = DEMONSTRATORS[demonstrator](world, config) if demonstrator else None
+        sensors = tuple(dict.fromkeys((*policy.sensors, *((demo.sensor,) if demo else ()))))
         for _ in range(max_ticks or tick_limit(spec.length, config)):
             truth = world.ground_truth()
             if truth.done:
                 break
             pad = user.read()  # the user judges what it saw last tick, as over the bus
-            seen = views(world, config, policy.sensors)  # no render a LiDAR never sees
-            latents = encode_views(policy.encoders, seen)
+            seen = views(world, config, sensors)  # no render a LiDAR never sees
+            latents = encode_views(policy.encoders, {s: seen[s] for s in policy.sensors})
             pred = policy.predict_latents(latents)
             action = Twist(*(float(v) for v in np.clip(pred.action, -limits, limits)))
             desired = user.planner.desired_action(truth)
@@ -323,12 +306,16 @@ def judge_lap(
                 truth.x, truth.y, truth.yaw, action.linear, action.angular, horizon
             )
             collision = gap < margin
-            (al, aa), (dl, da) = user.params.normalised(action), user.params.normalised(desired)
-            linear_off, angular_off = abs(al - dl) > agree_tol, abs(aa - da) > agree_tol
-            wrong = linear_off or angular_off or collision  # PlannerParams.difference > agree_tol, or a hit
-            wrong_demo = None
-            if demo is not None:
-                wrong_demo = user.params.difference(action, demo.desired(truth)) > agree_tol or collision
+            acted = np.array(user.params.normalised(action))
+            by_user = np.abs(acted - user.params.normalised(desired)) > tols
+            reference = desired if demo is None else demo.label(truth, seen[demo.sensor])
+            unlabelled = reference is None  # the demonstrator has no label for this view
+            off = (
+                np.zeros(2, bool) if unlabelled else np.abs(acted - user.params.normalised(reference)) > tols
+            )
+            linear_off, angular_off = bool(off[0]), bool(off[1])
+            wrong = linear_off or angular_off or collision or unlabelled
+            wrong_user = None if demo is None else bool(by_user.any() or collision)
             executed, driver = action, policy.name
             push = pushes.command(truth.stamp, limits) if pushes is not None else None
             if pad.active:
@@ -340,10 +327,25 @@ def judge_lap(
             why = (linear_off, angular_off, collision)
             where = (truth.progress, truth.distance)
             x = policy.features(latents)
-            taught = taught_label_off(policy, x, np.array([dl, da]), agree_tol)
+            taught = (
+                None
+                if unlabelled
+                else taught_label_off(policy, x, np.array(user.params.normalised(reference)), agree_tol)
+            )
             view = tuple(float(v) for v in x)
             samples.append(
-                TickSample(pred.variance, wrong, driver, in_view, *why, wrong_demo, *where, taught, view)
+                TickSample(
+                    pred.variance,
+                    wrong,
+                    driver,
+                    in_view,
+                    *why,
+                    wrong_user,
+                    *where,
+                    taught,
+                    unlabelled,
+                    view=view,
+                )
             )
             source = policy.name if driver == policy.name else "human"
             user.observe_decision(
@@ -354,4 +356,20 @@ def judge_lap(
             world.step()
             if progress is not None:
                 progress(truth.progress, spec.length)
-    return samples
+    return _with_takeovers(samples, round(WARNING * float(config["teach"]["rate"])))
+
+
+def _with_takeovers(samples: list[TickSample], within: int) -> list[TickSample]:
+    """``samples`` with ``takeover_soon`` set where the user steps in unasked (for safety or a stall,
+    not a push) within the next ``within`` ticks while the policy drove."""
+
+    def stepped_in(t: TickSample) -> bool:
+        return t.driver.startswith(USER) and t.driver != PUSH
+
+    onsets = [
+        i for i, t in enumerate(samples) if stepped_in(t) and (i == 0 or not stepped_in(samples[i - 1]))
+    ]
+    soon = np.zeros(len(samples), dtype=bool)
+    for i in onsets:
+        soon[max(0, i - within) : i] = True
+    return [replace(t, takeover_soon=bool(flag)) for t, flag in zip(samples, soon, strict=True)]

@@ -2,13 +2,16 @@
 
 A single-sensor expert, trained in-process on the simulated world (paper Sec. IV-A).
 
-Round 0: the demonstrator drives ``teacher.demo_length`` metres and every tick is a label
-(behavioural cloning), with small seeded perturbations of the executed command so the
-demonstrations also show how to recover; the encoder and the GP hyperparameters are fitted on
-them. Then the expert drives on its own while the demonstrator watches; wherever it takes over,
-those ticks are labels added to the expert's GP (its encoder and hyperparameters stay). Training
-stops when the expert covers a whole lap without a takeover or a collision: that is "drives the
-world on its own". The label count is the paper's Table I.
+Round 0: the demonstrator drives ``teacher.demo_length`` metres and every tick its law gives a command
+for is a label (behavioural cloning), with small seeded perturbations of the executed command so the
+demonstrations also show how to recover, and every ``teacher.demo_push_every`` s a seeded push off
+the path (``tools.teaching.pushes``; its views are labels too wherever the law has one, and the
+views without one train the encoder). Each demonstrator acts on its expert's view alone
+(``tools.teaching.demonstrators``), so the same view never gets two labels. The encoder and the GP
+hyperparameters are fitted on them. Then the expert drives on its own while the demonstrator
+watches; wherever it takes over, those ticks are labels added to the expert's GP (its encoder and
+hyperparameters stay). Training stops when the expert covers a whole lap without a takeover or a
+collision: that is "drives the world on its own". The label count is the paper's Table I.
 """
 
 from __future__ import annotations
@@ -25,12 +28,12 @@ import numpy as np
 
 from lira_hw import msgs
 from lira_hw.config import Config
-from lira_hw.geometry import wrap_angle
 from lira_hw.interfaces import Twist
 from lira_hw.learning.observation import camera_view, lidar_view
 from lira_hw.learning.policy import GPPolicy, encode_views, train_expert
-from sim.planner import Planner, PlannerParams
 from sim.world import SENSOR_WORLDS, SENSORS, training_world
+from tools.teaching.demonstrators import DEMONSTRATORS
+from tools.teaching.pushes import Pushes
 
 LOG = logging.getLogger(__name__)
 
@@ -73,122 +76,6 @@ def _lap_ticks(world, config: Config) -> int:
     return int(world.spec.length / (0.6 * config["base"]["max_linear"]) * config["teach"]["rate"]) + 50
 
 
-class Avoider:
-    """The LiDAR expert's demonstrator (paper: "drive straight or steer away from the obstacle").
-
-    Reactive, so that what it does near obstacles is a function of what a LiDAR sees: away from the
-    nearest obstacle in the corridor ahead, harder the closer it is; with the corridor clear it
-    heads along the forest again (gently: the LiDAR cannot see that, so it must not dominate the
-    labels, but it keeps the demonstration among the obstacles). While the expert drives, it takes
-    over (for ``hold`` ticks) when an obstacle is in the corridor and the expert steers the wrong
-    way, when it crawls, or when it gets too close to one.
-    """
-
-    def __init__(self, world, config: Config, *, lookahead: float = 1.4, hold: int = 5) -> None:
-        self.world = world
-        self.speed = float(config["teacher"]["speed"])
-        self.max_angular = float(config["base"]["max_angular"])
-        self.min_clearance = float(config["teacher"]["min_clearance"])
-        self.margin = float(config["teacher"]["clearance"])
-        self.lookahead, self.hold = lookahead, hold
-        self.takeovers, self._left = 0, 0
-
-    def _heading(self, truth) -> float:
-        """The forest's direction where the robot is."""
-        return float(self.world.spec.line.heading_at(truth.progress))
-
-    def _threat(self, truth) -> tuple[float, float] | None:
-        """(forward, left) of the nearest obstacle in the corridor ahead, robot frame [m]."""
-        c, s = math.cos(truth.yaw), math.sin(truth.yaw)
-        best = None
-        for o in self.world.spec.obstacles:
-            dx, dy = o.x - truth.x, o.y - truth.y
-            fx, fy = c * dx + s * dy, -s * dx + c * dy
-            half = o.radius + self.world.robot.width / 2 + self.margin
-            if (
-                -o.radius < fx < self.lookahead + o.radius
-                and abs(fy) < half
-                and (best is None or fx < best[0])
-            ):
-                best = (fx, fy)
-        return best
-
-    def desired(self, truth) -> Twist:
-        """Straight on, or away from the obstacle ahead (to the left when it is dead ahead or right)."""
-        threat = self._threat(truth)
-        if threat is None:
-            off = wrap_angle(truth.yaw - self._heading(truth))
-            return Twist(self.speed, float(np.clip(-0.8 * off, -0.3, 0.3)) * self.max_angular)
-        fx, fy = threat
-        urgency = min(1.0, max(0.0, 1.0 - fx / self.lookahead) + 0.3)
-        away = -1.0 if fy > 0 else 1.0
-        return Twist(self.speed * (1.0 - 0.5 * urgency), away * self.max_angular * 0.6 * urgency)
-
-    def takes_over(self, truth, executed: Twist, desired: Twist) -> bool:
-        """True while the demonstrator holds the controls."""
-        wrong = (
-            self._threat(truth) is not None
-            and abs(executed.angular - desired.angular) > 0.3 * self.max_angular
-        )
-        if self._left == 0 and (wrong or truth.clearance < self.min_clearance):
-            self.takeovers += 1
-            self._left = self.hold
-        if self._left > 0:
-            self._left -= 1
-            return True
-        return False
-
-
-class LineFollower:
-    """The camera expert's demonstrator: pure pursuit of the line, taking over whenever the expert
-    strays (off the line beyond ``teacher.distance_tol``, heading beyond ``teacher.heading_tol_deg``,
-    or a wrong command for ``teacher.patience``), and keeping control for ``teacher.hold`` or until
-    the robot is back near the line. Strict, as behavioural cloning wants; not the novice's user."""
-
-    def __init__(self, world, config: Config) -> None:
-        t = config["teacher"]
-        self.planner = Planner(world.spec, PlannerParams.from_config(config), world.robot)
-        self.distance_tol, self.heading_tol = float(t["distance_tol"]), math.radians(t["heading_tol_deg"])
-        self.command_tol, self.patience, self.hold = (
-            float(t["command_tol"]),
-            float(t["patience"]),
-            float(t["hold"]),
-        )
-        self.min_clearance = float(t["min_clearance"])
-        self.takeovers = 0
-        self._until = -math.inf
-        self._wrong_since: float | None = None
-
-    def desired(self, truth) -> Twist:
-        """Pure pursuit of the line."""
-        return self.planner.desired_action(truth)
-
-    def takes_over(self, truth, executed: Twist, desired: Twist) -> bool:
-        """True while the demonstrator holds the controls."""
-        now = truth.stamp
-        lateral, heading = self.planner.tracking_error(truth)
-        if self.planner.params.difference(executed, desired) <= self.command_tol:
-            self._wrong_since = None
-        elif self._wrong_since is None:
-            self._wrong_since = now
-        strays = (
-            abs(lateral) > self.distance_tol
-            or abs(heading) > self.heading_tol
-            or truth.clearance < self.min_clearance
-            or (self._wrong_since is not None and now - self._wrong_since >= self.patience - 1e-9)
-        )
-        holding = now < self._until
-        recovering = abs(lateral) > self.distance_tol / 2 or abs(heading) > self.heading_tol / 2
-        if strays or (holding and recovering):
-            if not holding:
-                self.takeovers += 1
-            self._until = max(self._until, now + self.hold) if holding else now + self.hold
-        return now < self._until
-
-
-DEMONSTRATORS = {"lidar": Avoider, "camera": LineFollower}
-
-
 def train_by_demonstration(
     sensor: str,
     config: Config,
@@ -214,6 +101,8 @@ def train_by_demonstration(
     spec = make_world(name, seed, length=sim["length"] or None, obstacle_size=sim["obstacle_size"])
     report = ExpertReport(sensor, name, seed)
     rng = np.random.default_rng([seed, 11])
+    every = float(config["teacher"]["demo_push_every"])
+    pushes = Pushes(seed, every=every) if every > 0 else None
     data = Demonstrations()
     say = progress or (lambda text: None)
     expert: GPPolicy | None = None
@@ -221,15 +110,15 @@ def train_by_demonstration(
         log = DemoLog(log_dir / f"{sensor}_round{round_}.mcap", sensor) if log_dir else None
         try:
             with SimWorld.from_config(config, spec) as world:
-                lap = _drive_round(
-                    world, DEMONSTRATORS[sensor](world, config), expert, sensor, config, rng, data, log
-                )
+                demo = DEMONSTRATORS[sensor](world, config)
+                lap = _drive_round(world, demo, expert, sensor, config, rng, data, log, pushes)
         finally:
             if log is not None:
                 log.close()
         report.labels.append(lap.labels)
         if expert is None:
-            expert = train_expert(sensor, np.array(data.views), np.array(data.actions), config)
+            unlabelled = np.array(data.unlabelled) if data.unlabelled else None
+            expert = train_expert(sensor, np.array(data.views), np.array(data.actions), config, unlabelled)
             say(f"{sensor} expert cloned from {lap.labels} demonstrations")
             continue
         report.takeovers.append(lap.takeovers)
@@ -247,10 +136,12 @@ def train_by_demonstration(
 
 @dataclass
 class Demonstrations:
-    """Every label so far: the sensor's view and the demonstrator's action [m/s, rad/s]."""
+    """Every label so far: the sensor's view and the demonstrator's action [m/s, rad/s]; and the views
+    seen without a label (they train the expert's encoder, not its GP)."""
 
     views: list[np.ndarray] = field(default_factory=list)
     actions: list[tuple[float, float]] = field(default_factory=list)
+    unlabelled: list[np.ndarray] = field(default_factory=list)
 
 
 @dataclass
@@ -278,31 +169,39 @@ def _drive_round(
     rng: np.random.Generator,
     data: Demonstrations,
     log: DemoLog | None,
+    pushes: Pushes | None = None,
 ) -> RoundLap:
-    """One lap: the demonstrator drives (no expert yet) or watches the expert and takes over."""
+    """One lap: the demonstrator drives (no expert yet) or watches the expert and takes over; a tick is a
+    label where the demonstrator's law gives one for the expert's view (``tools.teaching.demonstrators``)."""
     lap, travelled = RoundLap(), 0.0
+    limits = np.array([config["base"]["max_linear"], config["base"]["max_angular"]])
     demo_length = float(config["teacher"]["demo_length"]) or math.inf
     for _ in range(_lap_ticks(world, config)):
         truth = world.ground_truth()
         if truth.done or (expert is None and truth.progress >= demo_length):
             break
-        desired = demo.desired(truth)
         view = views(world, config, (sensor,))[sensor]
+        label: Twist | None
+        push = pushes.command(truth.stamp, limits) if pushes is not None and expert is None else None
         if expert is None:
-            label, executed = True, _perturbed(desired, rng, config)
+            label = demo.label(truth, view)
+            executed = push if push is not None else _perturbed(demo.drive(truth, view), rng, config)
         else:
             executed = Twist(*expert.predict({sensor: view}).action)
-            label = demo.takes_over(truth, executed, desired)
-            executed = desired if label else executed
-        if label:
+            took = demo.takes_over(truth, executed, view)
+            label = demo.label(truth, view) if took else None
+            executed = demo.drive(truth, view) if took else executed
+        if label is not None:
             data.views.append(view)
-            data.actions.append((desired.linear, desired.angular))
+            data.actions.append((label.linear, label.angular))
             lap.labels += 1
             if expert is not None and not expert.gp.full:
-                _add_label(expert, sensor, view, desired)
+                _add_label(expert, sensor, view, label)
+        elif expert is None:
+            data.unlabelled.append(view)
         if log is not None:
-            log.tick(world, executed, desired if label else None)
-        world.command = executed
+            log.tick(world, executed, label)
+        world.command = Twist(executed.linear, executed.angular + demo.shepherd(truth, view))
         world.step()
         lap.collisions += int(world.ground_truth().collision)
         lap.distances.append(truth.distance)
