@@ -183,6 +183,12 @@ CORE: dict[str, dict[str, Key]] = {
             "cap on each expert's fitted lengthscales, in units of each latent's spread (0: none)",
             non_negative,
         ),
+        "expert_confidence_cap": Key(
+            0.0,
+            "above 0: each expert's confidence is the variance of its data at lengthscales capped at "
+            "this many latent spreads, its action at its fitted ones (0: both at its fitted ones)",
+            non_negative,
+        ),
         "novice_confidence_cap": Key(
             0.0,
             "above 0: the novice's confidence is the variance of a second GP whose lengthscales are "

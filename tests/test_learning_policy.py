@@ -12,8 +12,9 @@ from lira_hw.interfaces import Frame, Scan
 from lira_hw.learning import synthetic
 from lira_hw.learning.gp import OnlineGP
 from lira_hw.learning.observation import camera_view, lidar_view
-from lira_hw.learning.policy import make_novice, train_expert
+from lira_hw.learning.policy import encode_views, make_novice, train_expert
 from lira_hw.learning.strategy import HumanInput, make_strategy
+from lira_hw.learning.two_scale_gp import TwoScaleGP
 
 CONFIG = config_mod.defaults()
 THETA = CONFIG["learning"]["theta"]
@@ -40,11 +41,34 @@ def test_experts_follow_their_demonstrations_on_unseen_views(demos, experts):
         error = np.sqrt(np.mean((predicted - actions[150:]) ** 2, axis=0))
         # better than the demonstrations' mean by a margin: with lengthscales capped at 2 latent
         # spreads (learning.expert_lengthscale_cap, the default) the cloned LiDAR expert's linear error
-        # was 0.81 of the spread here, a mean more local than an uncapped one's
+        # was 0.81 of the spread here (uncapped, within 0.7), its mean more local
         assert np.all(error < 0.85 * actions.std(axis=0)), (expert.name, error, actions.std(axis=0))
         variances = [expert.predict({expert.name: v}).variance for v in views[150:]]
         assert np.median(variances) < THETA  # confident where it was trained
         assert expert.size == 150 and expert.sensors == (expert.name,)
+
+
+def test_an_experts_confidence_may_be_at_its_own_scale_beside_the_fitted_mean(demos):
+    two_scales = {"learning.expert_lengthscale_cap": 0.0, "learning.expert_confidence_cap": 2.0}
+    views, actions = demos["lidar"]
+    expert = train_expert("lidar", views[:150], actions[:150], CONFIG.with_overrides(two_scales))
+    gp = expert.gp
+    assert isinstance(gp, TwoScaleGP)
+    np.testing.assert_allclose(
+        gp.confidence.lengthscales, np.minimum(gp.hyper.lengthscales, 2 * gp.inputs.std(0))
+    )
+    single = OnlineGP(gp.hyper, 2, gp.max_points, gp.inputs, gp.targets)  # the fitted scale alone
+    x = np.array([expert.features(encode_views(expert.encoders, {"lidar": v})) for v in views[150:]])
+    two, one = gp.predict(x), single.predict(x)
+    np.testing.assert_allclose(two.mean, one.mean)  # the action: the fitted lengthscales'
+    assert np.all(two.s >= one.s - 1e-12) and np.any(two.s > one.s)  # unsure sooner, never later
+
+
+def test_an_experts_lengthscales_are_capped_by_default(experts):
+    cap = CONFIG["learning"]["expert_lengthscale_cap"]
+    for expert in experts:
+        assert isinstance(expert.gp, OnlineGP) and cap > 0
+        assert np.all(expert.gp.hyper.lengthscales <= cap * np.maximum(expert.gp.inputs.std(0), 1e-3) + 1e-9)
 
 
 def test_novice_starts_empty_with_the_experts_hyperparameters(experts, demos):

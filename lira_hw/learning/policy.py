@@ -166,7 +166,9 @@ def train_expert(
     train the encoder too, so that they get latents of their own instead of sharing a taught view's;
     the GP holds only labelled views, so it is unsure there. With ``learning.expert_lengthscale_cap``
     each fitted lengthscale is capped at that many spreads of its latent in the taught data, so that
-    a latent the action does not depend on still counts for the confidence.
+    a latent the action does not depend on still counts for the confidence, but the action's
+    generalisation is capped too; with ``learning.expert_confidence_cap`` only the confidence is (a
+    ``TwoScaleGP`` holding every taught view at both scales), and the action keeps the fitted ones.
     """
     from lira_hw.learning.encoders import train_encoder  # torch only where encoders are trained
 
@@ -183,11 +185,14 @@ def train_expert(
     X = encoder.encode(views)
     Y = actions / action_scale(config)
     hyper = capped(fit_hyperparameters(X, Y, seed=seed), X, float(learning["expert_lengthscale_cap"]))
-    cap = int(learning["max_points"])
+    cap, conf_cap = int(learning["max_points"]), float(learning["expert_confidence_cap"])
     if len(X) > cap:
         rows = np.sort(np.random.default_rng(seed).choice(len(X), cap, replace=False))
         X, Y = X[rows], Y[rows]
-    return GPPolicy(sensor, {sensor: encoder}, OnlineGP(hyper, len(ACTIONS), cap, X, Y), action_scale(config))
+    gp: OnlineGP | TwoScaleGP = OnlineGP(hyper, len(ACTIONS), cap, X, Y)
+    if conf_cap > 0:
+        gp = TwoScaleGP(hyper, capped(hyper, X, conf_cap), len(ACTIONS), cap, X, Y)
+    return GPPolicy(sensor, {sensor: encoder}, gp, action_scale(config))
 
 
 def make_novice(experts: Sequence[GPPolicy], config: Mapping[str, Any]) -> GPPolicy:
