@@ -82,7 +82,7 @@ def train_by_demonstration(
     *,
     world_name: str | None = None,
     seed: int | None = None,
-    max_rounds: int = 5,
+    max_rounds: int = 8,
     progress: Callable[[str], None] | None = None,
     log_dir: Path | None = None,
 ) -> tuple[GPPolicy, ExpertReport]:
