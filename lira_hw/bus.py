@@ -144,7 +144,11 @@ def zenoh_config(config: Config, place: Place) -> zenoh.Config:
         zc.insert_json5("connect/exit_on_failure", "true")
         zc.insert_json5("scouting/multicast/enabled", json.dumps(bool(bus["multicast_scouting"])))
         zc.insert_json5("scouting/gossip/enabled", "true")
-        zc.insert_json5("scouting/gossip/multihop", "true")
+        # Multihop gossip for routers only: a second driver node hears of the first through a
+        # rendezvous another process holds. A peer's would re-announce every link change to a session
+        # that is closing its links one by one, and zenoh 1.10 dials what it hears even then: each
+        # peer it had just left kept a transport (a TCP link) to the closed session for good (issue 36).
+        zc.insert_json5("scouting/gossip/multihop", json.dumps(place.mode == "router"))
         # A router (the driver node) links to the peers gossip names, as a peer does: a peer that
         # joined the rendezvous before it would not hear of it otherwise.
         zc.insert_json5(
