@@ -94,3 +94,28 @@ def test_a_soak_too_short_to_measure_growth_after_its_warm_up_is_refused_with_wh
         LiraError, match=r"only 3 rejoins in 60\.0 min, 1 after the warm-up .*lower --leave-every"
     ):
         after_warmup([300.0, 600.0, 1000.0], 60.0, "rejoins", "lower --leave-every")
+
+
+def test_a_descriptor_left_by_one_rejoin_after_the_warm_up_fails_both_soaks_even_if_one_closes_later():
+    from lira_hw import config as config_mod
+    from tools.bench import soak_hw
+    from tools.bench.soak import passed
+
+    def leaking(lap: int) -> int:  # one link left at lap 8, another process's descriptor closed at lap 15
+        return 20 + (lap >= 8) - (lap >= 15)
+
+    watch = _watch(lambda name, lap: 100.0)
+    for lap, samples in enumerate(watch.at_lap_end):
+        samples["driver"] = Sample(100.0, leaking(lap), 15)
+    result = _soak(watch)
+    assert result["fd_growth"] == 0 and result["fd_rise_after_warmup"] == 1
+    assert result["fd_rise_by_process"] == {"driver": 1, "teach": 0, "recorder": 0}
+    assert len(result["fds_by_lap"]["driver"]) == 20  # every lap: every rejoin
+    assert passed(_soak(_watch(lambda name, lap: 100.0))) and not passed(result)
+
+    hw = soak_hw.Watch(coasts=[0.1])
+    for i in range(20):
+        hw.at_s.append(180.0 * i + 30.0)
+        hw.at_rejoin.append({name: Sample(100.0, leaking(i), 12) for name in soak_hw.PROCESSES})
+    args, config = argparse.Namespace(minutes=60.0), config_mod.defaults()
+    assert not soak_hw.ok(soak_hw._result(args, config, hw, CHECKED, 3600.0, (1.0,) * 3, 50))

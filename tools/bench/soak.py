@@ -150,17 +150,24 @@ def run(args: argparse.Namespace, config: Config) -> int:
             ok = soak_hw.ok(result)
         else:
             result = soak(config, args, policies, out, console)
-            ok = (
-                result["rss_growth_mb"] <= 5
-                and result["fd_growth"] == 0
-                and result["thread_growth"] == 0
-                and result["lost_decisions"] == 0
-            )
+            ok = passed(result)
     if args.json:
         print(json.dumps(result, indent=2))
     else:
         _table(result, console)
     return 0 if ok else 1
+
+
+def passed(result: dict[str, Any]) -> bool:
+    """The sim soak's pass: at most 5 MB of memory growth, no fd growth (not even for one lap after
+    the warm-up) or thread growth, no decision lost."""
+    return (
+        result["rss_growth_mb"] <= 5
+        and result["fd_growth"] == 0
+        and result["fd_rise_after_warmup"] == 0
+        and result["thread_growth"] == 0
+        and result["lost_decisions"] == 0
+    )
 
 
 def soak(config: Config, args: argparse.Namespace, policies: Path, out: Path, console: Any) -> dict[str, Any]:
@@ -313,11 +320,9 @@ def _result(
     }
 
 
-def _series(watch: Watch, what: str, points: int = 12) -> dict[str, list[float]]:
-    """``what`` of each process at (up to ``points``) evenly spaced lap ends: the trend, not just the ends."""
-    n = len(watch.at_lap_end)
-    laps = sorted({round(i * (n - 1) / (points - 1)) for i in range(points)})
-    return {name: [round(getattr(watch.at_lap_end[i][name], what), 1) for i in laps] for name in PROCESSES}
+def _series(watch: Watch, what: str) -> dict[str, list[float]]:
+    """``what`` of each process at every lap's end: each lap is a session that left and rejoined."""
+    return {name: [round(getattr(s[name], what), 1) for s in watch.at_lap_end] for name in PROCESSES}
 
 
 def _spawn(

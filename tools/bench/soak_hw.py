@@ -289,11 +289,12 @@ def _result(
 
 
 def ok(result: dict[str, Any]) -> bool:
-    """The hw soak's pass: memory not trending up after the warm-up, no fd or thread growth, nothing
-    lost, no coast beyond the limit."""
+    """The hw soak's pass: memory not trending up after the warm-up, no fd (not even for one rejoin) or
+    thread growth, nothing lost, no coast beyond the limit."""
     return (
         result["rss_trend_mb_after_warmup"] <= 5
         and result["fd_growth_after_warmup"] == 0
+        and result["fd_rise_after_warmup"] == 0
         and result["thread_growth_after_warmup"] == 0
         and result["lost_decisions"] == 0
         and result["longest_coast_s"] <= result["coast_limit_s"]

@@ -39,12 +39,17 @@ def after_warmup(at_s: list[float], minutes: float, what: str, advice: str) -> i
 
 def growth_figures(samples: list[dict[str, Sample]], warm: int, names: tuple[str, ...]) -> dict[str, Any]:
     """Each process's growth from the first sample and from sample ``warm`` (after the warm-up) to the
-    last; the largest of each figure over the processes."""
+    last; the largest of each figure over the processes. ``fd_rise_after_warmup``: the most descriptors
+    any process held above its count at sample ``warm`` at any later sample (a session that came or
+    went and left a link behind shows here even if a later one closed another)."""
     last = samples[-1]
     growth = {name: _growth(samples[0][name], last[name]) for name in names}
     warmed = {name: _growth(samples[warm][name], last[name]) for name in names}
     trends = {name: _trend([s[name].rss_mb for s in samples[warm:]]) for name in names}
+    rise = {name: max(s[name].fds for s in samples[warm:]) - samples[warm][name].fds for name in names}
     return {
+        "fd_rise_after_warmup": max(rise.values()),
+        "fd_rise_by_process": rise,
         "rss_growth_mb": round(max(g["rss_mb"] for g in growth.values()), 2),
         "fd_growth": max(g["fds"] for g in growth.values()),
         "thread_growth": max(g["threads"] for g in growth.values()),
