@@ -26,9 +26,11 @@ from lira_hw import bus
 REJOINS = 30
 START = 120.0  # [s] processes start slowly on a loaded machine (the teach node imports TensorFlow)
 LINKED = 30.0  # [s] for a visiting session to be linked to every process of the bus
-VISIT = 0.5  # [s] a visit's stay once linked
-SETTLE = 0.3  # [s] after a visit: a transport that outlives its session is opened within ~0.1 s
-MEMORY_TREND_MB = 3.0  # a leak of a runtime a visit (~1 MB in the visitor, 0.2 MB in each peer) is above
+VISIT = 0.3  # [s] a visit's stay once linked
+SETTLE = 0.2  # [s] after a visit: a transport that outlives its session was opened within ~0.1 s of it
+# The leak of issue 36 took each process 3.6-4.9 MB up over these rejoins, one link each; without it
+# the trend was -0.2 to +0.5 MB.
+MEMORY_TREND_MB = 3.0
 
 
 def _visits(sets: list[str], others: int) -> None:
