@@ -328,7 +328,9 @@ def test_relearning_the_same_logs_twice_gives_identical_policies_and_the_online_
 
 def test_with_doubts_relearning_replays_every_policys_doubt_as_the_run_learnt_it(run, tmp_path):
     tmp, _, _ = run
-    config = CONFIG.with_overrides({"learning.doubt_lengthscale_cap": 1.0})
+    # theta 0.5: only a view a policy knew is judged for its doubt, and with the experts' lengthscales
+    # capped (learning.expert_lengthscale_cap) the novice of these 40 ticks was confident at none at 0.2
+    config = CONFIG.with_overrides({"learning.doubt_lengthscale_cap": 1.0, "learning.theta": 0.5})
     online = load_policy_set(tmp / "first", config)
     strategy = make_strategy("lira", online.experts, online.novice, config)
     _teach_online(strategy, tmp_path / "teach.mcap")
