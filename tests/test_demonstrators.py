@@ -9,12 +9,14 @@ import numpy as np
 import pytest
 
 from lira_hw import config as config_mod
+from lira_hw.interfaces import Twist
 from lira_hw.learning.observation import camera_view, lidar_view
 from sim.physics import SimWorld
 from sim.sight import line_in_view
 from sim.world import Obstacle, WorldSpec, make_world
 from tools.teaching.demonstrators import ScanAvoider, ViewLineFollower
 from tools.teaching.experts import Demonstrations, _drive_round
+from tools.teaching.pushes import Pushes
 
 CONFIG = config_mod.defaults()
 
@@ -34,7 +36,7 @@ def _scan_and_command(spec: WorldSpec, pose: tuple[float, float, float]):
         return view, demo.label(truth, view), demo.drive(truth, view), demo.shepherd(truth, view)
 
 
-@pytest.mark.parametrize("ahead", [0.8, 2.2])  # the pole in the corridor ahead, or beyond the lookahead
+@pytest.mark.parametrize("ahead", [0.8, 2.3])  # the pole in the corridor ahead, or beyond the lookahead
 def test_the_same_scan_at_two_poses_of_the_forest_gets_the_same_command(ahead):
     # the same pole, the same way ahead of the robot: on the route heading along it, and 1 m off the
     # route heading 0.4 rad away from it, where a route-following demonstrator would turn back
@@ -43,11 +45,11 @@ def test_the_same_scan_at_two_poses_of_the_forest_gets_the_same_command(ahead):
     view_a, label_a, drive_a, shepherd_a = _scan_and_command(_forest((4.0 + reach, 0.0)), (4.0, 0.0, 0.0))
     view_b, label_b, drive_b, shepherd_b = _scan_and_command(_forest(pole_b), (4.0, 1.0, yaw))
     assert np.allclose(view_a, view_b, atol=1e-4)  # the same scan
-    assert label_a.linear == pytest.approx(label_b.linear, abs=1e-6)
-    assert label_a.angular == pytest.approx(label_b.angular, abs=1e-6)
+    assert label_a.linear == pytest.approx(label_b.linear, abs=1e-4)  # as equal as the scans
+    assert label_a.angular == pytest.approx(label_b.angular, abs=1e-4)
     assert drive_a == label_a and drive_b == label_b
-    if ahead < 1.4:  # the pole is a threat: turn away from it and slow down, no shepherd
-        assert label_a.angular != 0.0 and label_a.linear < CONFIG["teacher"]["speed"]
+    if ahead < 2.0:  # the pole is a threat: steer round it and slow down, no shepherd
+        assert label_a.angular > 0.0 and label_a.linear < CONFIG["teacher"]["speed"]  # to its left
         assert shepherd_a == shepherd_b == 0.0
     else:  # a clear way: straight on; only the shepherd, never a label, turns back along the forest
         assert label_a.angular == 0.0 and label_a.linear == CONFIG["teacher"]["speed"]
@@ -85,3 +87,44 @@ def test_the_camera_demonstrator_follows_the_line_it_sees():
             world.set_pose(*(np.array([x, y]) + side * 0.1 * normal), yaw)
             label = demo.label(world.ground_truth(), camera_view(world.image(), CONFIG))
             assert label is not None and -side * label.angular > 0  # it turns toward the line
+
+
+def test_an_approach_holds_course_at_the_pole_and_the_labels_stay_the_law_s():
+    # the forest's first demonstration holds course at what lies ahead, as a policy following the line
+    # into an obstacle would, until a seeded distance; every tick is labelled with the law's command
+    spec = _forest((5.5, 0.0))  # 1.5 m ahead of the robot: in the corridor ahead from the start
+    pushes = Pushes(1, approaches=True)  # the first approach at 8 s: 0.18 m/s until 0.51 m ahead
+    limits = np.array([CONFIG["base"]["max_linear"], CONFIG["base"]["max_angular"]])
+    with SimWorld.from_config(CONFIG, spec) as world:
+        world.set_pose(4.0, 0.0, 0.0)
+        demo = ScanAvoider(world, CONFIG)
+        ahead, held = [], []
+        for _ in range(80):  # until the next push, at 16 s
+            truth = world.ground_truth()
+            view = lidar_view(world.scan(), CONFIG)
+            push = pushes.command(truth.stamp, limits, demo.ahead(view))
+            ahead.append(demo.ahead(view))
+            held.append(push is not None)
+            world.command = (
+                push if push is not None else Twist() if truth.stamp < 8.0 else demo.drive(truth, view)
+            )
+            world.step()
+        data = Demonstrations()
+        world.set_pose(4.0, 0.0, 0.0)
+        _drive_round(world, demo, None, "lidar", CONFIG, np.random.default_rng(0), data, None, pushes)
+    first = held.index(True)
+    released = held.index(False, first)
+    assert first == 40 and all(held[first:released])  # at 8 s of sim time (5 Hz), and held since
+    assert 0.45 < ahead[released] <= 0.51 < ahead[released - 1] < ahead[first] < 2.0  # it closed in
+    assert not any(held[released:])  # then the law drove: round the pole, which it passed
+    assert not math.isfinite(ahead[-1])
+    # a push that drives at the pole is never what is taught: each label is the law's for its scan
+    assert data.views and all(
+        np.allclose(action, _law(spec, view)) for view, action in zip(data.views, data.actions, strict=True)
+    )
+
+
+def _law(spec: WorldSpec, view: np.ndarray) -> tuple[float, float]:
+    with SimWorld.from_config(CONFIG, spec) as world:
+        label = ScanAvoider(world, CONFIG).label(world.ground_truth(), view)
+    return label.linear, label.angular

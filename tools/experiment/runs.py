@@ -29,7 +29,16 @@ from tools.experiment.reports import lap_to_json
 USER_KEYS = tuple(UserParams.__dataclass_fields__)
 # ``[learning]`` keys only the novice and the doubts read: the experts' training never does, so a
 # change of them keeps the experts (and a key added later does not retrain the stored ones).
-NOVICE_KEYS = ("novice_lengthscale_cap", "novice_confidence_cap", "doubt_lengthscale_cap")
+# bump when a demonstrator's law changes (tools.teaching.demonstrators): experts stored with another
+# are trained anew
+LAWS = 2
+NOVICE_KEYS = (
+    "novice_lengthscale_cap",
+    "novice_lengthscales",
+    "novice_noise",
+    "novice_confidence_cap",
+    "doubt_lengthscale_cap",
+)
 
 
 @dataclass(frozen=True)
@@ -70,10 +79,11 @@ def settings_key(config: Config, *, leave_out: tuple[str, ...] = (), **extra: An
 
 def experts_key(config: Config) -> str:
     """The digest of what shapes the experts: the settings without the scripted user's own keys and
-    the keys only the novice reads."""
+    the keys only the novice reads, and the demonstrators' laws (``LAWS``)."""
     return settings_key(
         config,
         leave_out=(*(f"teacher.{k}" for k in USER_KEYS), *(f"learning.{k}" for k in NOVICE_KEYS)),
+        laws=LAWS,
     )
 
 

@@ -9,10 +9,12 @@ So each label here is a function of the expert's own view alone:
   field of view, ranges clipped at ``observation.lidar_range_max``). A beam whose return lies in the
   corridor ahead (nearer than ``lookahead`` and within half the body's width plus
   ``teacher.clearance`` of the body's axis) is a threat. With no threat it drives straight on at
-  ``teacher.speed``. Otherwise, with ``fx`` the forward distance of the nearest threat and
-  ``urgency = min(1, 1.3 - fx / lookahead)``, it turns away from that return's side (to the left when
-  it lies on the axis or to the right) at ``0.6 urgency`` of the angular limit and slows to
-  ``(1 - 0.5 urgency)`` of the speed: "drive straight or steer away from the obstacle".
+  ``teacher.speed``. Otherwise it steers round the nearest threat's obstacle (the returns up to
+  ``DEPTH`` behind it): by pure pursuit of the point beside it, that half-width out from its side, on
+  the side that needs the smaller swerve (the left within ``TIE``), at the speed the course user drives
+  by, ``teacher.speed max(0.3, 1 - |alpha| / 90 deg)`` with ``alpha`` that point's bearing; more than
+  60 deg round, it turns on the spot towards it. "Drive straight on, or round the obstacle you see",
+  as the careful driver of ``sim.planner`` would with the scan alone.
 - ``ViewLineFollower`` (camera, on the line): the painted line as it lies in the camera's view
   (``sim.sight.visible_line``: the run of its centre in view nearest the body), where the policy's
   image shows it (``LINE_PIXELS`` pixels within ``LINE_CONTRAST`` of the line's shade: a sliver at
@@ -44,20 +46,24 @@ from sim.sight import visible_line
 
 SHEPHERD_GAIN, SHEPHERD_MAX = 0.8, 0.3  # turn rate per rad off the forest's direction; its cap (of the limit)
 STEER_TOL = 0.3  # the LiDAR demonstrator steps in when the expert steers this far off (of the limit)
+DEPTH = 0.4  # [m] returns this far behind the nearest one in the corridor ahead belong to its obstacle
+TIE = 0.02  # [m] swerves this near in size are a tie: it passes on the left
+TURN_IN_PLACE = math.radians(60.0)  # a passing point this far round: turn on the spot, as the user does
 LINE_CONTRAST = 0.3  # a pixel of the policy's image this near the line's shade shows the line
 LINE_PIXELS = 40  # the policy's image shows the line with at least this many such pixels
 
 
 class ScanAvoider:
-    """The LiDAR expert's demonstrator: straight on, or away from the nearest return in the corridor
+    """The LiDAR expert's demonstrator: straight on, or round the nearest obstacle in the corridor
     ahead (the module's docstring states the law). While the expert drives, it takes over (for
     ``hold`` ticks) when a threat is in view and the expert steers more than ``STEER_TOL`` of the
     angular limit from the law, or when the robot comes within ``teacher.min_clearance`` of an
     obstacle: where the way is clear, a little drift costs nothing."""
 
     sensor = "lidar"
+    approaches = True  # its first demonstrations hold course at obstacles (``tools.teaching.pushes``)
 
-    def __init__(self, world, config: Config, *, lookahead: float = 1.4, hold: int = 5) -> None:
+    def __init__(self, world, config: Config, *, lookahead: float = 2.0, hold: int = 5) -> None:
         obs, teacher = config["observation"], config["teacher"]
         self.world = world
         self.speed = float(teacher["speed"])
@@ -81,15 +87,41 @@ class ScanAvoider:
         i = int(np.flatnonzero(hit)[np.argmin(fx[hit])])
         return float(fx[i]), float(fy[i])
 
+    def ahead(self, view: np.ndarray) -> float:
+        """How far ahead the nearest return in the corridor ahead is [m]; inf when the way is clear."""
+        threat = self._threat(view)
+        return math.inf if threat is None else threat[0]
+
     def label(self, truth, view: np.ndarray) -> Twist:
         """The law's command for the scan ``view`` (``truth`` unused: the scan is all it acts on)."""
+        aim = self._passing_point(view)
+        if aim is None:
+            return Twist(self.speed, 0.0)
+        fx, fy = aim
+        alpha = math.atan2(fy, fx)
+        if abs(alpha) > TURN_IN_PLACE:
+            return Twist(0.0, math.copysign(min(self.max_angular / 2, 3.0 * abs(alpha)), alpha))
+        speed = self.speed * max(0.3, 1.0 - abs(alpha) / (math.pi / 2))
+        angular = 2.0 * speed * math.sin(alpha) / max(math.hypot(fx, fy), 1e-3)
+        return Twist(speed, float(np.clip(angular, -self.max_angular, self.max_angular)))
+
+    def _passing_point(self, view: np.ndarray) -> tuple[float, float] | None:
+        """Beside the nearest obstacle in the corridor ahead, ``half`` from its nearer side [m], body
+        frame; None when the way is clear. The obstacle is the returns within ``DEPTH`` behind the
+        nearest one and ``half`` of the corridor's sides."""
         threat = self._threat(view)
         if threat is None:
-            return Twist(self.speed, 0.0)
-        fx, fy = threat
-        urgency = min(1.0, max(0.0, 1.0 - fx / self.lookahead) + 0.3)
-        away = -1.0 if fy > 0 else 1.0
-        return Twist(self.speed * (1.0 - 0.5 * urgency), away * self.max_angular * 0.6 * urgency)
+            return None
+        r = np.asarray(view, dtype=np.float64) * self.range_max
+        fx, fy = r * self._cos, r * self._sin
+        near = (
+            (r < self.range_max - 1e-9)
+            & (fx >= threat[0] - 1e-9)
+            & (fx < threat[0] + DEPTH)
+            & (np.abs(fy) < 2.0 * self.half)
+        )
+        left, right = float(fy[near].max()) + self.half, float(fy[near].min()) - self.half
+        return threat[0], left if abs(left) <= abs(right) + TIE else right
 
     def drive(self, truth, view: np.ndarray) -> Twist:
         """What it executes while in control: its label."""
@@ -126,6 +158,7 @@ class ViewLineFollower:
     ``teacher.hold`` or until the robot is back near the line. Strict, as behavioural cloning wants."""
 
     sensor = "camera"
+    approaches = False  # no obstacles on its line
 
     def __init__(self, world, config: Config) -> None:
         t = config["teacher"]
@@ -165,6 +198,10 @@ class ViewLineFollower:
         line it cannot see (not a label)."""
         label = self.label(truth, view)
         return label if label is not None else self.planner.desired_action(truth)
+
+    def ahead(self, view: np.ndarray) -> float:
+        """No obstacles on its line: nothing is ever ahead."""
+        return math.inf
 
     def shepherd(self, truth, view: np.ndarray) -> float:
         """No shepherd on the line: the demonstrator's takeovers keep the robot on it."""

@@ -102,7 +102,8 @@ def train_by_demonstration(
     report = ExpertReport(sensor, name, seed)
     rng = np.random.default_rng([seed, 11])
     every = float(config["teacher"]["demo_push_every"])
-    pushes = Pushes(seed, every=every) if every > 0 else None
+    approaches = DEMONSTRATORS[sensor].approaches
+    pushes = Pushes(seed, every=every, approaches=approaches) if every > 0 else None
     data = Demonstrations()
     say = progress or (lambda text: None)
     expert: GPPolicy | None = None
@@ -182,7 +183,9 @@ def _drive_round(
             break
         view = views(world, config, (sensor,))[sensor]
         label: Twist | None
-        push = pushes.command(truth.stamp, limits) if pushes is not None and expert is None else None
+        push = None
+        if pushes is not None and expert is None:
+            push = pushes.command(truth.stamp, limits, demo.ahead(view))
         if expert is None:
             label = demo.label(truth, view)
             executed = push if push is not None else _perturbed(demo.drive(truth, view), rng, config)
