@@ -178,6 +178,18 @@ CORE: dict[str, dict[str, Key]] = {
         "novice_lengthscale_cap": Key(
             3.0, "cap on the novice's lengthscales, in units of each latent's spread (0: none)", non_negative
         ),
+        "novice_lengthscales": Key(
+            "spread",
+            "the novice's lengthscales: the experts' fitted ones capped at novice_lengthscale_cap "
+            "spreads of each latent (experts), or that many spreads each (spread)",
+            choices=("experts", "spread"),
+        ),
+        "novice_noise": Key(
+            0.0,
+            "above 0: the novice's noise variance is this share of its signal variance (0: the "
+            "experts' mean, as the paper)",
+            non_negative,
+        ),
         "expert_lengthscale_cap": Key(
             2.0,
             "cap on each expert's fitted lengthscales, in units of each latent's spread (0: none)",

@@ -72,19 +72,27 @@ def test_an_experts_lengthscales_are_capped_by_default(experts):
 
 
 def test_novice_starts_empty_with_the_experts_hyperparameters(experts, demos):
-    uncapped = CONFIG.with_overrides({"learning.novice_lengthscale_cap": 0.0})
+    uncapped = CONFIG.with_overrides({"learning.novice_lengthscale_cap": 0.0})  # the experts' own
     novice = make_novice(experts, uncapped)
     assert novice.size == 0 and novice.sensors == ("lidar", "camera")
     expert_ls = np.concatenate([e.gp.hyper.lengthscales for e in experts])
     np.testing.assert_array_equal(novice.gp.hyper.lengthscales, expert_ls)
-    capped = make_novice(experts, CONFIG).gp.hyper.lengthscales
     spread = np.concatenate([e.gp.inputs.std(axis=0) for e in experts])
     cap = CONFIG["learning"]["novice_lengthscale_cap"]
-    np.testing.assert_allclose(capped, np.minimum(expert_ls, cap * spread))
+    by_spread = make_novice(experts, CONFIG).gp.hyper  # the default: cap spreads of each latent
+    np.testing.assert_allclose(by_spread.lengthscales, cap * spread)
+    signal = np.mean([e.gp.hyper.signal_variance for e in experts])
+    assert by_spread.signal_variance == pytest.approx(signal)
+    assert by_spread.noise_variance == pytest.approx(np.mean([e.gp.hyper.noise_variance for e in experts]))
+    noisy = make_novice(experts, CONFIG.with_overrides({"learning.novice_noise": 0.05})).gp.hyper
+    assert noisy.noise_variance == pytest.approx(0.05 * signal)
+    as_paper = CONFIG.with_overrides({"learning.novice_lengthscales": "experts"})
+    capped = make_novice(experts, as_paper).gp.hyper
+    np.testing.assert_allclose(capped.lengthscales, np.minimum(expert_ls, cap * spread))
     assert isinstance(novice.gp, OnlineGP)  # by default its confidence is its mean's own GP's
-    two = make_novice(experts, CONFIG.with_overrides({"learning.novice_confidence_cap": 1.0}))
+    two = make_novice(experts, as_paper.with_overrides({"learning.novice_confidence_cap": 1.0}))
     np.testing.assert_allclose(two.gp.confidence.lengthscales, np.minimum(expert_ls, spread))
-    np.testing.assert_allclose(two.gp.hyper.lengthscales, capped)
+    np.testing.assert_allclose(two.gp.hyper.lengthscales, capped.lengthscales)
     first = novice.predict({s: demos[s][0][0] for s in demos})
     assert first.variance == 1.0 and np.all(first.action == 0)
 

@@ -15,7 +15,9 @@ from lira_hw.learning.gp import Hyperparameters, OnlineGP
 from lira_hw.learning.policy import GPPolicy, action_scale, make_novice
 from lira_hw.learning.strategy import Decision, HumanInput, make_strategy
 
-CONFIG = config_mod.defaults()
+# the novice as the paper makes it, with the experts' hyperparameters: a label is then learnt only near
+# its view, so each decision below can be checked exactly (test_learning_policy covers the default)
+CONFIG = config_mod.defaults().with_overrides({"learning.novice_lengthscales": "experts"})
 THETA = CONFIG["learning"]["theta"]
 SLOW = CONFIG["learning"]["slowdown"]
 STRAIGHT = np.array([0.2, 0.0])

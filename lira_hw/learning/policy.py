@@ -196,20 +196,20 @@ def train_expert(
 
 
 def make_novice(experts: Sequence[GPPolicy], config: Mapping[str, Any]) -> GPPolicy:
-    """An empty policy on all the experts' latents, with their hyperparameters.
+    """An empty policy on all the experts' latents, with hyperparameters from theirs.
 
-    Lengthscales are the experts' concatenated (the input is their latents concatenated), each capped
-    at ``learning.novice_lengthscale_cap`` times the spread of that latent in the expert's data. ARD
-    makes a latent the expert's action does not depend on nearly flat, which is right for the
-    expert's prediction but wrong for the novice's confidence: the novice must notice a new
-    situation in any latent (an obstacle the camera expert never saw, a bend after a straight), or
-    it is confident where it has never been. One cap could not serve both (docs/results/
-    calibration.md): at 1 spread the novice's confidence told where it was wrong on held-out layouts
-    but its mean learnt the 120 m course too slowly, at 3 the reverse. With
+    With ``learning.novice_lengthscales = "spread"`` (the default) each lengthscale is
+    ``learning.novice_lengthscale_cap`` spreads of its latent in its expert's data; with "experts" it
+    is the experts' fitted one capped there (the paper re-uses the experts' hyperparameters). Experts
+    taught without conflicting labels fit lengthscales of about one spread, which tell their own
+    world apart, and a novice with them learnt the 120 m course in no fewer than 5 laps
+    (docs/results/calibration.md); the experts taught along a route fitted 5-10 spreads, so the cap
+    made theirs 3 spreads each. The novice must notice a new situation in any latent (an obstacle
+    the camera expert never saw, a bend after a straight), so no latent is left nearly flat. With
     ``learning.novice_confidence_cap`` > 0 the confidence is the variance of a second GP whose
-    lengthscales are capped at that many spreads (a ``TwoScaleGP``): better calibrated, but it asks
-    so often that it took more labels, so it is off by default. The signal and noise variances are
-    the experts' means (in units of the limits).
+    lengthscales are capped at that many spreads (a ``TwoScaleGP``). The signal and noise variances
+    are the experts' means (in units of the limits); ``learning.novice_noise`` > 0 sets the noise to
+    that share of the signal instead (measured, and worse: docs/results/calibration.md).
     """
     if not experts:
         raise ValueError("the novice needs at least one expert")
@@ -217,10 +217,13 @@ def make_novice(experts: Sequence[GPPolicy], config: Mapping[str, Any]) -> GPPol
     for expert in experts:
         encoders.update(expert.encoders)
     learning = config["learning"]
-    hyper = _capped_hyperparameters(experts, float(learning["novice_lengthscale_cap"]))
+    hyper = _capped_hyperparameters(
+        experts, float(learning["novice_lengthscale_cap"]), learning["novice_lengthscales"] == "spread"
+    )
+    hyper = _noisier(hyper, float(learning["novice_noise"]))
     cap, conf_cap = int(learning["max_points"]), float(learning["novice_confidence_cap"])
     if conf_cap > 0:
-        confidence = _capped_hyperparameters(experts, conf_cap)
+        confidence = _noisier(_capped_hyperparameters(experts, conf_cap), float(learning["novice_noise"]))
         gp: OnlineGP | TwoScaleGP = TwoScaleGP(hyper, confidence, len(ACTIONS), cap)
     else:
         gp = OnlineGP(hyper, len(ACTIONS), cap)
@@ -270,9 +273,22 @@ def capped(hyper: Hyperparameters, X: np.ndarray, cap: float) -> Hyperparameters
     return Hyperparameters(ls, hyper.signal_variance, hyper.noise_variance)
 
 
-def _capped_hyperparameters(experts: Sequence[GPPolicy], cap: float) -> Hyperparameters:
-    """The experts' lengthscales concatenated, each capped at ``cap`` spreads of its latent (0: none)."""
-    lengthscales = [capped(e.gp.hyper, e.gp.inputs, cap).lengthscales for e in experts]
+def _noisier(hyper: Hyperparameters, share: float) -> Hyperparameters:
+    """``hyper`` with its noise variance ``share`` of its signal variance (0: as it is)."""
+    if share <= 0:
+        return hyper
+    return Hyperparameters(hyper.lengthscales, hyper.signal_variance, share * hyper.signal_variance)
+
+
+def _capped_hyperparameters(experts: Sequence[GPPolicy], cap: float, spread: bool = False) -> Hyperparameters:
+    """The experts' lengthscales concatenated, each capped at ``cap`` spreads of its latent; with
+    ``spread``, each ``cap`` spreads of its latent (``cap`` 0: the experts' own, either way)."""
+    lengthscales = [
+        cap * np.maximum(e.gp.inputs.std(axis=0), 1e-3)
+        if spread and cap > 0
+        else capped(e.gp.hyper, e.gp.inputs, cap).lengthscales
+        for e in experts
+    ]
     return Hyperparameters(
         np.concatenate(lengthscales),
         float(np.mean([e.gp.hyper.signal_variance for e in experts])),
