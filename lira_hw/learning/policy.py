@@ -202,10 +202,11 @@ def make_novice(experts: Sequence[GPPolicy], config: Mapping[str, Any]) -> GPPol
     ``learning.novice_lengthscale_cap`` spreads of its latent in its expert's data; with "experts" it
     is the experts' fitted one capped there (the paper re-uses the experts' hyperparameters). Experts
     taught without conflicting labels fit lengthscales of about one spread, which tell their own
-    world apart, and a novice with them learnt the 120 m course in no fewer than 5 laps
-    (docs/results/calibration.md); the experts taught along a route fitted 5-10 spreads, so the cap
-    made theirs 3 spreads each. The novice must notice a new situation in any latent (an obstacle
-    the camera expert never saw, a bend after a straight), so no latent is left nearly flat. With
+    world apart; a novice with them took 5 teaching laps or more on seed 0 of the 120 m course and
+    mostly did not learn it in 8 (docs/results/calibration.md). The route-taught experts fitted
+    medians of 6-8 latent units, so the cap made nearly all of theirs 3 spreads. The novice must
+    notice a new situation in any latent (an obstacle the camera expert never saw, a bend after a
+    straight), so no latent is left nearly flat. With
     ``learning.novice_confidence_cap`` > 0 the confidence is the variance of a second GP whose
     lengthscales are capped at that many spreads (a ``TwoScaleGP``). The signal and noise variances
     are the experts' means (in units of the limits); ``learning.novice_noise`` > 0 sets the noise to
