@@ -29,7 +29,7 @@ SCAN_PIXELS = 300  # of the scan's points in the 3D panel (the mock's ~400 point
 SIM_SCAN_PIXELS = 25  # the simulated lidar sees only the obstacles: here ~10 points on the first one
 COURSE_PIXELS = 300  # of the course's line, and of the path, in the 3D panel
 IMAGE_SPREAD = 40  # standard deviation of an image panel's red channel that only a drawn image reaches
-LAP_TICKS = 100  # 20 s of simulated time: the robot comes within 2 m of the first obstacle
+LAP_TICKS = 160  # 32 s of simulated time: at 20 s the odometry path of a lap on the line lay under the others
 QUIET = {"stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL}
 
 
