@@ -147,6 +147,8 @@ def test_config_service_leds_and_joint_states(firmware, base):
     assert wait_for(lambda: firmware.leds.get(2) == 1)
     base.indicate(False)
     assert wait_for(lambda: firmware.leds.get(2) == 0)
+    for _ in range(20):  # unwaited requests whose replies come after the next request is written
+        base.configure("SLED", "2 0", timeout=0)
     assert base.configure("NOPE") == ("", 2)
     assert base.joint_states() is None
     assert base.configure("EJSM", "1") == ("", 0)

@@ -90,8 +90,10 @@ class RosserialBase(LatestReadings, Base):
         self._out: dict[str, TopicInfo] = {}  # firmware subscribers by name
         self._pose: Odometry | None = None
         self._velocity = (0.0, 0.0)
-        self._config_reply: tuple[str, int] | None = None
-        self._config_cond = threading.Condition()
+        self._config_cond = threading.Condition()  # guards the ``config`` service's requests and replies
+        self._config_sent = 0  # requests written since the last negotiation
+        self._config_answered = 0  # replies read since then: the firmware answers in order
+        self._config_replies: dict[int, tuple[str, int] | None] = {}  # awaited requests' replies, by number
         self._leds: bool | None = None
         self._negotiated_at = -math.inf
         self._last_time_request = -math.inf
@@ -125,7 +127,9 @@ class RosserialBase(LatestReadings, Base):
     def configure(self, command: str, data: str = "", timeout: float = 1.0) -> tuple[str, int] | None:
         """Call the firmware's ``config`` service (e.g. ``"SLED", "2 1"``); (data, result) or None.
 
-        result is 0 SUCCESS, 1 FAILURE, 2 COMMAND_NOT_FOUND. With ``timeout=0`` it does not wait.
+        result is 0 SUCCESS, 1 FAILURE, 2 COMMAND_NOT_FOUND. With ``timeout=0`` it does not wait. The
+        reply carries no request id: the n-th reply since the negotiation answers the n-th request, so
+        the late reply to an earlier request (an unwaited ``SLED``) is never taken for this one's.
         """
         self._check_open()
         info = self._out.get("config")
@@ -133,13 +137,18 @@ class RosserialBase(LatestReadings, Base):
             return None
         payload = serialize("rosbot_ekf/ConfigurationRequest", {"command": command, "data": data})
         with self._config_cond:
-            self._config_reply = None
+            self._config_sent += 1
+            ticket = self._config_sent
             self.link.write(encode_frame(info.topic_id, payload))
             if timeout <= 0:
                 return None
-            self._config_cond.wait_for(lambda: self._config_reply is not None or self._lost, timeout)
-            self._check_open()
-            return self._config_reply
+            self._config_replies[ticket] = None  # awaited
+            try:
+                self._config_cond.wait_for(lambda: self._config_answered >= ticket or self._lost, timeout)
+                self._check_open()
+                return self._config_replies.get(ticket)
+            finally:
+                self._config_replies.pop(ticket, None)
 
     def reset_odometry(self, timeout: float = 1.0) -> bool:
         """Zero the firmware's odometry (``RODOM``); True when it confirmed."""
@@ -160,6 +169,12 @@ class RosserialBase(LatestReadings, Base):
     def _on_lost(self) -> None:
         self._forget_topics()
         with self._config_cond:
+            self._config_cond.notify_all()
+
+    def _forget_config_requests(self) -> None:
+        """A new negotiation answers none of the requests written before it."""
+        with self._config_cond:
+            self._config_answered = self._config_sent
             self._config_cond.notify_all()
 
     def _drive(self, cmd: Twist) -> None:
@@ -206,6 +221,7 @@ class RosserialBase(LatestReadings, Base):
 
     def _negotiate(self, now: float) -> None:
         self._forget_topics()
+        self._forget_config_requests()
         self.link.flush_input()
         self.link.write(REQUEST_TOPICS)
         self._negotiated_at = now
@@ -307,5 +323,7 @@ class RosserialBase(LatestReadings, Base):
                 self._joints = (stamp, dict(zip(m["name"], m["position"], strict=False)))
             elif name == "config" and typ.endswith("ConfigurationResponse"):
                 with self._config_cond:
-                    self._config_reply = (m["data"], m["result"])
+                    self._config_answered += 1
+                    if self._config_answered in self._config_replies:
+                        self._config_replies[self._config_answered] = (m["data"], m["result"])
                     self._config_cond.notify_all()
