@@ -55,6 +55,8 @@ ROBOT_RGBA = (0.85, 0.2, 0.15, 0.8)
 Payload = bytes | dict[str, Any]  # CDR, or JSON for /lira/decision
 PATH_SPACING = 0.05  # [m] between two poses of a drawn trajectory
 PATH_POSES = 4000  # poses kept per trajectory (the oldest go first)
+ODOM_HEIGHT = 0.02  # [m] the odometry's path is drawn over the ground truth's, which is over the line
+TRUTH_HEIGHT = 0.01
 PATH_PERIOD = 0.25  # [s] of wall time between two updates of the drawn trajectories
 TIME_STEP = 50_000_000  # [ns] of message time between two time broadcasts
 BUFFER = 256  # messages waiting for the worker; beyond that the oldest are forgotten
@@ -174,10 +176,14 @@ def _map_to_odom(truth: Any, odom: Any) -> tuple[float, float, float]:
 
 
 class Trail:
-    """A trajectory so far as ``nav_msgs/Path``: poses at least ``PATH_SPACING`` apart, the newest kept."""
+    """A trajectory so far as ``nav_msgs/Path``: poses at least ``PATH_SPACING`` apart, the newest kept.
 
-    def __init__(self, frame: str) -> None:
+    Drawn ``height`` above the floor, so that a path on the painted line, or on another path, shows.
+    """
+
+    def __init__(self, frame: str, height: float = 0.0) -> None:
         self.frame = frame
+        self.height = height
         self._poses: collections.deque[Any] = collections.deque(maxlen=PATH_POSES)
         self._last: tuple[float, float] | None = None
         self.stamp = 0.0
@@ -189,7 +195,9 @@ class Trail:
             return
         self._last = (x, y)
         stamped = msgs.T["geometry_msgs/msg/PoseStamped"]
-        self._poses.append(stamped(header=msgs.header(stamp, self.frame), pose=msgs.pose_msg(x, y, yaw)))
+        self._poses.append(
+            stamped(header=msgs.header(stamp, self.frame), pose=msgs.pose_msg(x, y, yaw, self.height))
+        )
 
     def msg(self) -> Any:
         """The path so far."""
@@ -256,7 +264,7 @@ class View:
         self._decision = self._decision_channel()
         # per kept topic, its channel and its last message (per publisher for /tf_static), with log time
         self._kept: dict[str, tuple[Any, dict[tuple[str, ...], tuple[bytes, int]]]] = {}
-        self._trails = {"odom": Trail("odom"), "ground_truth": Trail("map")}
+        self._trails = {"odom": Trail("odom", ODOM_HEIGHT), "ground_truth": Trail("map", TRUTH_HEIGHT)}
         self._odoms: collections.deque[tuple[float, Any]] = collections.deque(maxlen=16)
         self._truths: collections.deque[tuple[float, Any]] = collections.deque(maxlen=16)
         self._now = 0  # [ns] the latest message time
