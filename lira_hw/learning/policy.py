@@ -266,11 +266,16 @@ def teach_doubts(
         policy.judge_latents(latents, action, theta, agree_tol)
 
 
+def _spread(X: np.ndarray) -> np.ndarray:
+    """Each column's standard deviation, at least 1e-3: the unit the lengthscale caps count in."""
+    return np.maximum(np.asarray(X).std(axis=0), 1e-3)
+
+
 def capped(hyper: Hyperparameters, X: np.ndarray, cap: float) -> Hyperparameters:
     """``hyper`` with each lengthscale capped at ``cap`` spreads of its column of ``X`` (0: as it is)."""
     if cap <= 0 or len(X) < 2:
         return hyper
-    ls = np.minimum(hyper.lengthscales, cap * np.maximum(np.asarray(X).std(axis=0), 1e-3))
+    ls = np.minimum(hyper.lengthscales, cap * _spread(X))
     return Hyperparameters(ls, hyper.signal_variance, hyper.noise_variance)
 
 
@@ -285,7 +290,7 @@ def _capped_hyperparameters(experts: Sequence[GPPolicy], cap: float, spread: boo
     """The experts' lengthscales concatenated, each capped at ``cap`` spreads of its latent; with
     ``spread``, each ``cap`` spreads of its latent (``cap`` 0: the experts' own, either way)."""
     lengthscales = [
-        cap * np.maximum(e.gp.inputs.std(axis=0), 1e-3)
+        cap * _spread(e.gp.inputs)
         if spread and cap > 0
         else capped(e.gp.hyper, e.gp.inputs, cap).lengthscales
         for e in experts

@@ -77,11 +77,18 @@ class ScanAvoider:
         self.lookahead, self.hold = lookahead, hold
         self.takeovers, self._left = 0, 0
 
+    def _returns(self, view: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Each beam's (forward, left) [m] in the body frame, and whether it returned from anything."""
+        r = np.asarray(view, dtype=np.float64) * self.range_max
+        return r * self._cos, r * self._sin, r < self.range_max - 1e-9
+
     def _threat(self, view: np.ndarray) -> tuple[float, float] | None:
         """(forward, left) of the nearest return in the corridor ahead [m], body frame; None if clear."""
-        r = np.asarray(view, dtype=np.float64) * self.range_max
-        fx, fy = r * self._cos, r * self._sin
-        hit = (r < self.range_max - 1e-9) & (fx > 0) & (fx < self.lookahead) & (np.abs(fy) < self.half)
+        return self._nearest(*self._returns(view))
+
+    def _nearest(self, fx: np.ndarray, fy: np.ndarray, seen: np.ndarray) -> tuple[float, float] | None:
+        """``_threat`` of the returns as ``_returns`` gives them."""
+        hit = seen & (fx > 0) & (fx < self.lookahead) & (np.abs(fy) < self.half)
         if not hit.any():
             return None
         i = int(np.flatnonzero(hit)[np.argmin(fx[hit])])
@@ -109,17 +116,11 @@ class ScanAvoider:
         """Beside the nearest obstacle in the corridor ahead, ``half`` from its nearer side [m], body
         frame; None when the way is clear. The obstacle is the returns within ``DEPTH`` behind the
         nearest one and ``half`` of the corridor's sides."""
-        threat = self._threat(view)
+        fx, fy, seen = self._returns(view)
+        threat = self._nearest(fx, fy, seen)
         if threat is None:
             return None
-        r = np.asarray(view, dtype=np.float64) * self.range_max
-        fx, fy = r * self._cos, r * self._sin
-        near = (
-            (r < self.range_max - 1e-9)
-            & (fx >= threat[0] - 1e-9)
-            & (fx < threat[0] + DEPTH)
-            & (np.abs(fy) < 2.0 * self.half)
-        )
+        near = seen & (fx >= threat[0] - 1e-9) & (fx < threat[0] + DEPTH) & (np.abs(fy) < 2.0 * self.half)
         left, right = float(fy[near].max()) + self.half, float(fy[near].min()) - self.half
         return threat[0], left if abs(left) <= abs(right) + TIE else right
 
