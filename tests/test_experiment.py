@@ -15,6 +15,7 @@ from lira_hw import cli
 from lira_hw import config as config_mod
 from tools.experiment import command, reports
 from tools.experiment import runs as experiment_runs
+from tools.teaching import keys
 from tools.teaching.laps import Lap, TickRecord
 
 
@@ -116,12 +117,8 @@ def test_experiment_writes_the_tables_and_resumes_without_recomputing(bus_config
 
 def test_a_run_kept_under_other_settings_is_not_reused(tmp_path):
     base = config_mod.defaults()
-    assert experiment_runs.settings_key(base) == experiment_runs.settings_key(
-        base.with_overrides({"bus.port": 9999})
-    )
-    assert experiment_runs.settings_key(base) != experiment_runs.settings_key(
-        base.with_overrides({"sim.length": 25.0})
-    )
+    assert keys.settings_key(base) == keys.settings_key(base.with_overrides({"bus.port": 9999}))
+    assert keys.settings_key(base) != keys.settings_key(base.with_overrides({"sim.length": 25.0}))
     job = experiment_runs.Job("lira", 3, {}, str(tmp_path), 3, (1000,), False, key="new")
     assert experiment_runs.kept_result(job) is None
     (job.run_dir / "policies").mkdir(parents=True)

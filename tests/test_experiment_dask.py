@@ -15,7 +15,7 @@ from distributed import LocalCluster
 
 from lira_hw import cli
 from lira_hw import config as config_mod
-from tools.experiment import runs as experiment_runs
+from tools.teaching import keys
 
 SETTINGS = ["sim.length=10", "sim.obstacles=1"]
 
@@ -51,9 +51,7 @@ def _with_experts(out: Path, policies: Path) -> Path:
         {"sensor": s, "world": w, "total_labels": 150, "labels": [150], "success": True}
         for s, w in (("lidar", "forest"), ("camera", "line"))
     ]
-    (out / "experts.json").write_text(
-        json.dumps({"key": experiment_runs.experts_key(config), "reports": reports})
-    )
+    (out / "experts.json").write_text(json.dumps({"key": keys.experts_key(config), "reports": reports}))
     return out
 
 

@@ -16,6 +16,7 @@ from tools.experiment import command, reports
 from tools.experiment import runs as experiment_runs
 from tools.experiment.effort import effort_curve
 from tools.experiment.sensitivity import write_sensitivity
+from tools.teaching import keys
 from tools.teaching.laps import Lap, TickRecord
 
 
@@ -140,27 +141,23 @@ def test_each_user_is_named_by_its_settings_and_a_sweep_of_another_key_is_refuse
     with pytest.raises(ConfigError, match=r"teacher\.reaction"):
         command.users(base, ["teacher.reaction=-1"])
     # the experts do not depend on the user, so every user is taught with the same experts
-    assert experiment_runs.experts_key(base) == experiment_runs.experts_key(found["teacher.reaction=0.8"])
-    assert experiment_runs.experts_key(base) != experiment_runs.experts_key(
-        base.with_overrides({"teacher.hold": 2.0})
-    )
+    assert keys.experts_key(base) == keys.experts_key(found["teacher.reaction=0.8"])
+    assert keys.experts_key(base) != keys.experts_key(base.with_overrides({"teacher.hold": 2.0}))
     # nor on the keys only the novice reads: a novice or doubt setting keeps the stored experts
     novice = base.with_overrides(
         {"learning.doubt_lengthscale_cap": 1.0, "learning.novice_lengthscale_cap": 1.0}
     )
-    assert experiment_runs.experts_key(novice) == experiment_runs.experts_key(base)
-    assert experiment_runs.settings_key(novice) != experiment_runs.settings_key(base)  # but not its runs
+    assert keys.experts_key(novice) == keys.experts_key(base)
+    assert keys.settings_key(novice) != keys.settings_key(base)  # but not its runs
     stored = json.loads((Path(__file__).parents[1] / "docs/results/experts.json").read_text())
-    assert stored["key"] == experiment_runs.experts_key(base)  # the experts in docs/results are these
+    assert stored["key"] == keys.experts_key(base)  # the experts in docs/results are these
 
 
 def test_the_runs_of_one_user_are_never_reused_for_another(tmp_path):
     base = config_mod.defaults()
     slow = base.with_overrides({"teacher.reaction": 0.8})
     jobs = [
-        experiment_runs.Job(
-            "lira", 0, {}, str(tmp_path), 3, (), False, experiment_runs.settings_key(c, laps=3)
-        )
+        experiment_runs.Job("lira", 0, {}, str(tmp_path), 3, (), False, keys.settings_key(c, laps=3))
         for c in (base, slow)
     ]
     assert jobs[0].key != jobs[1].key and jobs[0].path != jobs[1].path  # kept side by side

@@ -32,7 +32,6 @@ import shutil
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
-from dataclasses import asdict
 from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
@@ -44,16 +43,8 @@ from lira_hw.config import Config, choices, defaults, parse_override
 from lira_hw.errors import ConfigError, LiraError
 from sim.world import SENSOR_WORLDS, SENSORS
 from tools.experiment.reports import by_strategy, print_tables, write_results
-from tools.experiment.runs import (
-    USER_KEYS,
-    Job,
-    experts_key,
-    in_worker,
-    kept_result,
-    run_job,
-    settings_key,
-    write_json,
-)
+from tools.experiment.runs import Job, in_worker, kept_result, run_job, write_json
+from tools.teaching.keys import USER_KEYS, experts_key, experts_meta, settings_key, stored_experts_key
 
 # The strategies in the order the reports show them: the baselines, then LIRA.
 STRATEGIES = tuple(sorted(choices("teach.strategy"), key=lambda s: s == "lira"))
@@ -153,14 +144,10 @@ def experts_ready(
 
     world = config["sim"]["world"]
     where = experts_dir(out, world)
-    meta, key = where.with_suffix(".json"), experts_key(config)
-    try:
-        kept = json.loads(meta.read_text())
-    except (OSError, ValueError):
-        kept = {}
-    if not retrain and kept.get("key") == key and (where / "manifest.json").exists():
+    meta, key = experts_meta(where), experts_key(config)
+    if not retrain and stored_experts_key(where) == key and (where / "manifest.json").exists():
         say(f"experts loaded from {where} (trained earlier with these settings)")
-        return kept["reports"]
+        return json.loads(meta.read_text())["reports"]
     trained_in = SENSOR_WORLDS[world]
     say(
         "training the experts by demonstration: "
@@ -177,7 +164,7 @@ def experts_ready(
     experts.sort(key=lambda e: e.name)
     save_policy_set(where, experts, make_novice(experts, config), config)
     shutil.rmtree(parts["lidar"].parent, ignore_errors=True)
-    rows = [asdict(reports[s]) | {"total_labels": reports[s].total_labels} for s in SENSORS]
+    rows = [reports[s].row() for s in SENSORS]
     write_json(meta, {"key": key, "reports": rows})
     for r in rows:
         say(f"{r['sensor']} expert: {r['total_labels']} labels in {len(r['labels'])} rounds")
@@ -265,12 +252,15 @@ def default_length(world: str) -> float:
 def _experts_key(where: Path) -> str:
     """The kept experts' own key and a digest of their files: other experts make every kept run
     stale, a copy of the same ones (``cp`` without ``-p``, a cluster's shared folder) does not."""
+    stored = stored_experts_key(where)
+    if stored is None:
+        return ""
     try:
         digest = hashlib.sha256()
         for path in sorted(p for p in where.iterdir() if p.is_file()):
             digest.update(path.name.encode() + b"\0" + path.read_bytes())
-        return json.loads(where.with_suffix(".json").read_text())["key"] + digest.hexdigest()[:16]
-    except (OSError, ValueError, KeyError):
+        return stored + digest.hexdigest()[:16]
+    except OSError:
         return ""
 
 

@@ -6,7 +6,6 @@ there. ``tools.experiment.command`` schedules them; ``tools.experiment.reports``
 from __future__ import annotations
 
 import faulthandler
-import hashlib
 import json
 import os
 import signal
@@ -21,24 +20,7 @@ from rich.console import Console
 
 from lira_hw.config import Config
 from lira_hw.errors import ExperimentError, LiraError
-from sim.gamepad import UserParams
 from tools.experiment.reports import lap_to_json
-
-# The scripted user's own keys (``[teacher]`` as ``sim.gamepad.UserParams`` reads it): what --sweep
-# varies; the experts' training never reads them, so every user is taught with the same experts.
-USER_KEYS = tuple(UserParams.__dataclass_fields__)
-# ``[learning]`` keys only the novice and the doubts read: the experts' training never does, so a
-# change of them keeps the experts (and a key added later does not retrain the stored ones).
-# bump when a demonstrator's law changes (tools.teaching.demonstrators): experts stored with another
-# are trained anew
-LAWS = 2
-NOVICE_KEYS = (
-    "novice_lengthscale_cap",
-    "novice_lengthscales",
-    "novice_noise",
-    "novice_confidence_cap",
-    "doubt_lengthscale_cap",
-)
 
 
 @dataclass(frozen=True)
@@ -64,27 +46,6 @@ class Job:
     def path(self) -> Path:
         """Where the finished run is kept."""
         return self.run_dir.with_suffix(".json")
-
-
-def settings_key(config: Config, *, leave_out: tuple[str, ...] = (), **extra: Any) -> str:
-    """A digest of everything that shapes a result, so a run kept from other settings is not reused;
-    ``leave_out``: ``section.key`` names that do not shape it."""
-    sections = {s: dict(v) for s, v in config.items() if s not in ("bus", "robot", "record")}
-    for name in leave_out:
-        section, key = name.split(".")
-        sections[section].pop(key, None)
-    text = json.dumps({"config": sections, **extra}, sort_keys=True, default=str)
-    return hashlib.sha256(text.encode()).hexdigest()[:16]
-
-
-def experts_key(config: Config) -> str:
-    """The digest of what shapes the experts: the settings without the scripted user's own keys and
-    the keys only the novice reads, and the demonstrators' laws (``LAWS``)."""
-    return settings_key(
-        config,
-        leave_out=(*(f"teacher.{k}" for k in USER_KEYS), *(f"learning.{k}" for k in NOVICE_KEYS)),
-        laws=LAWS,
-    )
 
 
 def _private_bus(config: Config) -> Config:

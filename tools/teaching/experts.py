@@ -20,7 +20,7 @@ import argparse
 import logging
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -60,6 +60,10 @@ class ExpertReport:
     def total_labels(self) -> int:
         """All labels the expert took (Table I)."""
         return sum(self.labels)
+
+    def row(self) -> dict[str, Any]:
+        """The report as JSON data, with its total: Table I's row as the experts' JSON keeps it."""
+        return asdict(self) | {"total_labels": self.total_labels}
 
 
 def views(world, config: Config, sensors: Sequence[str] = ("lidar", "camera")) -> dict[str, np.ndarray]:
@@ -299,7 +303,7 @@ def train_and_store(
     from lira_hw.learning.policy_set import load_policy_set, save_policy_set
 
     expert, report = train_by_demonstration(
-        sensor, config, world_name=world_name, seed=seed, progress=progress
+        sensor, config, world_name=world_name, seed=seed, progress=progress, log_dir=log_dir
     )
     experts = [expert]
     if (policies / "manifest.json").exists():

@@ -29,6 +29,7 @@ from rich.table import Table
 from lira_hw.config import Config, choices
 from lira_hw.errors import PolicyError
 from sim.world import SENSOR_WORLDS, SENSORS
+from tools.teaching.keys import experts_key, experts_meta, stored_experts_key
 
 if TYPE_CHECKING:  # the policies (torch) load only where they are used
     from lira_hw.learning.policy import GPPolicy
@@ -154,24 +155,41 @@ def lap_summary(lap: Any) -> dict[str, Any]:
 
 
 def load_or_train_experts(
-    config: Config, policies: Path, *, retrain: bool, say: Any, log_dir: Path | None = None
+    config: Config,
+    policies: Path,
+    *,
+    retrain: bool,
+    say: Any,
+    log_dir: Path | None = None,
+    own: bool = False,
 ) -> tuple[list[GPPolicy], list[Any]]:
     """The experts stored at ``policies`` if they fit the config; else both trained now and stored.
 
+    Experts trained here record their settings' key beside them (``keys.experts_meta``) and are
+    trained anew once the settings or a demonstrator's law differ. Experts that record no key are
+    kept, unless ``policies`` is this command's ``own`` folder (then an older release trained them).
     Demonstrations of a new training go to MCAP logs in ``log_dir`` (for ``lira-hw relearn``).
     """
     from lira_hw.learning.policy_set import load_policy_set
     from tools.teaching.experts import train_and_store
 
+    key, stored = experts_key(config), stored_experts_key(policies)
+    stale = stored != key and (own or stored is not None)
     if not retrain and (policies / "manifest.json").exists():
         try:
             experts = load_policy_set(policies, config).experts
-            if {e.name for e in experts} == {"lidar", "camera"}:
+            if stale:
+                say(f"[yellow]the experts at {policies} were trained with other settings or demonstrators;"
+                    " training new ones[/]")  # fmt: skip
+            elif {e.name for e in experts} == {"lidar", "camera"}:
                 say(f"loaded the experts from {policies}")
                 return experts, []
         except PolicyError as exc:
             say(f"[yellow]not using {policies}: {exc}; training new experts[/]")
     reports = [train_and_store(s, config, policies, progress=say, log_dir=log_dir) for s in SENSORS]
+    experts_meta(policies).write_text(
+        json.dumps({"key": key, "reports": [r.row() for r in reports]}, indent=1)
+    )
     return load_policy_set(policies, config).experts, reports
 
 
@@ -249,6 +267,7 @@ def run(args: argparse.Namespace, config: Config) -> int:
         retrain=args.retrain,
         say=console.print,
         log_dir=None if args.no_record else out / "demonstrations",
+        own=not args.policies,
     )
     if session.expert_reports:
         console.print(table(session.expert_reports))
