@@ -213,6 +213,12 @@ CORE: dict[str, dict[str, Key]] = {
             "at its lengthscales capped at this many latent spreads (0: the variance alone, as the paper)",
             non_negative,
         ),
+        "risk_horizon": Key(
+            0.0,
+            "above 0: the novice also doubts the views it drove within this many seconds before the "
+            "person stepped in unasked (ThriftyDAgger's risk; 0: off, as the paper)",
+            non_negative,
+        ),
         "slowdown": Key(0.3, "command scale while the robot asks the human", unit_interval),
         "agree_tol": Key(
             0.25, "experts agree when their actions differ by less than this (normalised)", positive

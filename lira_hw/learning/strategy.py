@@ -17,6 +17,7 @@ import numpy as np
 
 from lira_hw.interfaces import GamepadState
 from lira_hw.learning.policy import GPPolicy, Prediction, encode_views, give_doubts, teach_doubts
+from lira_hw.learning.risk import Risk
 
 
 @dataclass(frozen=True)
@@ -105,7 +106,8 @@ class Strategy(ABC):
     """Decide one tick from the observation and the human's input; teach the novice.
 
     With ``learning.doubt_lengthscale_cap`` above 0, every policy without a doubt is given an empty
-    one here, and each human label teaches each policy's doubt (``GPPolicy.judge_latents``).
+    one here, and each human label teaches each policy's doubt (``GPPolicy.judge_latents``). With
+    ``learning.risk_horizon`` above 0, unasked takeovers teach the novice's (``lira_hw.learning.risk``).
     """
 
     name: ClassVar[str]
@@ -123,7 +125,9 @@ class Strategy(ABC):
         for expert in experts:
             self.encoders.update(expert.encoders)
         self.long_term_expert: str | None = None
+        self.doubts = float(learning["doubt_lengthscale_cap"]) > 0
         give_doubts(experts, novice, config)
+        self.risk = Risk.from_config(novice, config)
 
     def decide(self, obs: Mapping[str, np.ndarray], human: HumanInput) -> Decision:
         """Encode each sensor once, ask every policy, choose, and apply the label to the novice; a
@@ -140,11 +144,14 @@ class Strategy(ABC):
         label = None
         if choice.label is not None:
             label = self._clip(choice.label)
-            if choice.label_source == "human":
+            if choice.label_source == "human" and self.doubts:
                 policies = (self.novice, *self.experts.values())
                 teach_doubts(policies, latents, label, self.theta, self.agree_tol)
             reason += f"; novice {self.novice.update_latents(latents, label, self.theta)}"
         executed = self._clip(choice.action)
+        if self.risk is not None:
+            x = self.novice.features(latents)
+            self.risk.tick(x, choice.source == "novice", human.active, choice.queried)
         names = ("novice", *experts)
         preds = (novice, *experts.values())
         return Decision(

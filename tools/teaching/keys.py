@@ -23,6 +23,7 @@ NOVICE_KEYS = (
     "novice_noise",
     "novice_confidence_cap",
     "doubt_lengthscale_cap",
+    "risk_horizon",
 )
 # Bump when a demonstrator's law changes (tools.teaching.demonstrators): experts stored with another
 # are trained anew.
