@@ -219,6 +219,12 @@ CORE: dict[str, dict[str, Key]] = {
             "person stepped in unasked (ThriftyDAgger's risk; 0: off, as the paper)",
             non_negative,
         ),
+        "risk_lengthscale_cap": Key(
+            0.0,
+            "how far one takeover's risk carries, in spreads of each latent (0: as far as the "
+            "novice's labels do)",
+            non_negative,
+        ),
         "slowdown": Key(0.3, "command scale while the robot asks the human", unit_interval),
         "agree_tol": Key(
             0.25, "experts agree when their actions differ by less than this (normalised)", positive

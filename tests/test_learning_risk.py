@@ -4,6 +4,7 @@ Same 1-D features as test_learning_strategy: a situation is a point (lidar featu
 
 from __future__ import annotations
 
+import numpy as np
 from test_learning_strategy import CONFIG, STRAIGHT, THETA, expert, human, obs
 
 from lira_hw.learning.policy import make_novice
@@ -54,3 +55,11 @@ def test_views_no_takeover_followed_stay_trusted_and_an_answer_is_not_a_takeover
 def test_no_risk_by_default() -> None:
     lira = _taught(CONFIG)
     assert lira.risk is None and lira.novice.doubt is None
+
+
+def test_a_takeover_carries_as_far_as_the_cap_says() -> None:
+    wide = _taught(RISKY)
+    narrow = _taught(RISKY.with_overrides({"learning.risk_lengthscale_cap": 0.5}))
+    spread = np.linspace(0.0, 1.0, 41).std()  # each expert's one latent
+    np.testing.assert_allclose(narrow.novice.doubt.lengthscales, [0.5 * spread] * 2)
+    np.testing.assert_allclose(wide.novice.doubt.lengthscales, wide.novice.gp.hyper.lengthscales)

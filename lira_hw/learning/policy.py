@@ -266,6 +266,11 @@ def teach_doubts(
         policy.judge_latents(latents, action, theta, agree_tol)
 
 
+def spread_lengthscales(experts: Sequence[GPPolicy], cap: float) -> np.ndarray:
+    """``cap`` spreads of each latent of the experts' data, concatenated in their order."""
+    return np.concatenate([cap * _spread(e.gp.inputs) for e in experts])
+
+
 def _spread(X: np.ndarray) -> np.ndarray:
     """Each column's standard deviation, at least 1e-3: the unit the lengthscale caps count in."""
     return np.maximum(np.asarray(X).std(axis=0), 1e-3)
@@ -289,14 +294,13 @@ def _noisier(hyper: Hyperparameters, share: float) -> Hyperparameters:
 def _capped_hyperparameters(experts: Sequence[GPPolicy], cap: float, spread: bool = False) -> Hyperparameters:
     """The experts' lengthscales concatenated, each capped at ``cap`` spreads of its latent; with
     ``spread``, each ``cap`` spreads of its latent (``cap`` 0: the experts' own, either way)."""
-    lengthscales = [
-        cap * _spread(e.gp.inputs)
+    lengthscales = (
+        spread_lengthscales(experts, cap)
         if spread and cap > 0
-        else capped(e.gp.hyper, e.gp.inputs, cap).lengthscales
-        for e in experts
-    ]
+        else np.concatenate([capped(e.gp.hyper, e.gp.inputs, cap).lengthscales for e in experts])
+    )
     return Hyperparameters(
-        np.concatenate(lengthscales),
+        lengthscales,
         float(np.mean([e.gp.hyper.signal_variance for e in experts])),
         float(np.mean([e.gp.hyper.noise_variance for e in experts])),
     )

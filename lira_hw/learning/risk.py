@@ -12,31 +12,40 @@ The novice is then unsure, and asks, where it was taken over from soon after.
 from __future__ import annotations
 
 from collections import deque
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
 
 from lira_hw.learning.doubt import Doubt
-from lira_hw.learning.policy import GPPolicy
+from lira_hw.learning.policy import GPPolicy, spread_lengthscales
 
 
 class Risk:
     """Teaches the novice's doubt from unasked takeovers; give it every tick's outcome (``tick``)."""
 
-    def __init__(self, novice: GPPolicy, ticks: int, theta: float) -> None:
-        if novice.doubt is None:  # the risk alone: it carries as far as the novice's labels do
-            novice.doubt = Doubt(novice.gp.hyper.lengthscales)
+    def __init__(self, novice: GPPolicy, ticks: int, theta: float, lengthscales: np.ndarray) -> None:
+        if novice.doubt is None:  # the risk alone
+            novice.doubt = Doubt(lengthscales)
         self.novice, self.theta = novice, theta
         self._window: deque[np.ndarray] = deque(maxlen=ticks)
         self._was_active = self._was_queried = False
         self.takeovers = 0
 
     @classmethod
-    def from_config(cls, novice: GPPolicy, config: Mapping[str, Any]) -> Risk | None:
-        """The novice's risk over ``learning.risk_horizon`` seconds of ``teach.rate`` ticks; None at 0."""
-        ticks = round(float(config["learning"]["risk_horizon"]) * float(config["teach"]["rate"]))
-        return cls(novice, ticks, float(config["learning"]["theta"])) if ticks > 0 else None
+    def from_config(
+        cls, novice: GPPolicy, experts: Sequence[GPPolicy], config: Mapping[str, Any]
+    ) -> Risk | None:
+        """The novice's risk over ``learning.risk_horizon`` seconds of ``teach.rate`` ticks, carrying
+        ``learning.risk_lengthscale_cap`` spreads of each latent (0: as far as the novice's labels do);
+        None at a horizon of 0."""
+        learning = config["learning"]
+        ticks = round(float(learning["risk_horizon"]) * float(config["teach"]["rate"]))
+        if ticks <= 0:
+            return None
+        cap = float(learning["risk_lengthscale_cap"])
+        reach = spread_lengthscales(experts, cap) if cap > 0 else novice.gp.hyper.lengthscales
+        return cls(novice, ticks, float(learning["theta"]), reach)
 
     def tick(self, x: np.ndarray, novice_drove: bool, human_active: bool, queried: bool) -> None:
         """One decision: the novice's input ``x``, whether it drove, whether the person is in control,

@@ -127,7 +127,7 @@ class Strategy(ABC):
         self.long_term_expert: str | None = None
         self.doubts = float(learning["doubt_lengthscale_cap"]) > 0
         give_doubts(experts, novice, config)
-        self.risk = Risk.from_config(novice, config)
+        self.risk = Risk.from_config(novice, experts, config)
 
     def decide(self, obs: Mapping[str, np.ndarray], human: HumanInput) -> Decision:
         """Encode each sensor once, ask every policy, choose, and apply the label to the novice; a

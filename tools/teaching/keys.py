@@ -24,6 +24,7 @@ NOVICE_KEYS = (
     "novice_confidence_cap",
     "doubt_lengthscale_cap",
     "risk_horizon",
+    "risk_lengthscale_cap",
 )
 # Bump when a demonstrator's law changes (tools.teaching.demonstrators): experts stored with another
 # are trained anew.
