@@ -214,7 +214,7 @@ def test_a_pulled_base_cable_is_down_at_once_and_up_again_when_plugged(bus_confi
         odom = peer.latest("odom")
         with DriverNode(config, "hw", node_session, kinds=("base",)) as node:
             up = wait_for(lambda: [e for e, _ in events] == ["PUT"] and odom.count >= 5, timeout=10.0)
-            assert up, f"liveliness {events}, {odom.count} odometry messages (failed once in a loaded suite)"
+            assert up, f"liveliness {events}, {odom.count} odometry messages, base {node.status['base']}"
             pulled = time.monotonic()
             fw.unplug()
             assert wait_for(lambda: [e for e, _ in events] == ["PUT", "DELETE"], timeout=10.0)
@@ -228,7 +228,8 @@ def test_a_pulled_base_cable_is_down_at_once_and_up_again_when_plugged(bus_confi
             assert "odom" not in report["topics"] and "battery" not in report["topics"]
             assert odom.count == count  # nothing published for a base that is gone: no stale odometry
             fw.replug()
-            assert wait_for(lambda: [e for e, _ in events] == ["PUT", "DELETE", "PUT"], timeout=10.0)
+            back = wait_for(lambda: [e for e, _ in events] == ["PUT", "DELETE", "PUT"], timeout=10.0)
+            assert back, f"liveliness {[e for e, _ in events]}, base {status}"
             assert wait_for(lambda: odom.count > count + 5)
             assert status.state == "up" and status.opens >= 2
     print(f"base presence withdrawn {withdrawn * 1000:.0f} ms after the cable was pulled")

@@ -190,6 +190,21 @@ def test_renegotiates_when_sync_is_lost(firmware, base):
     assert wait_for(lambda: base.topic_counts["pose"] > count)
 
 
+def test_a_frame_on_an_unannounced_id_asks_again_and_the_link_stays_up(firmware, base):
+    """A publisher the host does not know (the tail of an earlier answer read after its flush, a topic
+    added later) makes it ask for the endpoints again without forgetting those it has: a driver node
+    would otherwise show the base down and up again (CI saw that flap at a replug)."""
+    before = firmware.negotiations
+    with firmware.lock:  # the firmware cannot answer until the host has shown what it did
+        firmware.inject(encode_frame(140, b"\x00"))
+        assert wait_for(lambda: base.stats["unknown_ids"] == 1)
+        time.sleep(0.05)
+        assert base.connected and "pose" in base.topics
+    assert wait_for(lambda: firmware.negotiations == before + 1)
+    count = base.topic_counts["pose"]
+    assert wait_for(lambda: base.topic_counts["pose"] > count)
+
+
 def test_never_sends_on_an_id_that_was_not_announced():
     master, slave = os.openpty()
     tty.setraw(slave)

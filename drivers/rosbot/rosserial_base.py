@@ -220,12 +220,19 @@ class RosserialBase(LatestReadings, Base):
         self._out.clear()
 
     def _negotiate(self, now: float) -> None:
+        """Start the link afresh: forget every endpoint and what is in flight, and ask for them."""
         self._forget_topics()
         self._forget_config_requests()
         self.link.flush_input()
+        self._ask_topics(now)
+        self._last_time_request = now
+
+    def _ask_topics(self, now: float) -> None:
+        """Ask the firmware for its endpoints, keeping those known: a publisher unknown to this link
+        (the end of an earlier answer read after the flush, a topic added later) is then learnt
+        without the link going down."""
         self.link.write(REQUEST_TOPICS)
         self._negotiated_at = now
-        self._last_time_request = now
         self.counts["negotiations"] += 1
 
     def _check_sync(self, now: float) -> None:
@@ -277,7 +284,7 @@ class RosserialBase(LatestReadings, Base):
                 self.counts["unknown_ids"] += 1
                 if now - self._last_unknown_renegotiation > self.negotiate_retry:
                     self._last_unknown_renegotiation = now
-                    self._negotiate(now)  # "Tried to publish before configured" (e.g. /tf added later)
+                    self._ask_topics(now)  # "Tried to publish before configured" (e.g. /tf added later)
                 return
             self._on_message(info, deserialize(layout_for(info.msgtype, info.md5), payload))
             self.topic_counts[info.name] = self.topic_counts.get(info.name, 0) + 1
