@@ -20,6 +20,13 @@ def read_for(port: serial.Serial, seconds: float) -> bytes:
     return bytes(out)
 
 
+def stop(port: serial.Serial) -> None:
+    """STOP, then drop what the scan had sent, as a host does before its next request."""
+    port.write(b"\xa5\x25")
+    time.sleep(0.05)
+    port.reset_input_buffer()
+
+
 def test_descriptors_info_health_and_conf():
     with RPLidarEmulator(model="a3") as emu, serial.Serial(emu.port, 256000, timeout=0.05) as port:
         port.write(b"\xa5\x50")
@@ -50,12 +57,11 @@ def test_scan_descriptors_and_motor():
         data = read_for(port, 0.3)
         samples = StandardDecoder().feed(data)
         assert len(samples) > 360 and emu.motor_spinning
-        port.write(b"\xa5\x25")
-        time.sleep(0.05)
-        port.reset_input_buffer()
+        stop(port)
         assert read_for(port, 0.1) == b""
         port.write(express_request(0))
         assert read_for(port, 0.1)[:7] == bytes.fromhex("A5 5A 54 00 00 40 82")
+        stop(port)  # else capsules of the running scan may come before the next answer (CI saw that)
         port.write(express_request(2))  # the mode whose answer type is the dense capsule
         assert read_for(port, 0.1)[:7] == bytes.fromhex("A5 5A 54 00 00 40 85")
 
