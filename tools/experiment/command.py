@@ -43,8 +43,16 @@ from lira_hw.config import Config, choices, defaults, parse_override
 from lira_hw.errors import ConfigError, LiraError
 from sim.world import SENSOR_WORLDS, SENSORS
 from tools.experiment.reports import by_strategy, print_tables, write_results
-from tools.experiment.runs import Job, in_worker, kept_result, run_job, write_json
-from tools.teaching.keys import USER_KEYS, experts_key, experts_meta, settings_key, stored_experts_key
+from tools.experiment.runs import Job, in_worker, kept_result, run_job
+from tools.teaching.keys import (
+    USER_KEYS,
+    experts_key,
+    experts_meta,
+    record_experts,
+    settings_key,
+    stored_experts_key,
+    write_json,
+)
 
 # The strategies in the order the reports show them: the baselines, then LIRA.
 STRATEGIES = tuple(sorted(choices("teach.strategy"), key=lambda s: s == "lira"))
@@ -144,10 +152,10 @@ def experts_ready(
 
     world = config["sim"]["world"]
     where = experts_dir(out, world)
-    meta, key = experts_meta(where), experts_key(config)
+    key = experts_key(config)
     if not retrain and stored_experts_key(where) == key and (where / "manifest.json").exists():
         say(f"experts loaded from {where} (trained earlier with these settings)")
-        return json.loads(meta.read_text())["reports"]
+        return json.loads(experts_meta(where).read_text())["reports"]
     trained_in = SENSOR_WORLDS[world]
     say(
         "training the experts by demonstration: "
@@ -165,7 +173,7 @@ def experts_ready(
     save_policy_set(where, experts, make_novice(experts, config), config)
     shutil.rmtree(parts["lidar"].parent, ignore_errors=True)
     rows = [reports[s].row() for s in SENSORS]
-    write_json(meta, {"key": key, "reports": rows})
+    record_experts(where, key, rows)
     for r in rows:
         say(f"{r['sensor']} expert: {r['total_labels']} labels in {len(r['labels'])} rounds")
     return rows

@@ -21,6 +21,7 @@ from rich.console import Console
 from lira_hw.config import Config
 from lira_hw.errors import ExperimentError, LiraError
 from tools.experiment.reports import lap_to_json
+from tools.teaching.keys import write_json
 
 
 @dataclass(frozen=True)
@@ -155,14 +156,6 @@ def _lap_result(lap: Any, seed: int) -> dict[str, Any]:
         "step_timeouts": lap.step_timeouts,
         "lap": lap_to_json(lap),
     }
-
-
-def write_json(path: Path, data: Any) -> None:
-    """Write atomically: a crash leaves the old file or the new one, never half of one."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(data, indent=1, allow_nan=True) + "\n")
-    os.replace(tmp, path)
 
 
 def _kept(job: Job, *, partial: bool = False) -> dict[str, Any] | None:

@@ -1,11 +1,13 @@
-"""Digests of the settings that shape a result, so that experts or runs kept from other settings, or
-from an older demonstrator law, are trained or run anew rather than reused.
+"""Digests of the settings that shape a result, and the JSON kept under them, so that experts or runs
+kept from other settings, or from an older demonstrator law, are trained or run anew rather than
+reused.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
+import os
 from pathlib import Path
 from typing import Any
 
@@ -50,6 +52,19 @@ def experts_key(config: Config) -> str:
         leave_out=(*(f"teacher.{k}" for k in USER_KEYS), *(f"learning.{k}" for k in NOVICE_KEYS)),
         laws=LAWS,
     )
+
+
+def write_json(path: Path, data: Any) -> None:
+    """Write atomically: a crash leaves the old file or the new one, never half of one."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(data, indent=1, allow_nan=True) + "\n")
+    os.replace(tmp, path)
+
+
+def record_experts(where: Path, key: str, reports: list[dict[str, Any]]) -> None:
+    """Keep beside the experts at ``where`` the key they were trained under and their Table I rows."""
+    write_json(experts_meta(where), {"key": key, "reports": reports})
 
 
 def experts_meta(where: Path) -> Path:

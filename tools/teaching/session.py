@@ -29,7 +29,7 @@ from rich.table import Table
 from lira_hw.config import Config, choices
 from lira_hw.errors import PolicyError
 from sim.world import SENSOR_WORLDS, SENSORS
-from tools.teaching.keys import experts_key, experts_meta, stored_experts_key
+from tools.teaching.keys import experts_key, record_experts, stored_experts_key
 
 if TYPE_CHECKING:  # the policies (torch) load only where they are used
     from lira_hw.learning.policy import GPPolicy
@@ -173,24 +173,33 @@ def load_or_train_experts(
     from lira_hw.learning.policy_set import load_policy_set
     from tools.teaching.experts import train_and_store
 
-    key, stored = experts_key(config), stored_experts_key(policies)
-    stale = stored != key and (own or stored is not None)
-    if not retrain and (policies / "manifest.json").exists():
-        try:
-            experts = load_policy_set(policies, config).experts
-            if stale:
-                say(f"[yellow]the experts at {policies} were trained with other settings or demonstrators;"
-                    " training new ones[/]")  # fmt: skip
-            elif {e.name for e in experts} == {"lidar", "camera"}:
-                say(f"loaded the experts from {policies}")
-                return experts, []
-        except PolicyError as exc:
-            say(f"[yellow]not using {policies}: {exc}; training new experts[/]")
+    kept = None if retrain else _kept_experts(config, policies, say, own)
+    if kept is not None:
+        return kept, []
     reports = [train_and_store(s, config, policies, progress=say, log_dir=log_dir) for s in SENSORS]
-    experts_meta(policies).write_text(
-        json.dumps({"key": key, "reports": [r.row() for r in reports]}, indent=1)
-    )
+    record_experts(policies, experts_key(config), [r.row() for r in reports])
     return load_policy_set(policies, config).experts, reports
+
+
+def _kept_experts(config: Config, policies: Path, say: Any, own: bool) -> list[GPPolicy] | None:
+    """Both experts stored at ``policies`` if nothing says other settings trained them; else None."""
+    from lira_hw.learning.policy_set import load_policy_set
+
+    if not (policies / "manifest.json").exists():
+        return None
+    stored = stored_experts_key(policies)
+    if stored != experts_key(config) and (own or stored is not None):
+        say(f"[yellow]the experts at {policies} were trained with other settings or demonstrators[/]")
+        return None
+    try:
+        experts = load_policy_set(policies, config).experts
+    except PolicyError as exc:
+        say(f"[yellow]not using {policies}: {exc}; training new experts[/]")
+        return None
+    if {e.name for e in experts} != {"lidar", "camera"}:
+        return None
+    say(f"loaded the experts from {policies}")
+    return experts
 
 
 def teach(
