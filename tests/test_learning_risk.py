@@ -8,7 +8,7 @@ import numpy as np
 from test_learning_strategy import CONFIG, STRAIGHT, THETA, expert, human, obs
 
 from lira_hw.learning.policy import make_novice
-from lira_hw.learning.strategy import make_strategy
+from lira_hw.learning.strategy import NoviceAlone, make_strategy
 
 RISKY = CONFIG.with_overrides({"learning.risk_horizon": 1.0})  # 5 ticks at 5 Hz
 
@@ -63,3 +63,12 @@ def test_a_takeover_carries_as_far_as_the_cap_says() -> None:
     spread = np.linspace(0.0, 1.0, 41).std()  # each expert's one latent
     np.testing.assert_allclose(narrow.novice.doubt.lengthscales, [0.5 * spread] * 2)
     np.testing.assert_allclose(wide.novice.doubt.lengthscales, wide.novice.gp.hyper.lengthscales)
+
+
+def test_a_lap_of_the_novice_alone_teaches_its_risk_nothing() -> None:
+    lira = _taught(RISKY)
+    outcomes = lira.novice.doubt.n
+    alone = NoviceAlone(list(lira.experts.values()), lira.novice, RISKY)
+    for _ in range(12):  # nobody watches, so nobody can step in: no view is shown safe
+        assert alone.decide(obs(3.0, 3.0), human()).source == "novice"
+    assert alone.risk is None and lira.novice.doubt.n == outcomes

@@ -47,14 +47,14 @@ class Risk:
         reach = spread_lengthscales(experts, cap) if cap > 0 else novice.gp.hyper.lengthscales
         return cls(novice, ticks, float(learning["theta"]), reach)
 
-    def tick(self, x: np.ndarray, novice_drove: bool, human_active: bool, queried: bool) -> None:
-        """One decision: the novice's input ``x``, whether it drove, whether the person is in control,
-        and whether the robot asks."""
+    def tick(self, x: np.ndarray | None, human_active: bool, queried: bool) -> None:
+        """One decision: the novice's input ``x`` where it drove (else None), whether the person is in
+        control, and whether the robot asks."""
         if human_active and not self._was_active and not self._was_queried:
             self.takeovers += 1
             while self._window:
                 self.novice.doubt.learn(self._window.popleft(), True, self.theta)
-        elif novice_drove:
+        elif x is not None:
             if len(self._window) == self._window.maxlen:
                 self.novice.doubt.learn(self._window.popleft(), False, self.theta)
             self._window.append(x)

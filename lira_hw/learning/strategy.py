@@ -150,8 +150,8 @@ class Strategy(ABC):
             reason += f"; novice {self.novice.update_latents(latents, label, self.theta)}"
         executed = self._clip(choice.action)
         if self.risk is not None:
-            x = self.novice.features(latents)
-            self.risk.tick(x, choice.source == "novice", human.active, choice.queried)
+            drove = choice.source == "novice"
+            self.risk.tick(self.novice.features(latents) if drove else None, human.active, choice.queried)
         names = ("novice", *experts)
         preds = (novice, *experts.values())
         return Decision(
@@ -305,6 +305,10 @@ class NoviceAlone(Strategy):
     """Evaluation: the novice drives on its own whatever its confidence; nobody is asked, nothing learnt."""
 
     name = "novice-alone"
+
+    def __init__(self, experts: Sequence[GPPolicy], novice: GPPolicy, config: Mapping[str, Any]) -> None:
+        super().__init__(experts, novice, config)
+        self.risk = None  # a lap nobody watches shows no takeover: its ticks are no outcomes of the risk
 
     def decide(self, obs: Mapping[str, np.ndarray], human: HumanInput) -> Decision:
         """As every strategy, but with nobody at the gamepad."""
