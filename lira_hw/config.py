@@ -213,6 +213,11 @@ CORE: dict[str, dict[str, Key]] = {
             "at its lengthscales capped at this many latent spreads (0: the variance alone, as the paper)",
             non_negative,
         ),
+        "doubt_policies": Key(
+            "all",
+            "which policies learn a doubt when doubt_lengthscale_cap is above 0",
+            choices=("all", "novice"),
+        ),
         "risk_horizon": Key(
             0.0,
             "above 0: the novice also doubts the views it drove within this many seconds before the "

@@ -8,7 +8,7 @@ import pytest
 from lira_hw import config as config_mod
 from lira_hw.learning.doubt import Doubt
 from lira_hw.learning.gp import Hyperparameters, OnlineGP
-from lira_hw.learning.policy import GPPolicy, make_novice
+from lira_hw.learning.policy import GPPolicy, give_doubts, make_novice, teach_doubts
 
 CONFIG = config_mod.defaults()
 THETA, TOL = CONFIG["learning"]["theta"], CONFIG["learning"]["agree_tol"]
@@ -69,3 +69,19 @@ def test_a_novice_gets_a_doubt_on_the_experts_latents_only_when_asked_for():
     spread = np.linspace(0.0, 1.0, 21).std()
     np.testing.assert_allclose(novice.doubt.lengthscales, [min(0.1, spread)])  # capped at one spread
     assert novice.doubt.n == 0
+
+
+@pytest.mark.parametrize(("policies", "expert_doubts"), [("all", True), ("novice", False)])
+def test_doubt_policies_says_whether_the_experts_learn_a_doubt_beside_the_novice(policies, expert_doubts):
+    config = CONFIG.with_overrides(
+        {"learning.doubt_lengthscale_cap": 1.0, "learning.doubt_policies": policies}
+    )
+    expert = straight_ahead(None)
+    novice = make_novice([expert], config)
+    give_doubts([expert], novice, config)
+    assert novice.doubt is not None
+    assert (expert.doubt is not None) == expert_doubts
+    person = np.array([0.0, 3.66])  # a hard turn where both drive straight on: wrong
+    teach_doubts((novice, expert), at(0.5), person, THETA, TOL)
+    assert expert.predict_latents(at(0.5)).confident(THETA) != expert_doubts
+    assert (novice.doubt.n, 0 if expert.doubt is None else expert.doubt.n) == (0, int(expert_doubts))

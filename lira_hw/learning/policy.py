@@ -244,10 +244,12 @@ def new_doubt(experts: Sequence[GPPolicy], config: Mapping[str, Any]) -> Doubt |
 
 def give_doubts(experts: Sequence[GPPolicy], novice: GPPolicy, config: Mapping[str, Any]) -> None:
     """With ``learning.doubt_lengthscale_cap`` above 0, give every policy that has none an empty doubt
-    (an expert's on its own latents, the novice's on all the experts')."""
-    for expert in experts:
-        if expert.doubt is None:
-            expert.doubt = new_doubt([expert], config)
+    (an expert's on its own latents, the novice's on all the experts'); with
+    ``learning.doubt_policies = "novice"``, the novice alone."""
+    if config["learning"]["doubt_policies"] == "all":
+        for expert in experts:
+            if expert.doubt is None:
+                expert.doubt = new_doubt([expert], config)
     if novice.doubt is None:
         novice.doubt = new_doubt(experts, config)
 

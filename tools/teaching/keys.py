@@ -25,6 +25,7 @@ NOVICE_KEYS = (
     "novice_noise",
     "novice_confidence_cap",
     "doubt_lengthscale_cap",
+    "doubt_policies",
     "risk_horizon",
     "risk_lengthscale_cap",
 )
