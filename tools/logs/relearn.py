@@ -8,7 +8,9 @@ dataset; every other labelled tick is a label of the novice, in log order. Each 
 demonstrations is retrained (encoder and GP, seeded); the others come from an ``--experts`` set. The
 novice is rebuilt empty from the experts and the paper's update rule is replayed over its labels in
 order: with the original encoders this is the novice of the run, with retrained ones a new,
-consistent one. The set is written atomically; a bad log raises ``RelearnError`` and writes nothing.
+consistent one. With a risk (``learning.risk_horizon``) every teaching decision is replayed, so that
+the takeovers teach the novice's doubt as on the teach node. The set is written atomically; a bad
+log raises ``RelearnError`` and writes nothing.
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ import math
 import time
 from collections import Counter
 from collections.abc import Callable, Iterable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -27,6 +29,7 @@ import numpy as np
 from lira_hw import msgs
 from lira_hw.errors import BadLog, ProtocolError, RelearnError
 from lira_hw.learning.observation import camera_view, lidar_view
+from lira_hw.learning.strategy import NoviceAlone
 from lira_hw.logs import Log, PathLike
 from lira_hw.nodes.teach import SENSORS
 
@@ -113,6 +116,19 @@ class Datasets:
     teaching: Dataset
     reports: list[LogReport]
     teaching_experts: set[str]  # experts the teaching runs consulted (their decisions' policy names)
+    ticks: list[Tick] = field(default_factory=list)  # every teaching decision, with a risk only
+
+
+@dataclass(frozen=True)
+class Tick:
+    """One teaching decision as the risk sees it: the index of its label in the teaching dataset (-1:
+    none), whether the person was in control and whether the robot asked, and the views of a tick
+    the novice drove unlabelled (None where it did not drive, or its views were stale)."""
+
+    label: int
+    human: bool
+    queried: bool
+    views: dict[str, np.ndarray] | None = None
 
 
 class _Sensor:
@@ -145,8 +161,9 @@ class _Sensor:
 
 def read_log(
     path: PathLike, config: Mapping[str, Any]
-) -> tuple[dict[str, list[_Row]], list[_Row], LogReport, set[str]]:
-    """Demonstration rows by sensor, teaching rows in log order, the report, and the experts consulted.
+) -> tuple[dict[str, list[_Row]], list[_Row], LogReport, set[str], list[Tick]]:
+    """Demonstration rows by sensor, teaching rows in log order, the report, the experts consulted,
+    and with a risk every teaching decision (``Tick``, labels indexed into the teaching rows).
 
     A log may hold several runs whose clock starts again (a directory of lap logs): a decision
     stamped before the previous one starts a new run, paired only with sensors of its own run (those
@@ -158,6 +175,9 @@ def read_log(
         raise RelearnError(f"{exc}; nothing written") from None
     report = LogReport(str(path))
     stale_after = float(config["teach"]["stale_after"])
+    # with a risk, every decision of a strategy that teaches it (not a demonstration, not a lap alone)
+    risky = float(config["learning"]["risk_horizon"]) > 0
+    untaught = (DEMONSTRATION, NoviceAlone.name)
     topic_sensor = {topic: sensor for sensor, topic in SENSORS.items()}
     runs: list[tuple[dict[str, list[tuple[float, Any]]], list[Any]]] = [({s: [] for s in SENSORS}, [])]
     pending: dict[str, list[tuple[float, Any]]] = {sensor: [] for sensor in SENSORS}
@@ -177,28 +197,44 @@ def read_log(
         pending = {sensor: [] for sensor in SENSORS}
         last = stamp
         report.decisions += 1
-        if msg.labelled:
+        if msg.labelled or (risky and msg.strategy not in untaught):
             runs[-1][1].append(msg)
     report.malformed = sum(log.malformed.values())
     report.truncated = bool(log.truncated)
     demos: dict[str, list[_Row]] = {}
     teaching: list[_Row] = []
     experts: set[str] = set()
+    ticks: list[Tick] = []
     for sensor_msgs, decisions in runs:
         sensors = {sensor: _Sensor(sensor, found, config) for sensor, found in sensor_msgs.items()}
         for d in decisions:
-            row, sensor = _row(d, sensors, stale_after, report)
-            if row is None:
+            if not d.labelled:  # kept for the risk alone
+                ticks.append(_tick(d, -1, sensors, stale_after))
                 continue
+            row, sensor = _row(d, sensors, stale_after, report)
             if sensor:
                 demos.setdefault(sensor, []).append(row)
                 report.labels[f"demo:{sensor}"] += 1
-            else:
+                continue
+            if row is not None:
                 teaching.append(row)
                 report.labels[row.source] += 1
                 report.thetas.add(float(d.theta))
                 experts.update(str(n) for n in d.policy_names if n != "novice")
-    return demos, teaching, report, experts
+            if risky and d.strategy not in untaught:
+                ticks.append(_tick(d, -1 if row is None else len(teaching) - 1))
+    return demos, teaching, report, experts, ticks
+
+
+def _tick(d: Any, label: int, sensors: Mapping[str, _Sensor] | None = None, stale_after: float = 0.0) -> Tick:
+    """Decision ``d`` as the risk sees it; with ``sensors``, the views of a tick the novice drove."""
+    views = None
+    if sensors is not None and d.source == "novice":
+        found = {
+            sensor: topic.view_at(msgs.seconds(d.stamp), stale_after)[0] for sensor, topic in sensors.items()
+        }
+        views = found if all(v is not None for v in found.values()) else None
+    return Tick(label, d.source == "human", bool(d.queried), views)
 
 
 def _row(
@@ -236,12 +272,14 @@ def build_datasets(logs: Iterable[PathLike], config: Mapping[str, Any]) -> Datas
     teaching: list[_Row] = []
     reports: list[LogReport] = []
     experts: set[str] = set()
+    ticks: list[Tick] = []
     for path in logs:
-        log_demos, log_teaching, report, log_experts = read_log(path, config)
+        log_demos, log_teaching, report, log_experts, log_ticks = read_log(path, config)
         if report.decisions == 0 or (report.used == 0 and report.stale + report.bad > 0):
             raise RelearnError(f"{path}: {_nothing_to_learn(report)}; nothing written")
         for sensor, rows in log_demos.items():
             demos.setdefault(sensor, []).extend(rows)
+        ticks += [t if t.label < 0 else replace(t, label=t.label + len(teaching)) for t in log_ticks]
         teaching.extend(log_teaching)
         reports.append(report)
         experts |= log_experts
@@ -255,6 +293,7 @@ def build_datasets(logs: Iterable[PathLike], config: Mapping[str, Any]) -> Datas
         Dataset.of(teaching, config),
         reports,
         experts,
+        ticks,
     )
 
 
@@ -345,7 +384,7 @@ def relearn_with_report(
             clock.lap(f"train {sensor}")
         policies = [kept[name] for name in needed]
         task = bar.add_task(f"replaying {len(data.teaching)} novice labels", total=len(data.teaching))
-        novice, sizes = replay_novice(policies, data.teaching, config, lambda: bar.advance(task))
+        novice, sizes = replay_novice(policies, data.teaching, config, lambda: bar.advance(task), data.ticks)
         clock.lap("replay novice")
         if refit:
             task = bar.add_task(f"refitting the novice on its {novice.size} points", total=1)
@@ -375,29 +414,48 @@ def replay_novice(
     teaching: Dataset,
     config: Mapping[str, Any],
     step: Callable[[], None] | None = None,
+    ticks: Sequence[Tick] = (),
 ) -> tuple[Any, np.ndarray]:
     """A novice made from ``experts`` that learnt ``teaching``'s labels in order (the paper's update),
     and its size after each label; with doubts (``learning.doubt_lengthscale_cap``), each human label
-    also teaches every policy's doubt, as on the teach node.
+    also teaches every policy's doubt, and with a risk (``learning.risk_horizon``) every one of
+    ``ticks`` teaches the novice's, as on the teach node.
 
     Views are encoded one at a time like on the teach node, so with the run's encoders the result is
     the run's novice.
     """
     from lira_hw.learning.policy import encode_views, give_doubts, make_novice, teach_doubts
+    from lira_hw.learning.risk import Risk
 
     novice = make_novice(experts, config)
     give_doubts(experts, novice, config)
-    theta, agree_tol = float(config["learning"]["theta"]), float(config["learning"]["agree_tol"])
+    risk = Risk.from_config(novice, experts, config)
+    learning = config["learning"]
+    theta, agree_tol = float(learning["theta"]), float(learning["agree_tol"])
+    doubts = float(learning["doubt_lengthscale_cap"]) > 0  # as the teach node's Strategy.doubts
     sizes = np.zeros(len(teaching), dtype=np.int64)
-    for i in range(len(teaching)):
+
+    def learn(i: int) -> None:
         obs = {sensor: teaching.views(sensor)[i] for sensor in novice.sensors}
         latents = encode_views(novice.encoders, obs)
-        if teaching.sources[i] == "human":
+        if doubts and teaching.sources[i] == "human":
             teach_doubts((novice, *experts), latents, teaching.labels[i], theta, agree_tol)
         novice.update_latents(latents, teaching.labels[i], theta)
         sizes[i] = novice.size
         if step is not None:
             step()
+
+    if risk is None:
+        for i in range(len(teaching)):
+            learn(i)
+        return novice, sizes
+    for tick in ticks:  # the novice drives only unlabelled ticks, so a tick has a label or views
+        if tick.label >= 0:
+            learn(tick.label)
+        x = None
+        if tick.views is not None:
+            x = novice.features(encode_views(novice.encoders, {s: tick.views[s] for s in novice.sensors}))
+        risk.tick(x, tick.human, tick.queried)
     return novice, sizes
 
 
