@@ -224,6 +224,12 @@ CORE: dict[str, dict[str, Key]] = {
             "person stepped in unasked (ThriftyDAgger's risk; 0: off, as the paper)",
             non_negative,
         ),
+        "risk_policies": Key(
+            "novice",
+            "whose doubt the risk teaches: the novice's, or also each expert's for the ticks LIRA "
+            "followed it",
+            choices=("novice", "all"),
+        ),
         "risk_lengthscale_cap": Key(
             0.0,
             "how far one takeover's risk carries, in spreads of each latent (0: as far as the "

@@ -5,7 +5,8 @@ Same 1-D features as test_learning_strategy: a situation is a point (lidar featu
 from __future__ import annotations
 
 import numpy as np
-from test_learning_strategy import CONFIG, STRAIGHT, THETA, expert, human, obs
+import pytest
+from test_learning_strategy import CONFIG, FAR, STRAIGHT, THETA, TURN, expert, human, obs
 
 from lira_hw.learning.policy import make_novice
 from lira_hw.learning.strategy import NoviceAlone, make_strategy
@@ -72,3 +73,16 @@ def test_a_lap_of_the_novice_alone_teaches_its_risk_nothing() -> None:
     for _ in range(12):  # nobody watches, so nobody can step in: no view is shown safe
         assert alone.decide(obs(3.0, 3.0), human()).source == "novice"
     assert alone.risk is None and lira.novice.doubt.n == outcomes
+
+
+@pytest.mark.parametrize(("policies", "then"), [("novice", "expert:lidar"), ("all", "none")])
+def test_with_every_policys_risk_an_expert_taken_over_from_is_not_followed_there_again(policies, then):
+    config = RISKY.with_overrides({"learning.risk_policies": policies})
+    experts = [expert("lidar", lambda x: STRAIGHT), expert("camera", lambda x: STRAIGHT)]
+    lira = make_strategy("lira", experts, make_novice(experts, config), config)
+    for scan in (0.1, 0.4, 0.7):  # only the LiDAR expert knows these views: LIRA follows it
+        assert lira.decide(obs(scan, FAR), human()).source == "expert:lidar"
+    lira.decide(obs(0.7, FAR), human(TURN))  # the person steps in unasked
+    lira.decide(obs(9.0, 9.0), human())
+    assert lira.risk.takeovers == 1
+    assert lira.decide(obs(0.4, FAR + 3), human()).source == then  # a scan it was taken from

@@ -342,17 +342,25 @@ def test_with_doubts_relearning_replays_every_policys_doubt_as_the_run_learnt_it
     assert (again.novice.doubt.gp.targets > 0.5).any()  # the person did show the novice wrong
 
 
-def test_with_a_risk_relearning_replays_the_takeovers_into_the_novices_doubt(run, tmp_path):
+@pytest.mark.parametrize("policies", ["novice", "all"])
+def test_with_a_risk_relearning_replays_the_takeovers_into_the_doubts(run, tmp_path, policies):
     tmp, _, _ = run
     # theta 0.5 lets the novice drive between the person's takeovers (see the doubts' test)
-    config = CONFIG.with_overrides({"learning.risk_horizon": 0.2, "learning.theta": 0.5})  # 1 tick
+    config = CONFIG.with_overrides(
+        {"learning.risk_horizon": 0.2, "learning.risk_policies": policies, "learning.theta": 0.5}
+    )  # a horizon of 1 tick
     online = load_policy_set(tmp / "first", config)
     strategy = make_strategy("lira", online.experts, online.novice, config)
     _teach_online(strategy, tmp_path / "teach.mcap")
-    assert strategy.risk.takeovers > 0 and strategy.novice.doubt.n > 0
+    assert strategy.risk.takeovers > 0
     again = relearn([tmp_path / "teach.mcap"], config, tmp_path / "again", experts=tmp / "first")
-    np.testing.assert_array_equal(again.novice.doubt.gp.inputs, strategy.novice.doubt.gp.inputs)
-    np.testing.assert_array_equal(again.novice.doubt.gp.targets, strategy.novice.doubt.gp.targets)
+    watched = [(strategy.novice, again.novice)]
+    if policies == "all":
+        watched += list(zip(online.experts, again.experts, strict=True))
+    for a, b in watched:
+        assert b.doubt.n == a.doubt.n > 0, b.name
+        np.testing.assert_array_equal(b.doubt.gp.inputs, a.doubt.gp.inputs)
+        np.testing.assert_array_equal(b.doubt.gp.targets, a.doubt.gp.targets)
     outcomes = again.novice.doubt.gp.targets.ravel()
     assert outcomes.min() < 0.5 < outcomes.max()  # taken over, and driven on safely
 

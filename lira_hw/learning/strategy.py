@@ -150,8 +150,7 @@ class Strategy(ABC):
             reason += f"; novice {self.novice.update_latents(latents, label, self.theta)}"
         executed = self._clip(choice.action)
         if self.risk is not None:
-            drove = choice.source == "novice"
-            self.risk.tick(self.novice.features(latents) if drove else None, human.active, choice.queried)
+            self.risk.tick(choice.source, latents, human.active, choice.queried)
         names = ("novice", *experts)
         preds = (novice, *experts.values())
         return Decision(

@@ -122,11 +122,11 @@ class Datasets:
 @dataclass(frozen=True)
 class Tick:
     """One teaching decision as the risk sees it: the index of its label in the teaching dataset (-1:
-    none), whether the person was in control and whether the robot asked, and the views of a tick
-    the novice drove unlabelled (None where it did not drive, or its views were stale)."""
+    none), who drove (its source), whether the robot asked, and the views of a tick the novice drove
+    unlabelled (None where it did not drive, or its views were stale)."""
 
     label: int
-    human: bool
+    source: str
     queried: bool
     views: dict[str, np.ndarray] | None = None
 
@@ -234,7 +234,7 @@ def _tick(d: Any, label: int, sensors: Mapping[str, _Sensor] | None = None, stal
             sensor: topic.view_at(msgs.seconds(d.stamp), stale_after)[0] for sensor, topic in sensors.items()
         }
         views = found if all(v is not None for v in found.values()) else None
-    return Tick(label, d.source == "human", bool(d.queried), views)
+    return Tick(label, str(d.source), bool(d.queried), views)
 
 
 def _row(
@@ -435,7 +435,7 @@ def replay_novice(
     doubts = float(learning["doubt_lengthscale_cap"]) > 0  # as the teach node's Strategy.doubts
     sizes = np.zeros(len(teaching), dtype=np.int64)
 
-    def learn(i: int) -> None:
+    def learn(i: int) -> dict[str, np.ndarray]:
         obs = {sensor: teaching.views(sensor)[i] for sensor in novice.sensors}
         latents = encode_views(novice.encoders, obs)
         if doubts and teaching.sources[i] == "human":
@@ -444,18 +444,17 @@ def replay_novice(
         sizes[i] = novice.size
         if step is not None:
             step()
+        return latents
 
     if risk is None:
         for i in range(len(teaching)):
             learn(i)
         return novice, sizes
     for tick in ticks:  # the novice drives only unlabelled ticks, so a tick has a label or views
-        if tick.label >= 0:
-            learn(tick.label)
-        x = None
+        latents = learn(tick.label) if tick.label >= 0 else None
         if tick.views is not None:
-            x = novice.features(encode_views(novice.encoders, {s: tick.views[s] for s in novice.sensors}))
-        risk.tick(x, tick.human, tick.queried)
+            latents = encode_views(novice.encoders, {s: tick.views[s] for s in novice.sensors})
+        risk.tick(tick.source, latents, tick.source == "human", tick.queried)
     return novice, sizes
 
 

@@ -28,6 +28,7 @@ NOVICE_KEYS = (
     "doubt_policies",
     "risk_horizon",
     "risk_lengthscale_cap",
+    "risk_policies",
 )
 # Bump when a demonstrator's law changes (tools.teaching.demonstrators): experts stored with another
 # are trained anew.
