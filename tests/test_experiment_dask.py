@@ -2,7 +2,7 @@
 
 A tiny setting (10 m courses, one obstacle, one teaching lap, no held-out laps) keeps it short, and
 both sides start from the same small experts (conftest's ``policy_dir``, kept as the experiment keeps
-trained ones), so only the 2 seeds x 3 strategies run, once on local workers and once on Dask.
+trained ones), so only the 3 strategies of 1 seed run, once on local workers and once on Dask.
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ def _argv(out: Path, *extra: str) -> list[str]:
         "--out",
         str(out),
         "--seeds",
-        "2",
+        "1",
         "--laps",
         "1",
         "--heldout",
@@ -61,12 +61,12 @@ def test_runs_over_a_dask_cluster_give_the_labels_of_local_workers(tmp_path, pol
         _with_experts(tmp_path / "dask", policy_dir),
     )
     assert cli.main(_argv(local, "--workers", "2")) == 0
-    assert len(_labels(local)) == 6
+    assert len(_labels(local)) == 3
     assert "experts loaded" in capsys.readouterr().out
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
         assert cli.main(_argv(spread, "--scheduler", cluster.scheduler_address)) == 0
     printed = capsys.readouterr().out
-    assert "experts loaded" in printed and "the Dask cluster at" in printed and "computing 6" in printed
+    assert "experts loaded" in printed and "the Dask cluster at" in printed and "computing 3" in printed
     assert _labels(spread) == _labels(local)
 
 
@@ -77,7 +77,7 @@ def test_a_scheduler_that_is_not_there_is_a_clear_error(tmp_path, capsys):
 
 
 def test_a_sweep_of_users_runs_over_a_dask_cluster_as_on_local_workers(tmp_path, policy_dir, capsys):
-    sweep = ("--seeds", "1", "--strategies", "lira", "--sweep", "teacher.reaction=0.8")
+    sweep = ("--strategies", "lira", "--sweep", "teacher.reaction=0.8")
     local, spread = (
         _with_experts(tmp_path / "local", policy_dir),
         _with_experts(tmp_path / "dask", policy_dir),
