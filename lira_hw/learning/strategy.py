@@ -107,7 +107,8 @@ class Strategy(ABC):
 
     With ``learning.doubt_lengthscale_cap`` above 0, every policy without a doubt is given an empty
     one here, and each human label teaches each policy's doubt (``GPPolicy.judge_latents``). With
-    ``learning.risk_horizon`` above 0, unasked takeovers teach the novice's (``lira_hw.learning.risk``).
+    ``learning.risk_horizon`` above 0, unasked takeovers teach the doubt of the novice, or of every
+    policy that drove (``lira_hw.learning.risk``).
     """
 
     name: ClassVar[str]
