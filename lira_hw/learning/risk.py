@@ -35,6 +35,11 @@ class Risk:
         self._was_active = self._was_queried = False
         self.takeovers = 0
 
+    @property
+    def window(self) -> int:
+        """Ticks within the horizon: how many a takeover teaches at most."""
+        return self._window.maxlen or 0
+
     @classmethod
     def from_config(
         cls, novice: GPPolicy, experts: Sequence[GPPolicy], config: Mapping[str, Any]

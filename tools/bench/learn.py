@@ -2,10 +2,12 @@
 
 A tick is what the teach node does at 5 Hz: encode both sensors, predict the novice and both
 experts (both outputs), decide, update the novice (the human labels every tick, so every tick adds
-a point or applies Eq. 3). Beside it: the same three predictions through GPflow's ``predict_y``,
-the posterior's largest difference to GPflow, and what refactoring the Cholesky factor from
-scratch would cost instead of extending it by one row. ``--sweep`` instead reports the held-out
-reconstruction error of both autoencoders per latent size (how the default sizes were chosen).
+a point or applies Eq. 3); with a risk (``learning.risk_horizon``), also the risk's part of its
+costliest tick, an unasked takeover that teaches a full window at once. Beside it: the same three
+predictions through GPflow's ``predict_y``, the posterior's largest difference to GPflow, and what
+refactoring the Cholesky factor from scratch would cost instead of extending it by one row.
+``--sweep`` instead reports the held-out reconstruction error of both autoencoders per latent size
+(how the default sizes were chosen).
 Experts are trained on synthetic demonstrations (``lira_hw.learning.synthetic``).
 """
 
@@ -109,6 +111,10 @@ def tick_bench(
             result[f"tick_cpu_p50_ms_{n}"] = 1e3 * float(np.percentile(cpu_times, 50))
             result[f"tick_cpu_p99_ms_{n}"] = 1e3 * float(np.percentile(cpu_times, 99))
             result[f"ticks_adding_{n}"] = added
+            if strategy.risk is not None:  # the human labels every tick above: no takeover came
+                takeovers = _risk_takeovers(strategy, lidar, camera, 20)
+                result[f"risk_takeover_cpu_p50_ms_{n}"] = 1e3 * float(np.percentile(takeovers, 50))
+                result[f"risk_takeover_cpu_max_ms_{n}"] = 1e3 * float(np.max(takeovers))
             gpflow_ms, error = _gpflow(strategy, lidar[:gpflow_calls], camera[:gpflow_calls], X[-50:])
             parity = max(parity, error)
             result[f"gpflow_tick_p50_ms_{n}"] = gpflow_ms
@@ -121,6 +127,25 @@ def tick_bench(
         )
     result["parity_max_abs_err"] = parity
     return result
+
+
+def _risk_takeovers(strategy: Any, lidar: np.ndarray, camera: np.ndarray, count: int) -> list[float]:
+    """CPU seconds of the risk's costliest tick, ``count`` times: an unasked takeover after a full
+    window of novice ticks, whose views all become outcomes at once (``learning.risk_horizon``)."""
+    from lira_hw.learning.policy import encode_views
+
+    risk, seconds = strategy.risk, []
+    window = max(1, risk.window)
+    for k in range(count):
+        for j in range(window):
+            i = (k * window + j) % len(lidar)
+            latents = encode_views(strategy.encoders, {"lidar": lidar[i], "camera": camera[i]})
+            risk.tick("novice", latents, False, False)
+        cpu = time.thread_time()
+        risk.tick("human", None, True, False)
+        seconds.append(time.thread_time() - cpu)
+        risk.tick("novice", None, False, False)  # the person lets go
+    return seconds
 
 
 def _gpflow(strategy: Any, lidar: np.ndarray, camera: np.ndarray, probe: np.ndarray) -> tuple[float, float]:
