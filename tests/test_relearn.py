@@ -342,22 +342,20 @@ def test_with_doubts_relearning_replays_every_policys_doubt_as_the_run_learnt_it
     assert (again.novice.doubt.gp.targets > 0.5).any()  # the person did show the novice wrong
 
 
-@pytest.mark.parametrize("policies", ["novice", "all"])
-def test_with_a_risk_relearning_replays_the_takeovers_into_the_doubts(run, tmp_path, policies):
+def test_with_a_risk_relearning_replays_the_takeovers_into_the_doubts(run, tmp_path):
     tmp, _, _ = run
-    # theta 0.5 lets the novice drive between the person's takeovers (see the doubts' test)
+    # every policy's risk (the novice's is a part of it); theta 0.5 lets the novice drive between the
+    # person's takeovers (see the doubts' test); a horizon of 1 tick
     config = CONFIG.with_overrides(
-        {"learning.risk_horizon": 0.2, "learning.risk_policies": policies, "learning.theta": 0.5}
-    )  # a horizon of 1 tick
+        {"learning.risk_horizon": 0.2, "learning.risk_policies": "all", "learning.theta": 0.5}
+    )
     online = load_policy_set(tmp / "first", config)
     strategy = make_strategy("lira", online.experts, online.novice, config)
     _teach_online(strategy, tmp_path / "teach.mcap")
     assert strategy.risk.takeovers > 0
     again = relearn([tmp_path / "teach.mcap"], config, tmp_path / "again", experts=tmp / "first")
-    watched = [(strategy.novice, again.novice)]
-    if policies == "all":
-        watched += list(zip(online.experts, again.experts, strict=True))
-    for a, b in watched:
+    pairs = zip([strategy.novice, *online.experts], [again.novice, *again.experts], strict=True)
+    for a, b in pairs:
         assert b.doubt.n == a.doubt.n > 0, b.name
         np.testing.assert_array_equal(b.doubt.gp.inputs, a.doubt.gp.inputs)
         np.testing.assert_array_equal(b.doubt.gp.targets, a.doubt.gp.targets)
