@@ -112,6 +112,7 @@ class Strategy(ABC):
     """
 
     name: ClassVar[str]
+    person_watches: ClassVar[bool] = True  # a person watches and may step in: the risk learns from its ticks
 
     def __init__(self, experts: Sequence[GPPolicy], novice: GPPolicy, config: Mapping[str, Any]) -> None:
         learning = config["learning"]
@@ -128,7 +129,7 @@ class Strategy(ABC):
         self.long_term_expert: str | None = None
         self.doubts = float(learning["doubt_lengthscale_cap"]) > 0
         give_doubts(experts, novice, config)
-        self.risk = Risk.from_config(novice, experts, config)
+        self.risk = Risk.from_config(novice, experts, config) if self.person_watches else None
 
     def decide(self, obs: Mapping[str, np.ndarray], human: HumanInput) -> Decision:
         """Encode each sensor once, ask every policy, choose, and apply the label to the novice; a
@@ -305,10 +306,7 @@ class NoviceAlone(Strategy):
     """Evaluation: the novice drives on its own whatever its confidence; nobody is asked, nothing learnt."""
 
     name = "novice-alone"
-
-    def __init__(self, experts: Sequence[GPPolicy], novice: GPPolicy, config: Mapping[str, Any]) -> None:
-        super().__init__(experts, novice, config)
-        self.risk = None  # a lap nobody watches shows no takeover: its ticks are no outcomes of the risk
+    person_watches = False  # nobody can step in: its ticks are no outcomes of the risk
 
     def decide(self, obs: Mapping[str, np.ndarray], human: HumanInput) -> Decision:
         """As every strategy, but with nobody at the gamepad."""
