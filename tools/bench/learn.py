@@ -135,10 +135,9 @@ def _risk_takeovers(strategy: Any, lidar: np.ndarray, camera: np.ndarray, count:
     from lira_hw.learning.policy import encode_views
 
     risk, seconds = strategy.risk, []
-    window = max(1, risk.window)
     for k in range(count):
-        for j in range(window):
-            i = (k * window + j) % len(lidar)
+        for j in range(risk.window):
+            i = (k * risk.window + j) % len(lidar)
             latents = encode_views(strategy.encoders, {"lidar": lidar[i], "camera": camera[i]})
             risk.tick("novice", latents, False, False)
         cpu = time.thread_time()

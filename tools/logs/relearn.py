@@ -222,17 +222,16 @@ def read_log(
                 report.thetas.add(float(d.theta))
                 experts.update(str(n) for n in d.policy_names if n != "novice")
             if risky and d.strategy not in untaught:
-                ticks.append(_tick(d, -1 if row is None else len(teaching) - 1))
+                ticks.append(_tick(d, -1 if row is None else len(teaching) - 1, sensors, stale_after))
     return demos, teaching, report, experts, ticks
 
 
-def _tick(d: Any, label: int, sensors: Mapping[str, _Sensor] | None = None, stale_after: float = 0.0) -> Tick:
-    """Decision ``d`` as the risk sees it; with ``sensors``, the views of a tick the novice drove."""
+def _tick(d: Any, label: int, sensors: Mapping[str, _Sensor], stale_after: float) -> Tick:
+    """Decision ``d`` as the risk sees it, with the views of a tick the novice drove (never labelled)."""
     views = None
-    if sensors is not None and d.source == "novice":
-        found = {
-            sensor: topic.view_at(msgs.seconds(d.stamp), stale_after)[0] for sensor, topic in sensors.items()
-        }
+    if d.source == "novice":
+        stamp = msgs.seconds(d.stamp)
+        found = {sensor: topic.view_at(stamp, stale_after)[0] for sensor, topic in sensors.items()}
         views = found if all(v is not None for v in found.values()) else None
     return Tick(label, str(d.source), bool(d.queried), views)
 
