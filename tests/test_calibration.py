@@ -23,6 +23,7 @@ from tools.calibration.judge import (
     TickSample,
     _with_takeovers,
     auroc,
+    auroc_interval,
     figures,
     judge_lap,
     line_in_view,
@@ -51,6 +52,30 @@ def test_auroc_of_known_cases():
     scores = rng.integers(0, 5, 200) / 4  # many ties
     positives = rng.random(200) < 0.3 + 0.4 * scores
     assert auroc(scores, positives) == pytest.approx(_pairwise_auroc(scores, positives))
+
+
+def _mistakes(rng: np.random.Generator, runs: int, n: int = 3000) -> tuple[np.ndarray, np.ndarray]:
+    """``n`` ticks with ``runs`` mistakes of 5 ticks each, and an s that is higher there but noisy,
+    its noise holding for 5 ticks as a policy's s does along its path."""
+    wrong = np.zeros(n, dtype=bool)
+    for start in rng.choice(np.arange(0, n - 5, 10), runs, replace=False):
+        wrong[start : start + 5] = True
+    return np.repeat(rng.normal(0, 1, n // 5), 5) + wrong, wrong
+
+
+def test_the_auroc_interval_is_wide_for_a_few_mistakes_and_narrow_for_many():
+    rng = np.random.default_rng(2)
+    widths = {}
+    for runs in (4, 200):  # the same s for a mistake, 20 wrong ticks in 4 runs or 1000 in 200
+        s, wrong = _mistakes(rng, runs)
+        low, high = auroc_interval(s, wrong)
+        assert low <= auroc(s, wrong) <= high
+        widths[runs] = high - low
+    assert widths[4] > 0.2 and widths[200] < 0.08  # four mistakes cannot tell 0.7 from 0.9
+    assert auroc_interval(s, np.zeros_like(wrong)) is None  # no wrong tick: no AUROC, no interval
+    assert auroc_interval(s, wrong) == auroc_interval(s, wrong)  # seeded: the same figures twice
+    result = figures([TickSample(float(v), bool(w), "p", True) for v, w in zip(s, wrong, strict=True)], 0.5)
+    assert result["wrong_runs"] == 200 and result["wrong_ticks"] == 1000
 
 
 class ConstantEncoder:
@@ -114,6 +139,12 @@ def _fractions(entry: dict) -> None:
         assert key in entry
         assert entry[key] is None or 0.0 <= entry[key] <= 1.0, (key, entry[key])
     assert entry["ticks"] == entry["wrong_ticks"] + entry["right_ticks"] > 0
+    assert entry["wrong_runs"] <= entry["wrong_ticks"] and (entry["wrong_runs"] > 0) == (
+        entry["wrong_ticks"] > 0
+    )
+    if entry["auroc_interval"] is not None:
+        low, high = entry["auroc_interval"]
+        assert 0.0 <= low <= high <= 1.0
     for part in ("steering", "speed"):  # the other part not counted: fewer or as many wrong ticks
         if part in entry:
             _fractions(entry[part])
@@ -165,6 +196,13 @@ def test_bench_calibration_teaches_a_novice_and_writes_each_policys_figures(tmp_
     novice_rows = [r for r in rows if r["policy"] == "novice" and r["pushed"] == "False"]
     assert len(novice_rows) == result["policies"]["novice"]["ticks"]
     assert sum(r["wrong"] == "True" for r in novice_rows) == result["policies"]["novice"]["wrong_ticks"]
+    # each row has the policy's command and the reference's: its speed is off where they differ
+    tol = result["agree_tol"] * config_mod.defaults()["base"]["max_linear"]
+    judged = [r for r in novice_rows if r["driver"] != PUSH and r["reference_linear"] != "nan"]
+    assert judged
+    for r in judged:
+        gap = abs(float(r["linear"]) - float(r["reference_linear"]))
+        assert abs(gap - tol) < 1e-9 or (gap > tol) == (r["linear_off"] == "True")
     # the taught set is kept with its teaching summary: measured again as it is, the same novice (its
     # GP rebuilt from the saved data may differ in the last bits, and a lap is chaotic at that scale)
     again = tmp_path / "again.json"

@@ -326,13 +326,20 @@ def run(args: argparse.Namespace, config: Config) -> int:
 
 def _headline(f: dict[str, Any]) -> dict[str, Any]:
     """The figures that change with what counts as wrong (the breakdown of "wrong" is the user's)."""
-    keys = ("auroc", "warning_auroc", "confident_when_wrong", "unsure_when_right", "wrong_rate", "ticks")
-    keys += ("wrong_ticks", "unsure_when_no_line")
+    keys = ("auroc", "auroc_interval", "warning_auroc", "confident_when_wrong", "unsure_when_right")
+    keys += ("wrong_rate", "ticks", "wrong_ticks", "wrong_runs", "unsure_when_no_line")
     return {k: f[k] for k in (*keys, "right_ticks", "s_median", "s_p95")}
 
 
 def _fraction(value: float | None) -> str:
     return "-" if value is None else f"{value:.2f}"
+
+
+def _with_interval(f: dict[str, Any]) -> str:
+    """The AUROC and, in brackets, where another run as long could put it (``auroc_interval``)."""
+    interval = f.get("auroc_interval")
+    bounds = f" ({interval[0]:.2f}-{interval[1]:.2f})" if interval else ""
+    return _fraction(f["auroc"]) + bounds
 
 
 def _why(f: dict[str, Any]) -> str:
@@ -361,7 +368,8 @@ def _table(result: dict[str, Any]) -> Table:
     t.add_column("world")
     t.add_column("laps")
     t.add_column("wrong against")
-    columns = ("ticks", "wrong", "lin/ang/hit", "AUROC", "warn AUROC", "view ceiling", "conf.|wrong")
+    columns = ("ticks", "wrong (runs)", "lin/ang/hit", "AUROC (90 %)", "warn AUROC", "view ceiling")
+    columns += ("conf.|wrong",)
     columns += ("unsure|right",)
     columns += ("unsure|no line", "taught wrong|wrong")
     for col in (*columns, "s p50 / p95"):
@@ -379,9 +387,9 @@ def _table(result: dict[str, Any]) -> Table:
                 laps,
                 judge,
                 str(f["ticks"]),
-                _fraction(f["wrong_rate"]),
+                f"{_fraction(f['wrong_rate'])} ({f['wrong_runs']})",
                 _why(f),
-                _fraction(f["auroc"]),
+                _with_interval(f),
                 _fraction(f.get("warning_auroc")),
                 _fraction(f.get("view_ceiling_auroc")),
                 _fraction(f["confident_when_wrong"]),

@@ -37,12 +37,16 @@ from lira_hw.interfaces import Twist
 from lira_hw.learning.policy import GPPolicy, encode_views
 from sim.sight import line_in_view
 from sim.world import WorldSpec
+from tools.teaching.laps import runs_of
 from tools.teaching.pushes import Pushes
 
 USER = "user"  # who drove a tick the scripted user held the gamepad (its reason follows, "user:safety")
 PUSH = f"{USER}:push"  # who drove a tick of a push: recorded, never judged
 CEILING_K = 25  # the view ceiling's vote: this many nearest ticks of the other layouts
 WARNING = 1.0  # [s] s as a warning: the user steps in unasked within this long after a tick
+# The AUROC's interval: a block bootstrap, since a mistake's ticks come in runs and are no independent
+# draws. A block is 25 ticks (5 s at the 5 Hz LIRA decides at); INTERVAL of the resampled runs land in it.
+BLOCK_TICKS, DRAWS, INTERVAL = 25, 400, 0.9
 
 
 @dataclass(frozen=True)
@@ -55,8 +59,9 @@ class TickSample:
     demonstrator, None otherwise); where it was: along the course and off its centre line [m]; whether
     the label taught at its nearest stored point was wrong here too (``taught_label_off``, None for a
     policy without data or a tick with no reference); whether the user stepped in unasked within
-    ``WARNING`` s (``takeover_soon``); and the policy's input (its latents as its GP takes them), for
-    ``view_ceiling``."""
+    ``WARNING`` s (``takeover_soon``); the policy's action and the reference's (m/s, rad/s; NaN where
+    there is no reference), to see how far off it was; and the policy's input (its latents as its GP
+    takes them), for ``view_ceiling``."""
 
     s: float
     wrong: bool
@@ -71,6 +76,10 @@ class TickSample:
     taught_label_off: bool | None = None
     unlabelled: bool = False
     takeover_soon: bool = False
+    linear: float = math.nan
+    angular: float = math.nan
+    reference_linear: float = math.nan
+    reference_angular: float = math.nan
     view: tuple[float, ...] = field(default=(), repr=False, compare=False)
 
 
@@ -139,6 +148,29 @@ def auroc(scores: Sequence[float] | np.ndarray, positives: Sequence[bool] | np.n
     return float((ranks[y].sum() - n_pos * (n_pos + 1) / 2.0) / (n_pos * n_neg))
 
 
+def auroc_interval(
+    scores: np.ndarray, positives: np.ndarray, block: int = BLOCK_TICKS, seed: int = 0
+) -> list[float] | None:
+    """Where the AUROC of another run as long could land: the central ``INTERVAL`` of its values over
+    ``DRAWS`` resamples of blocks of ``block`` consecutive ticks. A few mistakes give a wide interval;
+    None with one class only."""
+    n = len(scores)
+    if n == 0 or positives.all() or not positives.any():
+        return None
+    starts = np.arange(0, n, block)
+    rng = np.random.default_rng(seed)
+    values = []
+    for _ in range(DRAWS):
+        rows = (rng.choice(starts, len(starts))[:, None] + np.arange(block)).ravel()
+        rows = rows[rows < n]
+        value = auroc(scores[rows], positives[rows])
+        if not math.isnan(value):
+            values.append(value)
+    if not values:
+        return None
+    return [float(v) for v in np.quantile(values, [(1 - INTERVAL) / 2, (1 + INTERVAL) / 2])]
+
+
 def _share(part: np.ndarray, of: np.ndarray) -> float | None:
     """The fraction of ``of`` (a mask) where ``part`` holds; None when ``of`` is empty."""
     n = int(of.sum())
@@ -146,7 +178,8 @@ def _share(part: np.ndarray, of: np.ndarray) -> float | None:
 
 
 def figures(samples: Sequence[TickSample], theta: float, *, bins: int = 10) -> dict[str, Any]:
-    """Calibration figures of a policy's ticks: AUROC of s for "wrong", the share of wrong ticks it was
+    """Calibration figures of a policy's ticks: AUROC of s for "wrong" and its interval
+    (``auroc_interval``), the wrong ticks and how many runs they come in, the share of wrong ticks it was
     confident at, of right ticks it was unsure at, of no-line ticks it was unsure at, tick counts, and
     reliability bins (equal-count bins of s: mean s, rate of wrong ticks, ticks). A push's ticks are
     only counted (``push_ticks``), not judged."""
@@ -163,6 +196,7 @@ def figures(samples: Sequence[TickSample], theta: float, *, bins: int = 10) -> d
     value = auroc(s, wrong) if len(s) else math.nan
     return {
         "auroc": None if math.isnan(value) else value,
+        "auroc_interval": auroc_interval(s, wrong),
         "confident_when_wrong": _share(~unsure, wrong),
         "unsure_when_right": _share(unsure, ~wrong),
         "unsure_when_no_line": _share(unsure, no_line),
@@ -172,6 +206,7 @@ def figures(samples: Sequence[TickSample], theta: float, *, bins: int = 10) -> d
         "warning_auroc": warning_auroc(samples),
         "ticks": len(s),
         "wrong_ticks": int(wrong.sum()),
+        "wrong_runs": runs_of(list(wrong)),
         "wrong_linear_ticks": int(sum(t.linear_off for t in samples)),
         "wrong_angular_ticks": int(sum(t.angular_off for t in samples)),
         "collision_ticks": int(sum(t.collision for t in samples)),
@@ -344,6 +379,10 @@ def judge_lap(
                     *where,
                     taught,
                     unlabelled,
+                    linear=action.linear,
+                    angular=action.angular,
+                    reference_linear=math.nan if unlabelled else float(reference.linear),
+                    reference_angular=math.nan if unlabelled else float(reference.angular),
                     view=view,
                 )
             )

@@ -13,7 +13,7 @@ import math
 import threading
 import time
 from collections import Counter, OrderedDict
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -97,12 +97,12 @@ class Lap:
     @property
     def queries(self) -> int:
         """Times the robot started asking (a run of asking ticks counts once)."""
-        return _starts([t.queried for t in self.ticks])
+        return runs_of([t.queried for t in self.ticks])
 
     @property
     def handoffs(self) -> int:
         """Times control passed to the person: a tick the human drove after one it did not."""
-        return _starts([t.source == "human" for t in self.ticks])
+        return runs_of([t.source == "human" for t in self.ticks])
 
     @property
     def human_ticks(self) -> int:
@@ -292,8 +292,9 @@ def _keeper(
     return keep
 
 
-def _starts(flags: list[bool]) -> int:
-    """How many runs of True ``flags`` holds (a run that opens the list counts)."""
+def runs_of(flags: Sequence[bool]) -> int:
+    """How many runs of True ``flags`` holds (a run that opens the list counts): a lap's queries, a
+    policy's mistakes as episodes."""
     return sum(1 for i, f in enumerate(flags) if f and (i == 0 or not flags[i - 1]))
 
 
