@@ -142,6 +142,8 @@ def _fractions(entry: dict) -> None:
     assert entry["wrong_runs"] <= entry["wrong_ticks"] and (entry["wrong_runs"] > 0) == (
         entry["wrong_ticks"] > 0
     )
+    if "collision_ticks" in entry:  # a collision its reference would make too is one of its collisions
+        assert 0 <= entry["collision_ticks_reference_too"] <= entry["collision_ticks"]
     if entry["auroc_interval"] is not None:
         low, high = entry["auroc_interval"]
         assert 0.0 <= low <= high <= 1.0
@@ -189,6 +191,8 @@ def test_bench_calibration_teaches_a_novice_and_writes_each_policys_figures(tmp_
     share = result["unasked_while_confident"]
     assert share is None or 0.0 <= share <= 1.0
     assert result["seeds"] == [1000]
+    for lap in result["laps"]:  # which side of the line each lap kept, and how far off it ran
+        assert abs(lap["mean_offset_m"]) <= lap["rms_offset_m"] < 1.5
     assert (out / "calibration.png").stat().st_size > 10_000
     with open(result["ticks_csv"]) as f:  # every judged tick, readable by another tool
         rows = list(csv.DictReader(f))

@@ -306,6 +306,7 @@ def run(args: argparse.Namespace, config: Config) -> int:
                 "ticks": len(samples),
                 "push_ticks": sum(t.driver == PUSH for t in samples),
                 "reached_m": round(max((t.progress for t in samples), default=0.0), 1),
+                **_offsets(samples),
                 "user_drove_ticks": sum(t.driver.startswith("user") for t in samples),
             }
             for (label, world, seed, pushed), samples in laps.items()
@@ -322,6 +323,17 @@ def run(args: argparse.Namespace, config: Config) -> int:
         Path(args.json).write_text(text)
         console.print(f"JSON: {args.json}")
     return 0
+
+
+def _offsets(samples: Sequence[Any]) -> dict[str, float | None]:
+    """Where the lap ran beside the centre line: its mean signed offset (left positive) and RMS [m].
+    A mean far from 0 is a policy that holds one side, as a novice taught only swerves to one side."""
+    from tools.teaching.laps import rms
+
+    d = [t.distance for t in samples]
+    if not d:
+        return {"mean_offset_m": None, "rms_offset_m": None}
+    return {"mean_offset_m": round(sum(d) / len(d), 3), "rms_offset_m": round(rms(d), 3)}
 
 
 def _headline(f: dict[str, Any]) -> dict[str, Any]:

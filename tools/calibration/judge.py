@@ -59,9 +59,10 @@ class TickSample:
     demonstrator, None otherwise); where it was: along the course and off its centre line [m]; whether
     the label taught at its nearest stored point was wrong here too (``taught_label_off``, None for a
     policy without data or a tick with no reference); whether the user stepped in unasked within
-    ``WARNING`` s (``takeover_soon``); the policy's action and the reference's (m/s, rad/s; NaN where
-    there is no reference), to see how far off it was; and the policy's input (its latents as its GP
-    takes them), for ``view_ceiling``."""
+    ``WARNING`` s (``takeover_soon``); whether the reference's own command would collide too
+    (``reference_collision``, None with no reference: a collision that doing as taught leads into);
+    the policy's action and the reference's (m/s, rad/s; NaN where there is no reference), to see how
+    far off it was; and the policy's input (its latents as its GP takes them), for ``view_ceiling``."""
 
     s: float
     wrong: bool
@@ -76,6 +77,7 @@ class TickSample:
     taught_label_off: bool | None = None
     unlabelled: bool = False
     takeover_soon: bool = False
+    reference_collision: bool | None = None
     linear: float = math.nan
     angular: float = math.nan
     reference_linear: float = math.nan
@@ -210,6 +212,9 @@ def figures(samples: Sequence[TickSample], theta: float, *, bins: int = 10) -> d
         "wrong_linear_ticks": int(sum(t.linear_off for t in samples)),
         "wrong_angular_ticks": int(sum(t.angular_off for t in samples)),
         "collision_ticks": int(sum(t.collision for t in samples)),
+        "collision_ticks_reference_too": int(
+            sum(t.collision and bool(t.reference_collision) for t in samples)
+        ),
         "unlabelled_ticks": int(sum(t.unlabelled for t in samples)),
         "right_ticks": int((~wrong).sum()),
         "no_line_ticks": int(no_line.sum()),
@@ -345,6 +350,16 @@ def judge_lap(
             by_user = np.abs(acted - user.params.normalised(desired)) > tols
             reference = desired if demo is None else demo.label(truth, seen[demo.sensor])
             unlabelled = reference is None  # the demonstrator has no label for this view
+            reference_collision = (
+                None
+                if unlabelled
+                else bool(
+                    user.foresight.predicted_gap(
+                        truth.x, truth.y, truth.yaw, reference.linear, reference.angular, horizon
+                    )
+                    < margin
+                )
+            )
             off = (
                 np.zeros(2, bool) if unlabelled else np.abs(acted - user.params.normalised(reference)) > tols
             )
@@ -379,6 +394,7 @@ def judge_lap(
                     *where,
                     taught,
                     unlabelled,
+                    reference_collision=reference_collision,
                     linear=action.linear,
                     angular=action.angular,
                     reference_linear=math.nan if unlabelled else float(reference.linear),

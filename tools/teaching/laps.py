@@ -81,8 +81,7 @@ class Lap:
     @property
     def rms_distance(self) -> float:
         """Root mean square distance to the centre line over the lap [m] (paper Table II)."""
-        d = np.array([t.distance for t in self.ticks])
-        return float(np.sqrt(np.mean(d * d))) if len(d) else math.nan
+        return rms([t.distance for t in self.ticks])
 
     @property
     def labels(self) -> Counter[str]:
@@ -290,6 +289,12 @@ def _keeper(
             progress(gt.progress, gt.course_length)
 
     return keep
+
+
+def rms(values: Sequence[float]) -> float:
+    """Root mean square of ``values`` (NaN for none): a lap's distance to the centre line."""
+    d = np.asarray(values, dtype=np.float64)
+    return float(np.sqrt(np.mean(d * d))) if len(d) else math.nan
 
 
 def runs_of(flags: Sequence[bool]) -> int:
