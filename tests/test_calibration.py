@@ -78,6 +78,17 @@ def test_the_auroc_interval_is_wide_for_a_few_mistakes_and_narrow_for_many():
     assert result["wrong_runs"] == 200 and result["wrong_ticks"] == 1000
 
 
+def test_a_collision_its_reference_makes_too_counts_right_as_taught():
+    right = [TickSample(0.1, False, "p", True)] * 50
+    speed = [TickSample(0.9, True, "p", True, linear_off=True)] * 5  # unsure where it drove too fast
+    taught = [TickSample(0.0, True, "p", True, collision=True, reference_collision=True)] * 5
+    own = [TickSample(0.0, True, "p", True, collision=True, reference_collision=False)] * 5
+    result = figures(right + speed + taught, 0.5)
+    assert result["auroc"] < 0.6 and result["auroc_as_taught"] == 1.0
+    assert figures(right + speed + own, 0.5)["auroc_as_taught"] == figures(right + speed + own, 0.5)["auroc"]
+    assert result["collision_ticks_reference_too"] == 5
+
+
 class ConstantEncoder:
     """A camera encoder that maps every view to the same latent: the policy sees one situation."""
 

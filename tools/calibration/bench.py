@@ -411,5 +411,13 @@ def _table(result: dict[str, Any]) -> Table:
                 f"{f['s_median']:.2g} / {f['s_p95']:.2g}" if f["ticks"] else "-",
             )
     share = _fraction(result["unasked_while_confident"])
-    t.caption = f"the user's unasked interventions while the novice was confident: {share}"
+    sides = ", ".join(
+        f"{lap['mean_offset_m']:+.2f}"
+        for lap in result["laps"]
+        if lap["policy"] == "novice" and not lap["pushed"] and lap["mean_offset_m"] is not None
+    )
+    t.caption = (
+        f"the user's unasked interventions while the novice was confident: {share}; the novice's mean "
+        f"offset from the line on each layout (left +): {sides or '-'} m"
+    )
     return t

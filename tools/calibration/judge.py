@@ -179,9 +179,16 @@ def _share(part: np.ndarray, of: np.ndarray) -> float | None:
     return float((part & of).sum() / n) if n else None
 
 
+def _taught_collision(t: TickSample) -> bool:
+    """Wrong only by a collision that the reference's own command leads into too: the policy did as its
+    reference does (for an expert, as its demonstrator taught it from the same view)."""
+    return t.collision and bool(t.reference_collision) and not (t.linear_off or t.angular_off or t.unlabelled)
+
+
 def figures(samples: Sequence[TickSample], theta: float, *, bins: int = 10) -> dict[str, Any]:
     """Calibration figures of a policy's ticks: AUROC of s for "wrong" and its interval
-    (``auroc_interval``), the wrong ticks and how many runs they come in, the share of wrong ticks it was
+    (``auroc_interval``), the same with a collision its reference makes too counted right
+    (``auroc_as_taught``), the wrong ticks and how many runs they come in, the share of wrong ticks it was
     confident at, of right ticks it was unsure at, of no-line ticks it was unsure at, tick counts, and
     reliability bins (equal-count bins of s: mean s, rate of wrong ticks, ticks). A push's ticks are
     only counted (``push_ticks``), not judged."""
@@ -196,9 +203,13 @@ def figures(samples: Sequence[TickSample], theta: float, *, bins: int = 10) -> d
     taught_off = np.array([bool(t.taught_label_off) for t in samples], dtype=bool)
     unsure = s >= theta
     value = auroc(s, wrong) if len(s) else math.nan
+    as_taught = wrong & ~np.array([_taught_collision(t) for t in samples], dtype=bool)
+    taught_value = auroc(s, as_taught) if len(s) else math.nan
     return {
         "auroc": None if math.isnan(value) else value,
         "auroc_interval": auroc_interval(s, wrong),
+        "auroc_as_taught": None if math.isnan(taught_value) else taught_value,
+        "auroc_as_taught_interval": auroc_interval(s, as_taught),
         "confident_when_wrong": _share(~unsure, wrong),
         "unsure_when_right": _share(unsure, ~wrong),
         "unsure_when_no_line": _share(unsure, no_line),
