@@ -24,7 +24,7 @@ import numpy as np
 
 from lira_hw import library_noise
 from lira_hw.config import Config
-from lira_hw.errors import DeviceError, DriverNotAvailable
+from lira_hw.errors import ConfigError, DeviceError, DriverNotAvailable
 from lira_hw.geometry import unicycle, wrap_angle
 from lira_hw.interfaces import Frame, Odometry, Scan, Twist
 from sim.world import WALL_SHADE, Obstacle, WorldSpec, world_from_config
@@ -168,8 +168,16 @@ class SimWorld:
 
     @classmethod
     def from_config(cls, config: Config, spec: WorldSpec | None = None) -> SimWorld:
-        """The world of ``[sim]`` (or ``spec``), with the control period and limits of the config."""
+        """The world of ``[sim]`` (or ``spec``), with the control period and limits of the config; refused
+        when its LiDAR sees less than the policy's scan takes (the rest would read as free)."""
         sim, base = config["sim"], config["base"]
+        scan = float(config["observation"]["lidar_fov_deg"])
+        if float(sim["lidar_fov_deg"]) < scan:
+            raise ConfigError(
+                "sim.lidar_fov_deg",
+                f"the simulated LiDAR's {sim['lidar_fov_deg']} degrees cannot fill the policy's scan of "
+                f"{scan} (observation.lidar_fov_deg): set both",
+            )
         return cls(
             spec or world_from_config(config),
             period=1.0 / config["teach"]["rate"],

@@ -11,6 +11,7 @@ import pytest
 
 from lira_hw import backends
 from lira_hw import config as config_mod
+from lira_hw.errors import ConfigError
 from lira_hw.interfaces import Twist
 from sim.devices import SimBase, SimCamera, SimLidar
 from sim.physics import SimWorld
@@ -51,6 +52,16 @@ def test_lidar_misses_are_inf_and_hits_lie_within_the_sensor_range():
     assert np.all(scan.intensities[~hits] == 0)
     # beams whose wall hit would be farther than range_max are misses
     assert np.all(np.isinf(scan.ranges[11.0 / np.cos(scan.angles) > scan.range_max]))
+
+
+def test_a_simulated_lidar_narrower_than_the_policys_scan_is_refused_with_both_keys():
+    config = config_mod.defaults().with_overrides({"observation.lidar_fov_deg": 360.0})
+    with pytest.raises(ConfigError, match=r"sim\.lidar_fov_deg.*observation\.lidar_fov_deg"):
+        SimWorld.from_config(config)
+    wide = config.with_overrides({"sim.lidar_fov_deg": 360.0, "sim.lidar_beams": 360})
+    with SimWorld.from_config(wide) as world:  # the whole way round: returns from behind the robot too
+        scan = world.scan()
+    assert np.ptp(scan.angles) > np.radians(350)
 
 
 def test_lidar_sees_obstacles_but_not_the_painted_line():
