@@ -84,6 +84,12 @@ class Lap:
         return rms([t.distance for t in self.ticks])
 
     @property
+    def mean_offset(self) -> float:
+        """Mean signed distance to the centre line over the lap [m], left positive: a novice that holds
+        one side of the line has it far from 0 (NaN for no tick)."""
+        return float(np.mean([t.distance for t in self.ticks])) if self.ticks else math.nan
+
+    @property
     def labels(self) -> Counter[str]:
         """Labels the novice took, by who gave them (human, expert:lidar, expert:camera, average)."""
         return Counter(t.label_source for t in self.ticks if t.label_source)
