@@ -376,16 +376,12 @@ def _rows(world: str, laps: str, f: dict[str, Any]) -> list[tuple[str, str, str,
 
 def _table(result: dict[str, Any]) -> Table:
     t = Table(title=f"calibration (theta {result['theta']}, agree_tol {result['agree_tol']})")
-    t.add_column("policy")
-    t.add_column("world")
-    t.add_column("laps")
-    t.add_column("wrong against")
-    columns = ("ticks", "wrong (runs)", "lin/ang/hit", "AUROC (90 %)", "warn AUROC", "view ceiling")
-    columns += ("conf.|wrong",)
-    columns += ("unsure|right",)
-    columns += ("unsure|no line", "taught wrong|wrong")
-    for col in (*columns, "s p50 / p95"):
-        t.add_column(col, justify="right")
+    for col in ("policy", "world", "laps", "wrong\nagainst"):
+        t.add_column(col, no_wrap=True)
+    columns = ("ticks", "wrong\n(runs)", "lin/ang/hit", "AUROC\n(90 %)", "warn\nAUROC", "view\nceiling")
+    columns += ("conf.|\nwrong", "unsure|\nright", "unsure|\nno line", "taught\nwrong|wrong", "s p50 / p95")
+    for col in columns:  # each figure whole on one line, the headers on two
+        t.add_column(col, justify="right", no_wrap=True)
     for name, entry in result["policies"].items():
         world = entry["world"].replace(PAPER, "paper")
         other = "undisturbed" if entry["laps"] == "pushed" else "pushed"
