@@ -329,7 +329,7 @@ def _table(summary: dict[str, Any]) -> Table:
         ("novice drove the course alone", "yes" if summary["success"] else "no"),
         ("collisions (novice alone)", summary["collisions"]),
         ("RMS distance to the centre line", f"{summary['rms_distance_m']:.3f} m"),
-        ("mean offset from the centre line (left +)", f"{summary['mean_offset_m']:+.3f} m"),
+        ("mean offset from the line (left +)", f"{summary['mean_offset_m']:+.3f} m"),
         ("teaching laps", summary["teaching_laps"]),
         ("labels from the human", summary["labels_human"]),
         ("labels from the experts", summary["labels_expert"]),
