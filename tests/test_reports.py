@@ -197,3 +197,14 @@ def test_where_the_novice_was_unsure_is_kept_with_a_run_and_old_runs_still_load(
     # a run kept before the field existed loads, with "not recorded"
     kept["fields"], kept["ticks"] = kept["fields"][:-1], [row[:-1] for row in kept["ticks"]]
     assert [t.novice_unsure for t in reports.lap_from_json(kept).ticks] == [None] * 4
+
+
+def test_the_held_out_table_says_how_far_to_one_side_each_lap_kept():
+    kept = _run("lira", 0, 100, 0.2, 3)
+    lap = reports.lap_to_json(_lap(["novice"] * 10, teaching=False))  # 0.1 m left of the line throughout
+    with_ticks = kept | {"heldout": [kept["heldout"][0] | {"lap": lap}]}
+    (row,) = reports.heldout_table({"lira": [with_ticks]})
+    assert row[-1] == "0.10 / 0.10 / 0.10"
+    (row,) = reports.heldout_table({"lira": [kept]})  # a run kept without its held-out ticks
+    assert row[-1] == "n/a"
+    assert len(reports.HO_HEADER) == len(row)

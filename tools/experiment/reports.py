@@ -147,9 +147,16 @@ def heldout_table(groups: Mapping[str, Sequence[Mapping[str, Any]]]) -> list[lis
                 f"{sum(h['finished'] for h in laps)}/{len(laps)}",
                 str(sum(h["collisions"] for h in laps)),
                 _fmt3(_stats(h["rms_distance_m"] for h in laps), 3),
+                _fmt3(_stats(_side_held(h) for h in laps), 2),
             ]
         )
     return rows
+
+
+def _side_held(heldout: Mapping[str, Any]) -> float | None:
+    """How far to one side of the line a held-out lap kept on average: its mean offset's size [m]
+    (None for a lap kept without its ticks)."""
+    return abs(lap_from_json(heldout["lap"]).mean_offset) if "lap" in heldout else None
 
 
 def markdown_table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
@@ -183,6 +190,7 @@ F6_HEADER = (
     "teaching laps min / mean / max",
 )
 HO_HEADER = ("Strategy", "success", "finished", "collisions", "RMS min / mean / max [m]")
+HO_HEADER += ("side held (mean offset, unsigned) min / mean / max [m]",)
 
 
 def report_files(out: Path, world: str) -> dict[str, Path]:
