@@ -198,8 +198,9 @@ def test_an_unplug_is_reported_at_once_and_a_new_base_on_the_replugged_port_is_s
         with MicroRosBase(str(link)) as base:
             assert base.wait_connected(10.0) and base.state is DeviceState.UP
             fw.unplug()
-            assert wait_for(lambda: base.state is DeviceState.DOWN)  # the pty read fails at once
-            with pytest.raises(DeviceLost, match="read failed"):
+            # the pty fails at once: the reader's read, or a write the session sent first (either names it)
+            assert wait_for(lambda: base.state is DeviceState.DOWN)
+            with pytest.raises(DeviceLost, match=r"(read|write) failed"):
                 base.drive(0.1, 0.0)  # the caller learns the base is gone; nothing is silently dropped
         assert base.state is DeviceState.CLOSED  # closing a lost base is fine
         with pytest.raises(DeviceError, match="is the CORE2 connected"):
