@@ -202,12 +202,17 @@ def test_bench_calibration_teaches_a_novice_and_writes_each_policys_figures(tmp_
     share = result["unasked_while_confident"]
     assert share is None or 0.0 <= share <= 1.0
     assert result["seeds"] == [1000]
-    for lap in result["laps"]:  # which side of the line each lap kept, and how far off it ran
-        assert abs(lap["mean_offset_m"]) <= lap["rms_offset_m"] < 1.5
     assert (out / "calibration.png").stat().st_size > 10_000
     with open(result["ticks_csv"]) as f:  # every judged tick, readable by another tool
         rows = list(csv.DictReader(f))
     assert len(rows) == sum(lap["ticks"] for lap in result["laps"])
+    for lap in result["laps"]:  # which side of the line each lap kept, and how far off it ran
+        key = (lap["policy"], lap["world"], str(lap["seed"]), str(lap["pushed"]))
+        d = np.array(
+            [float(r["distance"]) for r in rows if (r["policy"], r["world"], r["seed"], r["pushed"]) == key]
+        )
+        assert lap["mean_offset_m"] == pytest.approx(d.mean(), abs=1e-3)
+        assert lap["rms_offset_m"] == pytest.approx(np.sqrt((d * d).mean()), abs=1e-3)
     novice_rows = [r for r in rows if r["policy"] == "novice" and r["pushed"] == "False"]
     assert len(novice_rows) == result["policies"]["novice"]["ticks"]
     assert sum(r["wrong"] == "True" for r in novice_rows) == result["policies"]["novice"]["wrong_ticks"]

@@ -34,7 +34,9 @@ def test_the_simulated_session_writes_its_summary_plot_logs_and_policies(tmp_pat
     for key in ("success", "collisions", "labels_human", "labels_expert", "queries", "rms_distance_m"):
         assert key in summary
     assert summary["teaching_laps"] == 1
-    assert abs(summary["mean_offset_m"]) <= summary["rms_distance_m"]  # the side the lap alone kept to
+    # the side the lap alone kept to, as its recorded ground truth shows it
+    alone = [m.distance for _, m in Log(out / "lap1_alone.mcap").messages(["ground_truth"])]
+    assert summary["mean_offset_m"] == pytest.approx(sum(alone) / len(alone), abs=0.02)
     assert summary["labels_human"] + summary["labels_expert"] > 0
     assert (out / "trajectory.png").stat().st_size > 10_000
     assert (out / "offsets.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"  # the offset along the course

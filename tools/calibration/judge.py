@@ -150,20 +150,18 @@ def auroc(scores: Sequence[float] | np.ndarray, positives: Sequence[bool] | np.n
     return float((ranks[y].sum() - n_pos * (n_pos + 1) / 2.0) / (n_pos * n_neg))
 
 
-def auroc_interval(
-    scores: np.ndarray, positives: np.ndarray, block: int = BLOCK_TICKS, seed: int = 0
-) -> list[float] | None:
+def auroc_interval(scores: np.ndarray, positives: np.ndarray) -> list[float] | None:
     """Where the AUROC of another run as long could land: the central ``INTERVAL`` of its values over
-    ``DRAWS`` resamples of blocks of ``block`` consecutive ticks. A few mistakes give a wide interval;
-    None with one class only."""
+    ``DRAWS`` resamples of blocks of ``BLOCK_TICKS`` consecutive ticks (seeded: the same figures each
+    time). A few mistakes give a wide interval; None with one class only."""
     n = len(scores)
     if n == 0 or positives.all() or not positives.any():
         return None
-    starts = np.arange(0, n, block)
-    rng = np.random.default_rng(seed)
+    starts = np.arange(0, n, BLOCK_TICKS)
+    rng = np.random.default_rng(0)
     values = []
     for _ in range(DRAWS):
-        rows = (rng.choice(starts, len(starts))[:, None] + np.arange(block)).ravel()
+        rows = (rng.choice(starts, len(starts))[:, None] + np.arange(BLOCK_TICKS)).ravel()
         rows = rows[rows < n]
         value = auroc(scores[rows], positives[rows])
         if not math.isnan(value):

@@ -189,8 +189,14 @@ F6_HEADER = (
     "queries min / mean / max",
     "teaching laps min / mean / max",
 )
-HO_HEADER = ("Strategy", "success", "finished", "collisions", "RMS min / mean / max [m]")
-HO_HEADER += ("side held (mean offset, unsigned) min / mean / max [m]",)
+HO_HEADER = (
+    "Strategy",
+    "success",
+    "finished",
+    "collisions",
+    "RMS min / mean / max [m]",
+    "side held (mean offset, unsigned) min / mean / max [m]",
+)
 
 
 def report_files(out: Path, world: str) -> dict[str, Path]:
